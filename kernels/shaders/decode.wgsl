@@ -1,0 +1,276 @@
+// Structured-light decoding: per camera pixel, the projector coordinate along one axis and a
+// quality. The CPU mirror is kernels/src/decode.rs; keep the two in step, operation by operation.
+//
+// Entry points:
+//   classify: every pixel of the tile. Gray axes write the stripe index into `codes`; phase axes
+//             (Gray + phase, two-frequency phase) write the final coordinate and quality.
+//   refine:   every output pixel of a Gray axis. Subpixel coordinate from the crossings of the
+//             changing bit at the two stripe boundaries around the pixel.
+
+struct Geometry {
+    width: u32,         // image width in pixels
+    tile_rows: u32,     // rows held in `frames` (output rows plus halo)
+    out_row0: u32,      // first output row, counted from the first row of the tile
+    out_rows: u32,      // number of output rows
+    frame_stride: u32,  // samples between the starts of two frames in `frames`
+    sample_bits: u32,   // 8 or 16 bits per stored sample
+    level_scale: f32,   // stored sample -> 8-bit levels
+    _pad: u32,
+}
+
+struct Plan {
+    kind: u32,
+    white: u32,
+    black: u32,
+    gray_first: u32,
+    gray_bits: u32,
+    gray_inverse: u32,
+    phase_first: u32,
+    phase_steps: u32,
+    cue_first: u32,
+    cue_steps: u32,
+    scan_axis: u32,
+    search_radius: u32,
+    stripe_width: f32,
+    stripe_count: u32,
+    phase_period: f32,
+    cue_period: f32,
+    extent: f32,
+    shadow_threshold: f32,
+    min_modulation: f32,
+    _pad: u32,
+}
+
+const KIND_GRAY: u32 = 0u;
+const KIND_GRAY_PHASE: u32 = 1u;
+const KIND_TWO_FREQUENCY: u32 = 2u;
+const INVALID: u32 = 0xffffffffu;
+const TAU: f32 = 6.283185307179586;
+
+@group(0) @binding(0) var<uniform> geo: Geometry;
+@group(0) @binding(1) var<uniform> plan: Plan;
+@group(0) @binding(2) var<storage, read> frames: array<u32>;
+@group(0) @binding(3) var<storage, read_write> codes: array<u32>;
+@group(0) @binding(4) var<storage, read_write> coord: array<f32>;
+@group(0) @binding(5) var<storage, read_write> quality: array<f32>;
+
+fn level(f: u32, p: u32) -> f32 {
+    let i = f * geo.frame_stride + p;
+    if (geo.sample_bits == 8u) {
+        let w = frames[i >> 2u];
+        return f32((w >> ((i & 3u) * 8u)) & 0xffu) * geo.level_scale;
+    }
+    let w = frames[i >> 1u];
+    return f32((w >> ((i & 1u) * 16u)) & 0xffffu) * geo.level_scale;
+}
+
+fn gray_to_binary(g: u32) -> u32 {
+    var b = g;
+    var s = g >> 1u;
+    loop {
+        if (s == 0u) { break; }
+        b = b ^ s;
+        s = s >> 1u;
+    }
+    return b;
+}
+
+fn binary_to_gray(b: u32) -> u32 {
+    return b ^ (b >> 1u);
+}
+
+// Signed signal of Gray plane `i` at pixel p, in units of the local white-black contrast.
+fn bit_signal(i: u32, p: u32) -> f32 {
+    let w = level(plan.white, p);
+    let b = level(plan.black, p);
+    var s: f32;
+    if (plan.gray_inverse == 1u) {
+        s = level(plan.gray_first + 2u * i, p) - level(plan.gray_first + 2u * i + 1u, p);
+    } else {
+        s = level(plan.gray_first + i, p) - 0.5 * (w + b);
+    }
+    return s / max(w - b, 1.0);
+}
+
+// Stripe index from the Gray planes, or INVALID.
+fn gray_stripe(p: u32) -> u32 {
+    let w = level(plan.white, p);
+    let b = level(plan.black, p);
+    if (!(w - b > plan.shadow_threshold)) { return INVALID; }
+    let mid = 0.5 * (w + b);
+    var g = 0u;
+    for (var i = 0u; i < plan.gray_bits; i = i + 1u) {
+        var s: f32;
+        if (plan.gray_inverse == 1u) {
+            s = level(plan.gray_first + 2u * i, p) - level(plan.gray_first + 2u * i + 1u, p);
+        } else {
+            s = level(plan.gray_first + i, p) - mid;
+        }
+        g = (g << 1u) | select(0u, 1u, s > 0.0);
+    }
+    let k = gray_to_binary(g);
+    if (k >= plan.stripe_count) { return INVALID; }
+    return k;
+}
+
+// Wrapped phase in [0, TAU) and amplitude (8-bit levels) of an N-step sequence.
+fn phase_of(first: u32, steps: u32, p: u32) -> vec2<f32> {
+    var s = 0.0;
+    var c = 0.0;
+    for (var j = 0u; j < steps; j = j + 1u) {
+        let d = TAU * f32(j) / f32(steps);
+        let v = level(first + j, p);
+        s = s + v * sin(d);
+        c = c + v * cos(d);
+    }
+    var phi = atan2(s, c);
+    if (phi < 0.0) { phi = phi + TAU; }
+    let amp = 2.0 / f32(steps) * sqrt(s * s + c * c);
+    return vec2<f32>(phi, amp);
+}
+
+// Unwraps a fine phase (in projector pixels within one period) against a coarse estimate.
+fn unwrap_px(fine_px: f32, coarse_px: f32, period: f32) -> f32 {
+    let n = floor((coarse_px - fine_px) / period + 0.5);
+    return fine_px + n * period;
+}
+
+fn out_index(p: u32) -> i32 {
+    let row = p / geo.width;
+    if (row < geo.out_row0 || row >= geo.out_row0 + geo.out_rows) { return -1; }
+    return i32(p - geo.out_row0 * geo.width);
+}
+
+fn phase_pixel(p: u32) -> vec2<f32> {
+    let fine = phase_of(plan.phase_first, plan.phase_steps, p);
+    if (!(fine.y >= plan.min_modulation)) { return vec2<f32>(0.0, 0.0); }
+    let fine_px = fine.x / TAU * plan.phase_period;
+    var coarse_px: f32;
+    if (plan.kind == KIND_GRAY_PHASE) {
+        let w = level(plan.white, p);
+        let b = level(plan.black, p);
+        if (!(w - b > plan.shadow_threshold)) { return vec2<f32>(0.0, 0.0); }
+        let k = gray_stripe(p);
+        if (k == INVALID) { return vec2<f32>(0.0, 0.0); }
+        coarse_px = f32(k) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0);
+    } else {
+        let cue = phase_of(plan.cue_first, plan.cue_steps, p);
+        coarse_px = cue.x / TAU * plan.cue_period;
+    }
+    let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
+    if (u < -0.5 || u > plan.extent - 0.5) { return vec2<f32>(0.0, 0.0); }
+    return vec2<f32>(u, min(2.0 * fine.y / 255.0, 1.0));
+}
+
+fn flat_index(id: vec3<u32>, n: vec3<u32>) -> u32 {
+    return id.x + id.y * n.x * 64u;
+}
+
+@compute @workgroup_size(64)
+fn classify(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
+    let p = flat_index(id, n);
+    if (p >= geo.width * geo.tile_rows) { return; }
+    if (plan.kind == KIND_GRAY) {
+        codes[p] = gray_stripe(p);
+        return;
+    }
+    let o = out_index(p);
+    if (o < 0) { return; }
+    let r = phase_pixel(p);
+    if (r.y > 0.0) {
+        coord[o] = r.x;
+        quality[o] = r.y;
+    } else {
+        coord[o] = bitcast<f32>(0x7fc00000u);
+        quality[o] = 0.0;
+    }
+}
+
+// A stripe boundary found by scanning from a pixel: camera position along the scan axis,
+// projector coordinate of the edge, and whether the two stripes are adjacent (found = 1),
+// not adjacent (found = 2) or no boundary was found (found = 0).
+struct Boundary {
+    pos: f32,
+    edge: f32,
+    found: u32,
+}
+
+fn boundary(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Boundary {
+    var out = Boundary(0.0, 0.0, 0u);
+    let step = select(1u, geo.width, plan.scan_axis == 1u);
+    for (var d = 1u; d <= plan.search_radius; d = d + 1u) {
+        var q: u32;
+        if (dir < 0) {
+            if (d > along) { break; }
+            q = p - d * step;
+        } else {
+            if (along + d >= limit) { break; }
+            q = p + d * step;
+        }
+        let cq = codes[q];
+        if (cq == INVALID) { break; }
+        if (cq == c) { continue; }
+        // q holds the other stripe; its neighbour towards p holds c.
+        var inner: u32;
+        if (dir < 0) { inner = q + step; } else { inner = q - step; }
+        let hi = max(cq, c);
+        out.edge = f32(hi) * plan.stripe_width - 0.5;
+        let diff = binary_to_gray(cq) ^ binary_to_gray(c);
+        if (max(cq, c) - min(cq, c) != 1u) {
+            out.found = 2u;
+            return out;
+        }
+        let plane = plan.gray_bits - 1u - firstTrailingBit(diff);
+        // Signals on the lower-coordinate side (a) and the higher one (b) along the scan.
+        var a: f32;
+        var b: f32;
+        var pos_a: f32;
+        if (dir < 0) {
+            a = bit_signal(plane, q);
+            b = bit_signal(plane, inner);
+            pos_a = f32(along - d);
+        } else {
+            a = bit_signal(plane, inner);
+            b = bit_signal(plane, q);
+            pos_a = f32(along + d - 1u);
+        }
+        var t = 0.5;
+        if ((a > 0.0) != (b > 0.0)) { t = clamp(a / (a - b), 0.0, 1.0); }
+        out.pos = pos_a + t;
+        out.found = 1u;
+        return out;
+    }
+    return out;
+}
+
+@compute @workgroup_size(64)
+fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
+    let o = flat_index(id, n);
+    if (o >= geo.width * geo.out_rows) { return; }
+    let p = o + geo.out_row0 * geo.width;
+    let c = codes[p];
+    coord[o] = bitcast<f32>(0x7fc00000u);
+    quality[o] = 0.0;
+    if (c == INVALID) { return; }
+    var along: u32;
+    var limit: u32;
+    if (plan.scan_axis == 1u) {
+        along = p / geo.width;
+        limit = geo.tile_rows;
+    } else {
+        along = p % geo.width;
+        limit = geo.width;
+    }
+    let lo = boundary(p, along, limit, -1, c);
+    let hi = boundary(p, along, limit, 1, c);
+    let contrast = (level(plan.white, p) - level(plan.black, p)) / 255.0;
+    if (lo.found == 1u && hi.found == 1u) {
+        let f = (f32(along) - lo.pos) / (hi.pos - lo.pos);
+        coord[o] = lo.edge + f * (hi.edge - lo.edge);
+        quality[o] = min(contrast, 1.0);
+        return;
+    }
+    if (lo.found == 2u && hi.found == 2u) { return; }
+    coord[o] = f32(c) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0);
+    quality[o] = 0.5 * min(contrast, 1.0);
+}

@@ -1,0 +1,216 @@
+// Triangulation of decoded pixels and range-image normals. CPU mirror: kernels/src/triangulate.rs.
+//
+// triangulate: camera ray of pixel (u, v) against the projector column surface (Arch3D Eq. 12,
+//              iterated so the projector's lens distortion is honoured), or, when rows are
+//              decoded too, the two-view point of least reprojection error in both devices.
+// normals:     normal of each point from its 4-neighbourhood in the range image.
+
+struct TriParams {
+    cam_k: vec4<f32>,     // fx fy cx cy of the camera
+    cam_d: vec4<f32>,     // k1 k2 p1 p2
+    cam_d2: vec4<f32>,    // k3 - - -
+    proj_k: vec4<f32>,    // fx fy cx cy of the projector
+    proj_d: vec4<f32>,    // k1 k2 p1 p2
+    proj_d2: vec4<f32>,   // k3 - - -
+    rt0: vec4<f32>,       // rows of R_proj_cam with t_proj_cam in w
+    rt1: vec4<f32>,
+    rt2: vec4<f32>,
+    info: vec4<u32>,      // width, first pixel index of this tile, pixel count, use rows
+}
+
+struct NormalParams {
+    info: vec4<u32>,      // width, tile rows, first output row in tile, output rows
+    limits: vec4<f32>,    // max neighbour step in camera-pixel footprints, mean camera focal
+}
+
+@group(0) @binding(0) var<uniform> tp: TriParams;
+@group(0) @binding(1) var<storage, read> decoded: array<vec4<f32>>;   // col, q_col, row, q_row
+@group(0) @binding(2) var<storage, read_write> points: array<vec4<f32>>;
+
+@group(0) @binding(3) var<uniform> np: NormalParams;
+@group(0) @binding(4) var<storage, read> range_points: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read_write> normals_out: array<vec4<f32>>;
+
+fn distort(p: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
+    let x = p.x;
+    let y = p.y;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (d.x + r2 * (d.y + r2 * k3));
+    return vec2<f32>(
+        x * radial + 2.0 * d.z * x * y + d.w * (r2 + 2.0 * x * x),
+        y * radial + d.z * (r2 + 2.0 * y * y) + 2.0 * d.w * x * y,
+    );
+}
+
+// Normalised undistorted coordinates of a distorted normalised point (Newton, 8 steps).
+fn undistort(goal: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
+    var p = goal;
+    for (var i = 0; i < 8; i = i + 1) {
+        let x = p.x;
+        let y = p.y;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (d.x + r2 * (d.y + r2 * k3));
+        let dr = d.x + r2 * (2.0 * d.y + 3.0 * k3 * r2);
+        let e = distort(p, d, k3) - goal;
+        let a = radial + 2.0 * x * x * dr + 2.0 * d.z * y + 6.0 * d.w * x;
+        let b = 2.0 * x * y * dr + 2.0 * d.z * x + 2.0 * d.w * y;
+        let c = 2.0 * x * y * dr + 2.0 * d.z * x + 2.0 * d.w * y;
+        let dd = radial + 2.0 * y * y * dr + 6.0 * d.z * y + 2.0 * d.w * x;
+        let det = a * dd - b * c;
+        if (abs(det) < 1e-12) { break; }
+        p = p - vec2<f32>(dd * e.x - b * e.y, -c * e.x + a * e.y) / det;
+    }
+    return p;
+}
+
+fn rot(v: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(tp.rt0.xyz, v), dot(tp.rt1.xyz, v), dot(tp.rt2.xyz, v));
+}
+
+fn rot_t(v: vec3<f32>) -> vec3<f32> {
+    return tp.rt0.xyz * v.x + tp.rt1.xyz * v.y + tp.rt2.xyz * v.z;
+}
+
+fn trans() -> vec3<f32> {
+    return vec3<f32>(tp.rt0.w, tp.rt1.w, tp.rt2.w);
+}
+
+fn proj_normalised(pixel: vec2<f32>) -> vec2<f32> {
+    let n = (pixel - tp.proj_k.zw) / tp.proj_k.xy;
+    return undistort(n, tp.proj_d, tp.proj_d2.x);
+}
+
+// Depth along the camera ray d where the ray meets the projector plane x_p = xu * z_p.
+fn plane_depth(rd: vec3<f32>, t: vec3<f32>, xu: f32) -> f32 {
+    return -(t.x - xu * t.z) / (rd.x - xu * rd.z);
+}
+
+fn column_point(ray: vec3<f32>, col: f32) -> vec4<f32> {
+    let rd = rot(ray);
+    let t = trans();
+    var xu = (col - tp.proj_k.z) / tp.proj_k.x;
+    var z = plane_depth(rd, t, xu);
+    for (var i = 0; i < 4; i = i + 1) {
+        let xp = rd * z + t;
+        let pix = distort(xp.xy / xp.z, tp.proj_d, tp.proj_d2.x) * tp.proj_k.xy + tp.proj_k.zw;
+        xu = proj_normalised(vec2<f32>(col, pix.y)).x;
+        z = plane_depth(rd, t, xu);
+    }
+    let xp = rd * z + t;
+    let ok = z > 0.0 && xp.z > 0.0 && abs(z) < 1e30;
+    return vec4<f32>(ray * z, select(0.0, 1.0, ok));
+}
+
+fn two_view_point(ray: vec3<f32>, proj_pixel: vec2<f32>) -> vec4<f32> {
+    let pn = proj_normalised(proj_pixel);
+    let t = trans();
+    let origin = -rot_t(t);
+    let e = rot_t(vec3<f32>(pn, 1.0));
+    // Midpoint of the common perpendicular as the start.
+    let a = dot(ray, ray);
+    let b = dot(ray, e);
+    let c = dot(e, e);
+    let det = a * c - b * b;
+    if (abs(det) < 1e-12) { return vec4<f32>(0.0); }
+    let r1 = dot(ray, origin);
+    let r2 = dot(e, origin);
+    let s = (r1 * c - b * r2) / det;
+    let u = (b * r1 - a * r2) / det;
+    var x = 0.5 * (ray * s + origin + e * u);
+    let fc = 0.5 * (tp.cam_k.x + tp.cam_k.y);
+    let fp = 0.5 * (tp.proj_k.x + tp.proj_k.y);
+    // Gauss-Newton on the reprojection error in both devices, in pixels.
+    for (var i = 0; i < 3; i = i + 1) {
+        let xp = rot(x) + t;
+        let ic = 1.0 / x.z;
+        let ip = 1.0 / xp.z;
+        let res = vec4<f32>(
+            fc * (x.x * ic - ray.x), fc * (x.y * ic - ray.y),
+            fp * (xp.x * ip - pn.x), fp * (xp.y * ip - pn.y));
+        let j0 = fc * vec3<f32>(ic, 0.0, -x.x * ic * ic);
+        let j1 = fc * vec3<f32>(0.0, ic, -x.y * ic * ic);
+        let j2 = fp * rot_t(vec3<f32>(ip, 0.0, -xp.x * ip * ip));
+        let j3 = fp * rot_t(vec3<f32>(0.0, ip, -xp.y * ip * ip));
+        let h = mat3x3<f32>(
+            j0 * j0.x + j1 * j1.x + j2 * j2.x + j3 * j3.x,
+            j0 * j0.y + j1 * j1.y + j2 * j2.y + j3 * j3.y,
+            j0 * j0.z + j1 * j1.z + j2 * j2.z + j3 * j3.z);
+        let g = j0 * res.x + j1 * res.y + j2 * res.z + j3 * res.w;
+        let dh = determinant(h);
+        if (abs(dh) < 1e-20) { break; }
+        // Cramer's rule keeps the CPU mirror's arithmetic simple to match.
+        let dx = vec3<f32>(
+            determinant(mat3x3<f32>(g, h[1], h[2])),
+            determinant(mat3x3<f32>(h[0], g, h[2])),
+            determinant(mat3x3<f32>(h[0], h[1], g))) / dh;
+        x = x - dx;
+    }
+    let xp = rot(x) + t;
+    let ok = x.z > 0.0 && xp.z > 0.0;
+    return vec4<f32>(x, select(0.0, 1.0, ok));
+}
+
+@compute @workgroup_size(64)
+fn triangulate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
+    let i = id.x + id.y * n.x * 64u;
+    if (i >= tp.info.z) { return; }
+    let d = decoded[i];
+    let pixel_index = tp.info.y + i;
+    let u = f32(pixel_index % tp.info.x);
+    let v = f32(pixel_index / tp.info.x);
+    var out = vec4<f32>(0.0);
+    let have_col = d.y > 0.0;
+    let have_row = d.w > 0.0;
+    if (have_col && (tp.info.w == 0u || have_row)) {
+        let cn = (vec2<f32>(u, v) - tp.cam_k.zw) / tp.cam_k.xy;
+        let ray = vec3<f32>(undistort(cn, tp.cam_d, tp.cam_d2.x), 1.0);
+        if (tp.info.w == 1u) {
+            out = two_view_point(ray, vec2<f32>(d.x, d.z));
+        } else {
+            out = column_point(ray, d.x);
+        }
+    }
+    points[i] = out;
+}
+
+fn tangent(p: vec4<f32>, lo: vec4<f32>, hi: vec4<f32>, max_step: f32) -> vec3<f32> {
+    let lo_ok = lo.w > 0.0 && distance(lo.xyz, p.xyz) < max_step;
+    let hi_ok = hi.w > 0.0 && distance(hi.xyz, p.xyz) < max_step;
+    if (lo_ok && hi_ok) { return hi.xyz - lo.xyz; }
+    if (hi_ok) { return hi.xyz - p.xyz; }
+    if (lo_ok) { return p.xyz - lo.xyz; }
+    return vec3<f32>(0.0);
+}
+
+@compute @workgroup_size(64)
+fn normals(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
+    let o = id.x + id.y * n.x * 64u;
+    let width = np.info.x;
+    if (o >= width * np.info.w) { return; }
+    let p_index = o + np.info.z * width;
+    let x = p_index % width;
+    let y = p_index / width;
+    let p = range_points[p_index];
+    var out = vec4<f32>(0.0);
+    if (p.w > 0.0) {
+        let max_step = np.limits.x * p.z / np.limits.y;
+        var l = vec4<f32>(0.0);
+        var r = vec4<f32>(0.0);
+        var up = vec4<f32>(0.0);
+        var dn = vec4<f32>(0.0);
+        if (x > 0u) { l = range_points[p_index - 1u]; }
+        if (x + 1u < width) { r = range_points[p_index + 1u]; }
+        if (y > 0u) { up = range_points[p_index - width]; }
+        if (y + 1u < np.info.y) { dn = range_points[p_index + width]; }
+        let tx = tangent(p, l, r, max_step);
+        let ty = tangent(p, up, dn, max_step);
+        let c = cross(ty, tx);
+        let len = length(c);
+        if (len > 0.0) {
+            var nrm = c / len;
+            if (dot(nrm, p.xyz) > 0.0) { nrm = -nrm; }
+            out = vec4<f32>(nrm, 1.0);
+        }
+    }
+    normals_out[o] = out;
+}

@@ -1,0 +1,633 @@
+//! Decoding kernel (`shaders/decode.wgsl`): per camera pixel, the projector coordinate along one
+//! axis (column or row) and a quality, with its GPU dispatch and CPU mirror.
+//!
+//! One [`AxisPlan`] describes where an axis's frames sit in the frame stack and how to decode
+//! them. Semantics (both paths):
+//! - Gray axes: a pixel is lit when white − black exceeds `shadow_threshold`; each bit is the sign
+//!   of pattern − inverse (or pattern − (white+black)/2 without inverses); the stripe index is the
+//!   Gray-decoded code. The subpixel coordinate interpolates linearly between the two stripe
+//!   boundaries around the pixel along `scan_axis`, each located at the zero crossing of the one
+//!   bit that changes there (signals normalised by the local white − black). Where a boundary is
+//!   missing the stripe centre is used at half quality; a pixel whose two boundaries are both to
+//!   non-adjacent stripes is an isolated wrong code and is rejected.
+//! - Gray + phase axes: the wrapped phase of N shifts gives the position within a period, the Gray
+//!   stripe (half a period wide) picks the period.
+//! - Two-frequency axes: the phase of a one-period cue sequence picks the period.
+//!
+//! Invalid pixels have coordinate NaN and quality 0.
+
+use std::f32::consts::TAU;
+
+use crate::context::{Compute, GpuContext};
+use crate::{gpu, Error};
+
+/// Marks an invalid stripe index.
+pub const INVALID: u32 = u32::MAX;
+/// Marks a frame that a plan does not use.
+pub const NO_FRAME: u32 = u32::MAX;
+
+/// How an axis is coded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum AxisKind {
+    /// Gray code alone, subpixel from stripe boundaries.
+    Gray = 0,
+    /// Gray code picks the period of an N-step phase shift.
+    GrayPhase = 1,
+    /// N-step phase shift unwrapped by a one-period cue sequence.
+    TwoFrequency = 2,
+}
+
+/// Decoding recipe for one axis, shared verbatim with the shader (`struct Plan`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct AxisPlan {
+    /// [`AxisKind`] as u32.
+    pub kind: u32,
+    /// Frame index of the full-white reference, or [`NO_FRAME`].
+    pub white: u32,
+    /// Frame index of the full-black reference, or [`NO_FRAME`].
+    pub black: u32,
+    /// Frame index of the most significant Gray plane.
+    pub gray_first: u32,
+    /// Number of projected Gray planes.
+    pub gray_bits: u32,
+    /// 1 when every plane is a (pattern, inverse) pair of frames.
+    pub gray_inverse: u32,
+    /// Frame index of the first fine phase step.
+    pub phase_first: u32,
+    /// Number of fine phase steps.
+    pub phase_steps: u32,
+    /// Frame index of the first cue phase step (two-frequency only).
+    pub cue_first: u32,
+    /// Number of cue phase steps.
+    pub cue_steps: u32,
+    /// 0: the boundaries are searched along camera rows (x); 1: along camera columns (y).
+    pub scan_axis: u32,
+    /// Farthest boundary search in camera pixels.
+    pub search_radius: u32,
+    /// Projector pixels per Gray stripe.
+    pub stripe_width: f32,
+    /// Number of valid Gray stripes.
+    pub stripe_count: u32,
+    /// Projector pixels per fine phase period.
+    pub phase_period: f32,
+    /// Projector pixels per cue period.
+    pub cue_period: f32,
+    /// Projector size along the axis in pixels.
+    pub extent: f32,
+    /// Least white − black, in 8-bit levels, of a lit pixel.
+    pub shadow_threshold: f32,
+    /// Least phase amplitude, in 8-bit levels.
+    pub min_modulation: f32,
+    /// Padding to the uniform alignment.
+    pub _pad: u32,
+}
+
+impl AxisPlan {
+    /// The axis kind, or an error for a value the shader does not know.
+    pub fn axis_kind(&self) -> Result<AxisKind, Error> {
+        match self.kind {
+            0 => Ok(AxisKind::Gray),
+            1 => Ok(AxisKind::GrayPhase),
+            2 => Ok(AxisKind::TwoFrequency),
+            k => Err(Error::Input(format!("unknown axis kind {k}"))),
+        }
+    }
+
+    /// Every frame index the plan reads.
+    pub fn frames_used(&self) -> Vec<u32> {
+        let mut v = Vec::new();
+        let kind = self.axis_kind().ok();
+        if kind != Some(AxisKind::TwoFrequency) {
+            v.extend([self.white, self.black]);
+            let per_bit = if self.gray_inverse == 1 { 2 } else { 1 };
+            v.extend(self.gray_first..self.gray_first + per_bit * self.gray_bits);
+        }
+        if kind != Some(AxisKind::Gray) {
+            v.extend(self.phase_first..self.phase_first + self.phase_steps);
+        }
+        if kind == Some(AxisKind::TwoFrequency) {
+            v.extend(self.cue_first..self.cue_first + self.cue_steps);
+        }
+        v
+    }
+
+    /// Rows of context a tile needs above and below its output rows.
+    pub fn halo_rows(&self) -> u32 {
+        if self.kind == AxisKind::Gray as u32 && self.scan_axis == 1 {
+            self.search_radius
+        } else {
+            0
+        }
+    }
+}
+
+/// The frames of one camera: `frames` images of `width` × `height`, frame-major, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameView<'a> {
+    /// The samples.
+    pub samples: Samples<'a>,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Number of frames.
+    pub frames: u32,
+    /// Factor from a stored sample to 8-bit levels (1 for 8-bit frames).
+    pub level_scale: f32,
+}
+
+/// Stored samples, 8 or 16 bits.
+#[derive(Debug, Clone, Copy)]
+pub enum Samples<'a> {
+    /// 8-bit samples.
+    U8(&'a [u8]),
+    /// 16-bit samples (10, 12 or 16 significant bits).
+    U16(&'a [u16]),
+}
+
+impl FrameView<'_> {
+    fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    fn check(&self, plans: &[AxisPlan]) -> Result<(), Error> {
+        let len = match self.samples {
+            Samples::U8(s) => s.len(),
+            Samples::U16(s) => s.len(),
+        };
+        if len != self.pixels() * self.frames as usize {
+            return Err(Error::Input(format!(
+                "frame stack holds {len} samples, expected {} frames of {}x{}",
+                self.frames, self.width, self.height
+            )));
+        }
+        for plan in plans {
+            plan.axis_kind()?;
+            if let Some(f) = plan.frames_used().into_iter().find(|&f| f >= self.frames) {
+                return Err(Error::Input(format!(
+                    "plan uses frame {f} of a stack of {} frames",
+                    self.frames
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The result for one axis: per pixel, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisDecode {
+    /// Projector coordinate in projector pixels (pixel centres at integers); NaN when invalid.
+    pub coord: Vec<f32>,
+    /// Quality in 0..=1 (modulation as a share of full scale); 0 when invalid.
+    pub quality: Vec<f32>,
+}
+
+/// Decodes every plan on the chosen compute path.
+pub fn decode(
+    compute: &Compute,
+    view: &FrameView,
+    plans: &[AxisPlan],
+) -> Result<Vec<AxisDecode>, Error> {
+    match compute {
+        Compute::Gpu(ctx) => DecodeKernel::new(ctx).run(ctx, view, plans),
+        Compute::Cpu { threads } => decode_cpu(view, plans, *threads),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// CPU mirror
+
+trait Level: Copy + Send + Sync {
+    fn level(self) -> f32;
+}
+impl Level for u8 {
+    #[inline(always)]
+    fn level(self) -> f32 {
+        f32::from(self)
+    }
+}
+impl Level for u16 {
+    #[inline(always)]
+    fn level(self) -> f32 {
+        f32::from(self)
+    }
+}
+
+struct Mirror<'a, T> {
+    samples: &'a [T],
+    pixels: usize,
+    width: usize,
+    height: usize,
+    scale: f32,
+    plan: AxisPlan,
+}
+
+impl<T: Level> Mirror<'_, T> {
+    #[inline(always)]
+    fn level(&self, f: u32, p: usize) -> f32 {
+        self.samples[f as usize * self.pixels + p].level() * self.scale
+    }
+
+    fn bit_signal(&self, i: u32, p: usize) -> f32 {
+        let w = self.level(self.plan.white, p);
+        let b = self.level(self.plan.black, p);
+        let s = if self.plan.gray_inverse == 1 {
+            self.level(self.plan.gray_first + 2 * i, p)
+                - self.level(self.plan.gray_first + 2 * i + 1, p)
+        } else {
+            self.level(self.plan.gray_first + i, p) - 0.5 * (w + b)
+        };
+        s / (w - b).max(1.0)
+    }
+
+    fn gray_stripe(&self, p: usize) -> u32 {
+        let plan = &self.plan;
+        let w = self.level(plan.white, p);
+        let b = self.level(plan.black, p);
+        if !(w - b > plan.shadow_threshold) {
+            return INVALID;
+        }
+        let mid = 0.5 * (w + b);
+        let mut g = 0u32;
+        for i in 0..plan.gray_bits {
+            let s = if plan.gray_inverse == 1 {
+                self.level(plan.gray_first + 2 * i, p) - self.level(plan.gray_first + 2 * i + 1, p)
+            } else {
+                self.level(plan.gray_first + i, p) - mid
+            };
+            g = (g << 1) | u32::from(s > 0.0);
+        }
+        let k = gray_to_binary(g);
+        if k >= plan.stripe_count {
+            INVALID
+        } else {
+            k
+        }
+    }
+
+    fn phase_of(&self, first: u32, steps: u32, p: usize) -> (f32, f32) {
+        let (mut s, mut c) = (0.0f32, 0.0f32);
+        for j in 0..steps {
+            let d = TAU * j as f32 / steps as f32;
+            let v = self.level(first + j, p);
+            s += v * d.sin();
+            c += v * d.cos();
+        }
+        let mut phi = s.atan2(c);
+        if phi < 0.0 {
+            phi += TAU;
+        }
+        (phi, 2.0 / steps as f32 * (s * s + c * c).sqrt())
+    }
+
+    /// (coordinate, quality); quality 0 when invalid.
+    fn phase_pixel(&self, p: usize) -> (f32, f32) {
+        let plan = &self.plan;
+        let (phi, amp) = self.phase_of(plan.phase_first, plan.phase_steps, p);
+        if !(amp >= plan.min_modulation) {
+            return (f32::NAN, 0.0);
+        }
+        let fine_px = phi / TAU * plan.phase_period;
+        let coarse_px = if plan.kind == AxisKind::GrayPhase as u32 {
+            let w = self.level(plan.white, p);
+            let b = self.level(plan.black, p);
+            if !(w - b > plan.shadow_threshold) {
+                return (f32::NAN, 0.0);
+            }
+            let k = self.gray_stripe(p);
+            if k == INVALID {
+                return (f32::NAN, 0.0);
+            }
+            k as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
+        } else {
+            let (cue, _) = self.phase_of(plan.cue_first, plan.cue_steps, p);
+            cue / TAU * plan.cue_period
+        };
+        let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
+        if u < -0.5 || u > plan.extent - 0.5 {
+            return (f32::NAN, 0.0);
+        }
+        (u, (2.0 * amp / 255.0).min(1.0))
+    }
+
+    /// See `boundary` in the shader: (found, camera position, projector edge).
+    fn boundary(&self, codes: &[u32], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> (u32, f32, f32) {
+        let plan = &self.plan;
+        let step = if plan.scan_axis == 1 { self.width } else { 1 };
+        for d in 1..=plan.search_radius as usize {
+            let q = if dir < 0 {
+                if d > along {
+                    break;
+                }
+                p - d * step
+            } else {
+                if along + d >= limit {
+                    break;
+                }
+                p + d * step
+            };
+            let cq = codes[q];
+            if cq == INVALID {
+                break;
+            }
+            if cq == c {
+                continue;
+            }
+            let inner = if dir < 0 { q + step } else { q - step };
+            let edge = cq.max(c) as f32 * plan.stripe_width - 0.5;
+            if cq.max(c) - cq.min(c) != 1 {
+                return (2, 0.0, edge);
+            }
+            let diff = binary_to_gray(cq) ^ binary_to_gray(c);
+            let plane = plan.gray_bits - 1 - diff.trailing_zeros();
+            let (a, b, pos_a) = if dir < 0 {
+                (self.bit_signal(plane, q), self.bit_signal(plane, inner), (along - d) as f32)
+            } else {
+                (self.bit_signal(plane, inner), self.bit_signal(plane, q), (along + d - 1) as f32)
+            };
+            let t = if (a > 0.0) != (b > 0.0) { (a / (a - b)).clamp(0.0, 1.0) } else { 0.5 };
+            return (1, pos_a + t, edge);
+        }
+        (0, 0.0, 0.0)
+    }
+
+    fn refine(&self, codes: &[u32], p: usize) -> (f32, f32) {
+        let plan = &self.plan;
+        let c = codes[p];
+        if c == INVALID {
+            return (f32::NAN, 0.0);
+        }
+        let (along, limit) = if plan.scan_axis == 1 {
+            (p / self.width, self.height)
+        } else {
+            (p % self.width, self.width)
+        };
+        let (lo_found, lo_pos, lo_edge) = self.boundary(codes, p, along, limit, -1, c);
+        let (hi_found, hi_pos, hi_edge) = self.boundary(codes, p, along, limit, 1, c);
+        let contrast = (self.level(plan.white, p) - self.level(plan.black, p)) / 255.0;
+        if lo_found == 1 && hi_found == 1 {
+            let f = (along as f32 - lo_pos) / (hi_pos - lo_pos);
+            return (lo_edge + f * (hi_edge - lo_edge), contrast.min(1.0));
+        }
+        if lo_found == 2 && hi_found == 2 {
+            return (f32::NAN, 0.0);
+        }
+        (c as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0), 0.5 * contrast.min(1.0))
+    }
+}
+
+fn gray_to_binary(g: u32) -> u32 {
+    let mut b = g;
+    let mut s = g >> 1;
+    while s != 0 {
+        b ^= s;
+        s >>= 1;
+    }
+    b
+}
+
+fn binary_to_gray(b: u32) -> u32 {
+    b ^ (b >> 1)
+}
+
+fn unwrap_px(fine_px: f32, coarse_px: f32, period: f32) -> f32 {
+    let n = ((coarse_px - fine_px) / period + 0.5).floor();
+    fine_px + n * period
+}
+
+/// Runs `f(first_row, rows_slice...)` over row bands of `out` on `threads` threads.
+fn par_rows<O: Send>(out: &mut [O], width: usize, threads: usize, f: impl Fn(usize, &mut [O]) + Sync) {
+    let rows = out.len() / width.max(1);
+    let band = rows.div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|s| {
+        for (i, chunk) in out.chunks_mut(band * width).enumerate() {
+            let f = &f;
+            s.spawn(move || f(i * band * width, chunk));
+        }
+    });
+}
+
+/// The CPU mirror of [`DecodeKernel::run`].
+pub fn decode_cpu(view: &FrameView, plans: &[AxisPlan], threads: usize) -> Result<Vec<AxisDecode>, Error> {
+    view.check(plans)?;
+    plans
+        .iter()
+        .map(|plan| match view.samples {
+            Samples::U8(s) => Ok(decode_axis_cpu(view, s, *plan, threads)),
+            Samples::U16(s) => Ok(decode_axis_cpu(view, s, *plan, threads)),
+        })
+        .collect()
+}
+
+fn decode_axis_cpu<T: Level>(view: &FrameView, samples: &[T], plan: AxisPlan, threads: usize) -> AxisDecode {
+    let m = Mirror {
+        samples,
+        pixels: view.pixels(),
+        width: view.width as usize,
+        height: view.height as usize,
+        scale: view.level_scale,
+        plan,
+    };
+    let n = m.pixels;
+    let mut pairs = vec![(f32::NAN, 0.0f32); n];
+    if plan.kind == AxisKind::Gray as u32 {
+        let mut codes = vec![INVALID; n];
+        par_rows(&mut codes, m.width, threads, |start, chunk| {
+            for (i, c) in chunk.iter_mut().enumerate() {
+                *c = m.gray_stripe(start + i);
+            }
+        });
+        par_rows(&mut pairs, m.width, threads, |start, chunk| {
+            for (i, o) in chunk.iter_mut().enumerate() {
+                *o = m.refine(&codes, start + i);
+            }
+        });
+    } else {
+        par_rows(&mut pairs, m.width, threads, |start, chunk| {
+            for (i, o) in chunk.iter_mut().enumerate() {
+                *o = m.phase_pixel(start + i);
+            }
+        });
+    }
+    let (coord, quality) = pairs.into_iter().unzip();
+    AxisDecode { coord, quality }
+}
+
+// ---------------------------------------------------------------------------------------------
+// GPU dispatch
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Geometry {
+    width: u32,
+    tile_rows: u32,
+    out_row0: u32,
+    out_rows: u32,
+    frame_stride: u32,
+    sample_bits: u32,
+    level_scale: f32,
+    _pad: u32,
+}
+
+/// The compiled decode pipelines for one device.
+pub struct DecodeKernel {
+    layout: wgpu::BindGroupLayout,
+    classify: wgpu::ComputePipeline,
+    refine: wgpu::ComputePipeline,
+}
+
+impl DecodeKernel {
+    /// Compiles the kernel for `ctx`.
+    pub fn new(ctx: &GpuContext) -> Self {
+        use wgpu::BufferBindingType as B;
+        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("decode.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/decode.wgsl").into()),
+        });
+        let layout = ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("decode"),
+            entries: &[
+                gpu::layout_entry(0, B::Uniform),
+                gpu::layout_entry(1, B::Uniform),
+                gpu::layout_entry(2, B::Storage { read_only: true }),
+                gpu::layout_entry(3, B::Storage { read_only: false }),
+                gpu::layout_entry(4, B::Storage { read_only: false }),
+                gpu::layout_entry(5, B::Storage { read_only: false }),
+            ],
+        });
+        let pl = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("decode"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        Self {
+            classify: gpu::pipeline(ctx, &pl, &module, "classify"),
+            refine: gpu::pipeline(ctx, &pl, &module, "refine"),
+            layout,
+        }
+    }
+
+    /// Decodes every plan, in row tiles that fit the device's binding limit.
+    pub fn run(&self, ctx: &GpuContext, view: &FrameView, plans: &[AxisPlan]) -> Result<Vec<AxisDecode>, Error> {
+        self.run_with_budget(ctx, view, plans, ctx.max_binding_bytes())
+    }
+
+    /// As [`DecodeKernel::run`], with tiles sized for a binding of at most `budget_bytes`
+    /// (tests use a small budget to exercise the tiling).
+    pub fn run_with_budget(
+        &self,
+        ctx: &GpuContext,
+        view: &FrameView,
+        plans: &[AxisPlan],
+        budget_bytes: u64,
+    ) -> Result<Vec<AxisDecode>, Error> {
+        view.check(plans)?;
+        let width = view.width as usize;
+        let height = view.height as usize;
+        let (bytes_per_sample, sample_bits) = match view.samples {
+            Samples::U8(_) => (1usize, 8u32),
+            Samples::U16(_) => (2, 16),
+        };
+        let halo = plans.iter().map(AxisPlan::halo_rows).max().unwrap_or(0) as usize;
+        // Samples per frame in the tile, rounded so every frame starts on a 4-byte boundary.
+        let row_bytes = (width * bytes_per_sample * view.frames as usize) as u64;
+        let max_tile_rows = (budget_bytes / row_bytes.max(1)).saturating_sub(1) as usize;
+        let out_rows_per_tile = max_tile_rows.saturating_sub(2 * halo).min(height);
+        if out_rows_per_tile == 0 {
+            return Err(Error::TooLarge(format!(
+                "one row of {} frames of width {width} with a halo of {halo} rows exceeds the \
+                 {budget_bytes}-byte binding limit",
+                view.frames
+            )));
+        }
+        let mut results: Vec<AxisDecode> = plans
+            .iter()
+            .map(|_| AxisDecode { coord: vec![f32::NAN; width * height], quality: vec![0.0; width * height] })
+            .collect();
+        let mut row = 0usize;
+        while row < height {
+            let out_rows = out_rows_per_tile.min(height - row);
+            let tile_row0 = row.saturating_sub(halo);
+            let tile_end = (row + out_rows + halo).min(height);
+            self.run_tile(ctx, view, plans, tile_row0, tile_end - tile_row0, row - tile_row0, out_rows, sample_bits, &mut results, row)?;
+            row += out_rows;
+        }
+        Ok(results)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_tile(
+        &self,
+        ctx: &GpuContext,
+        view: &FrameView,
+        plans: &[AxisPlan],
+        tile_row0: usize,
+        tile_rows: usize,
+        out_row0: usize,
+        out_rows: usize,
+        sample_bits: u32,
+        results: &mut [AxisDecode],
+        first_out_row: usize,
+    ) -> Result<(), Error> {
+        let width = view.width as usize;
+        let tile_pixels = width * tile_rows;
+        let samples_per_word = (32 / sample_bits) as usize;
+        let frame_stride = tile_pixels.div_ceil(samples_per_word) * samples_per_word;
+        let bytes_per_sample = (sample_bits / 8) as usize;
+        let frames_buf = gpu::storage(ctx, (frame_stride * bytes_per_sample * view.frames as usize) as u64, "frames");
+        let start = tile_row0 * width;
+        for f in 0..view.frames as usize {
+            let range = f * view.pixels() + start..f * view.pixels() + start + tile_pixels;
+            let bytes: &[u8] = match view.samples {
+                Samples::U8(s) => &s[range],
+                Samples::U16(s) => bytemuck::cast_slice(&s[range]),
+            };
+            gpu::write_padded(ctx, &frames_buf, (f * frame_stride * bytes_per_sample) as u64, bytes);
+        }
+        let geometry = Geometry {
+            width: view.width,
+            tile_rows: tile_rows as u32,
+            out_row0: out_row0 as u32,
+            out_rows: out_rows as u32,
+            frame_stride: frame_stride as u32,
+            sample_bits,
+            level_scale: view.level_scale,
+            _pad: 0,
+        };
+        let geo_buf = gpu::uniform(ctx, &geometry, "geometry");
+        let codes = gpu::storage(ctx, (tile_pixels * 4) as u64, "codes");
+        let out_pixels = out_rows * width;
+        let coord = gpu::storage(ctx, (out_pixels * 4) as u64, "coord");
+        let quality = gpu::storage(ctx, (out_pixels * 4) as u64, "quality");
+        for (plan, result) in plans.iter().zip(results.iter_mut()) {
+            let plan_buf = gpu::uniform(ctx, plan, "plan");
+            let bind = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("decode"),
+                layout: &self.layout,
+                entries: &[
+                    wgpu::BindGroupEntry { binding: 0, resource: geo_buf.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 1, resource: plan_buf.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 2, resource: frames_buf.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 3, resource: codes.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 4, resource: coord.as_entire_binding() },
+                    wgpu::BindGroupEntry { binding: 5, resource: quality.as_entire_binding() },
+                ],
+            });
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            gpu::dispatch(ctx, &mut encoder, &self.classify, &bind, tile_pixels as u32);
+            if plan.kind == AxisKind::Gray as u32 {
+                gpu::dispatch(ctx, &mut encoder, &self.refine, &bind, out_pixels as u32);
+            }
+            ctx.queue.submit([encoder.finish()]);
+            let c: Vec<f32> = gpu::read_back(ctx, &coord, out_pixels)?;
+            let q: Vec<f32> = gpu::read_back(ctx, &quality, out_pixels)?;
+            let at = first_out_row * width;
+            result.coord[at..at + out_pixels].copy_from_slice(&c);
+            result.quality[at..at + out_pixels].copy_from_slice(&q);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,143 @@
+//! Small helpers shared by the host wrappers: buffers, bind group layouts and read-back.
+
+use wgpu::util::DeviceExt;
+
+use crate::context::GpuContext;
+use crate::Error;
+
+/// A storage buffer of `bytes` bytes (rounded up to 4), readable and writable by kernels.
+pub fn storage(ctx: &GpuContext, bytes: u64, label: &str) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.div_ceil(4).max(1) * 4,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+/// A storage buffer initialised with `data`.
+pub fn storage_init(ctx: &GpuContext, data: &[u8], label: &str) -> wgpu::Buffer {
+    let padded;
+    let contents = if data.len() % 4 == 0 && !data.is_empty() {
+        data
+    } else {
+        padded = pad4(data);
+        &padded
+    };
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST,
+    })
+}
+
+/// A uniform buffer holding one plain struct.
+pub fn uniform<T: bytemuck::Pod>(ctx: &GpuContext, value: &T, label: &str) -> wgpu::Buffer {
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::bytes_of(value),
+        usage: wgpu::BufferUsages::UNIFORM,
+    })
+}
+
+/// Writes `data` at byte `offset` of `buffer`, padding the tail to the 4-byte copy alignment.
+pub fn write_padded(ctx: &GpuContext, buffer: &wgpu::Buffer, offset: u64, data: &[u8]) {
+    if data.is_empty() {
+        return;
+    }
+    if data.len() % 4 == 0 {
+        ctx.queue.write_buffer(buffer, offset, data);
+    } else {
+        ctx.queue.write_buffer(buffer, offset, &pad4(data));
+    }
+}
+
+fn pad4(data: &[u8]) -> Vec<u8> {
+    let mut v = data.to_vec();
+    v.resize(data.len().div_ceil(4).max(1) * 4, 0);
+    v
+}
+
+/// Bind group layout entry for a compute-stage buffer.
+pub fn layout_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
+        count: None,
+    }
+}
+
+/// A compute pipeline for `entry` of `module` with an explicit layout.
+pub fn pipeline(
+    ctx: &GpuContext,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    entry: &str,
+) -> wgpu::ComputePipeline {
+    ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(entry),
+        layout: Some(layout),
+        module,
+        entry_point: Some(entry),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}
+
+/// Records one dispatch of `pipeline` over `items` invocations.
+pub fn dispatch(
+    ctx: &GpuContext,
+    encoder: &mut wgpu::CommandEncoder,
+    pipeline: &wgpu::ComputePipeline,
+    bind_group: &wgpu::BindGroup,
+    items: u32,
+) {
+    let (x, y) = ctx.workgroups_for(items);
+    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, bind_group, &[]);
+    pass.dispatch_workgroups(x, y, 1);
+}
+
+/// Copies the first `len` elements of `buffer` back to the host.
+pub fn read_back<T: bytemuck::Pod>(
+    ctx: &GpuContext,
+    buffer: &wgpu::Buffer,
+    len: usize,
+) -> Result<Vec<T>, Error> {
+    let bytes = (len * std::mem::size_of::<T>()) as u64;
+    if bytes == 0 {
+        return Ok(Vec::new());
+    }
+    let size = bytes.div_ceil(4) * 4;
+    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("read-back"),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = ctx.device.create_command_encoder(&Default::default());
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+    ctx.queue.submit([encoder.finish()]);
+    let slice = staging.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    ctx.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| Error::Device(e.to_string()))?;
+    rx.recv()
+        .map_err(|e| Error::Device(e.to_string()))?
+        .map_err(|e| Error::Device(e.to_string()))?;
+    let view = slice.get_mapped_range().map_err(|e| Error::Device(e.to_string()))?;
+    let out: Vec<T> = bytemuck::pod_collect_to_vec(&view[..bytes as usize]);
+    drop(view);
+    staging.unmap();
+    Ok(out)
+}

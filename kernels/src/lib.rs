@@ -1,0 +1,30 @@
+//! arch3d's compute kernels: every `shaders/NAME.wgsl` has a host wrapper `NAME` here with its GPU
+//! dispatch and a CPU mirror of the same semantics. Kernels take and return plain `bytemuck`
+//! structs and slices; they know nothing of the engine's types.
+
+pub mod context;
+pub mod decode;
+mod gpu;
+pub mod triangulate;
+
+pub use context::{Compute, ComputeMode, GpuContext};
+
+/// What can go wrong in a kernel.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// `--compute` or `ARCH3D_COMPUTE` holds something other than auto, gpu or cpu.
+    #[error("unknown compute mode '{0}' (expected auto, gpu or cpu)")]
+    BadComputeMode(String),
+    /// `--compute gpu` was asked for and no adapter exists.
+    #[error("no GPU adapter found (use --compute cpu or auto)")]
+    NoAdapter,
+    /// The device failed or could not be opened.
+    #[error("GPU device error: {0}")]
+    Device(String),
+    /// The inputs do not fit together.
+    #[error("invalid kernel input: {0}")]
+    Input(String),
+    /// The data cannot be tiled under the device's limits.
+    #[error("data too large for the device: {0}")]
+    TooLarge(String),
+}

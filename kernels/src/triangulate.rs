@@ -1,0 +1,494 @@
+//! Triangulation kernel (`shaders/triangulate.wgsl`): decoded pixels to 3D points in the camera
+//! frame, and range-image normals; GPU dispatch and CPU mirror.
+//!
+//! Column only: the camera ray meets the projector column surface. With a distortion-free
+//! projector that surface is the plane of Arch3D's Eq. 12; with distortion the plane is re-aimed
+//! four times through the undistorted projector pixel (column, current row), which converges to
+//! the point whose distorted projection has exactly the decoded column. Column and row: the
+//! midpoint of the two rays, refined by three Gauss–Newton steps on the reprojection error in
+//! both devices (in pixels). Normals: cross product of the range image's central differences
+//! (one-sided at holes and at steps longer than `max_step_footprints` pixel footprints),
+//! oriented towards the camera.
+
+use crate::context::{Compute, GpuContext};
+use crate::{gpu, Error};
+
+/// A pinhole lens with OpenCV's k1 k2 p1 p2 k3 distortion, in f32 for the kernels.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LensF32 {
+    /// Focal length in pixels along x.
+    pub fx: f32,
+    /// Focal length in pixels along y.
+    pub fy: f32,
+    /// Principal point column.
+    pub cx: f32,
+    /// Principal point row.
+    pub cy: f32,
+    /// k1 k2 p1 p2 k3.
+    pub dist: [f32; 5],
+}
+
+/// Everything the triangulation needs besides the decoded coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangulateSetup {
+    /// The camera.
+    pub camera: LensF32,
+    /// The projector (an inverse camera).
+    pub projector: LensF32,
+    /// Rotation of `T_proj_cam` (maps camera coordinates into the projector frame), row-major.
+    pub r_proj_cam: [[f32; 3]; 3],
+    /// Translation of `T_proj_cam`, in the rig's length unit.
+    pub t_proj_cam: [f32; 3],
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+/// Per pixel: projector column and its quality, and optionally the row and its quality.
+#[derive(Debug, Clone, Copy)]
+pub struct Decoded<'a> {
+    /// Projector column per camera pixel (NaN where invalid).
+    pub col: &'a [f32],
+    /// Quality of the column (0 where invalid).
+    pub col_quality: &'a [f32],
+    /// Projector row and its quality, when rows were decoded.
+    pub row: Option<(&'a [f32], &'a [f32])>,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct TriParams {
+    v: [[f32; 4]; 9],
+    info: [u32; 4],
+}
+
+impl TriangulateSetup {
+    fn params(&self, first_pixel: u32, count: u32, use_rows: bool) -> TriParams {
+        let c = &self.camera;
+        let p = &self.projector;
+        let r = &self.r_proj_cam;
+        let t = &self.t_proj_cam;
+        TriParams {
+            v: [
+                [c.fx, c.fy, c.cx, c.cy],
+                [c.dist[0], c.dist[1], c.dist[2], c.dist[3]],
+                [c.dist[4], 0.0, 0.0, 0.0],
+                [p.fx, p.fy, p.cx, p.cy],
+                [p.dist[0], p.dist[1], p.dist[2], p.dist[3]],
+                [p.dist[4], 0.0, 0.0, 0.0],
+                [r[0][0], r[0][1], r[0][2], t[0]],
+                [r[1][0], r[1][1], r[1][2], t[1]],
+                [r[2][0], r[2][1], r[2][2], t[2]],
+            ],
+            info: [self.width, first_pixel, count, u32::from(use_rows)],
+        }
+    }
+}
+
+/// Triangulates every pixel; the result holds (x, y, z, 1) for a point and zeros for none.
+pub fn triangulate(compute: &Compute, setup: &TriangulateSetup, decoded: &Decoded) -> Result<Vec<[f32; 4]>, Error> {
+    check_lengths(setup, decoded)?;
+    match compute {
+        Compute::Gpu(ctx) => TriangulateKernel::new(ctx).triangulate(ctx, setup, decoded),
+        Compute::Cpu { threads } => Ok(triangulate_cpu(setup, decoded, *threads)),
+    }
+}
+
+/// Normals of a range image of points from [`triangulate`]: (nx, ny, nz, 1), or zeros.
+pub fn normals(compute: &Compute, setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32) -> Result<Vec<[f32; 4]>, Error> {
+    if points.len() != setup.width as usize * setup.height as usize {
+        return Err(Error::Input(format!("{} points for a {}x{} range image", points.len(), setup.width, setup.height)));
+    }
+    match compute {
+        Compute::Gpu(ctx) => TriangulateKernel::new(ctx).normals(ctx, setup, points, max_step_footprints),
+        Compute::Cpu { threads } => Ok(normals_cpu(setup, points, max_step_footprints, *threads)),
+    }
+}
+
+fn check_lengths(setup: &TriangulateSetup, d: &Decoded) -> Result<(), Error> {
+    let n = setup.width as usize * setup.height as usize;
+    let mut lens = vec![d.col.len(), d.col_quality.len()];
+    if let Some((r, q)) = d.row {
+        lens.extend([r.len(), q.len()]);
+    }
+    if lens.iter().any(|&l| l != n) {
+        return Err(Error::Input(format!("decoded arrays of lengths {lens:?} for {n} pixels")));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// CPU mirror (same operations as the shader, in f32)
+
+type V3 = [f32; 3];
+
+fn dot(a: V3, b: V3) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn scale(a: V3, s: f32) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+fn cross(a: V3, b: V3) -> V3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+fn det3(c0: V3, c1: V3, c2: V3) -> f32 {
+    dot(c0, cross(c1, c2))
+}
+
+/// Distorts a normalised point with k1 k2 p1 p2 k3 (f32, as the shader).
+pub fn distort_f32(p: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
+    let (x, y) = (p[0], p[1]);
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
+    [
+        x * radial + 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x),
+        y * radial + k[2] * (r2 + 2.0 * y * y) + 2.0 * k[3] * x * y,
+    ]
+}
+
+/// Undistorts a normalised point by 8 Newton steps (f32, as the shader).
+pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
+    let mut p = target;
+    for _ in 0..8 {
+        let (x, y) = (p[0], p[1]);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
+        let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
+        let d = distort_f32(p, k);
+        let e = [d[0] - target[0], d[1] - target[1]];
+        let a = radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x;
+        let b = 2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y;
+        let c = b;
+        let dd = radial + 2.0 * y * y * dr + 6.0 * k[2] * y + 2.0 * k[3] * x;
+        let det = a * dd - b * c;
+        if det.abs() < 1e-12 {
+            break;
+        }
+        p = [p[0] - (dd * e[0] - b * e[1]) / det, p[1] - (-c * e[0] + a * e[1]) / det];
+    }
+    p
+}
+
+struct Geometry {
+    setup: TriangulateSetup,
+}
+
+impl Geometry {
+    fn rot(&self, v: V3) -> V3 {
+        let r = &self.setup.r_proj_cam;
+        [dot(r[0], v), dot(r[1], v), dot(r[2], v)]
+    }
+    fn rot_t(&self, v: V3) -> V3 {
+        let r = &self.setup.r_proj_cam;
+        add(add(scale(r[0], v[0]), scale(r[1], v[1])), scale(r[2], v[2]))
+    }
+    fn t(&self) -> V3 {
+        self.setup.t_proj_cam
+    }
+    fn proj_normalised(&self, pixel: [f32; 2]) -> [f32; 2] {
+        let p = &self.setup.projector;
+        undistort_f32([(pixel[0] - p.cx) / p.fx, (pixel[1] - p.cy) / p.fy], &p.dist)
+    }
+
+    fn column_point(&self, ray: V3, col: f32) -> [f32; 4] {
+        let p = &self.setup.projector;
+        let rd = self.rot(ray);
+        let t = self.t();
+        let plane = |xu: f32| -(t[0] - xu * t[2]) / (rd[0] - xu * rd[2]);
+        let mut z = plane((col - p.cx) / p.fx);
+        for _ in 0..4 {
+            let xp = add(scale(rd, z), t);
+            let d = distort_f32([xp[0] / xp[2], xp[1] / xp[2]], &p.dist);
+            let row = d[1] * p.fy + p.cy;
+            z = plane(self.proj_normalised([col, row])[0]);
+        }
+        let xp = add(scale(rd, z), t);
+        let ok = z > 0.0 && xp[2] > 0.0 && z.abs() < 1e30;
+        let x = scale(ray, z);
+        [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
+    }
+
+    fn two_view_point(&self, ray: V3, proj_pixel: [f32; 2]) -> [f32; 4] {
+        let pn = self.proj_normalised(proj_pixel);
+        let t = self.t();
+        let origin = scale(self.rot_t(t), -1.0);
+        let e = self.rot_t([pn[0], pn[1], 1.0]);
+        let (a, b, c) = (dot(ray, ray), dot(ray, e), dot(e, e));
+        let det = a * c - b * b;
+        if det.abs() < 1e-12 {
+            return [0.0; 4];
+        }
+        let (r1, r2) = (dot(ray, origin), dot(e, origin));
+        let s = (r1 * c - b * r2) / det;
+        let u = (b * r1 - a * r2) / det;
+        let mut x = scale(add(add(scale(ray, s), origin), scale(e, u)), 0.5);
+        let cam = &self.setup.camera;
+        let pr = &self.setup.projector;
+        let fc = 0.5 * (cam.fx + cam.fy);
+        let fp = 0.5 * (pr.fx + pr.fy);
+        for _ in 0..3 {
+            let xp = add(self.rot(x), t);
+            let ic = 1.0 / x[2];
+            let ip = 1.0 / xp[2];
+            let res = [
+                fc * (x[0] * ic - ray[0]),
+                fc * (x[1] * ic - ray[1]),
+                fp * (xp[0] * ip - pn[0]),
+                fp * (xp[1] * ip - pn[1]),
+            ];
+            let j = [
+                scale([ic, 0.0, -x[0] * ic * ic], fc),
+                scale([0.0, ic, -x[1] * ic * ic], fc),
+                scale(self.rot_t([ip, 0.0, -xp[0] * ip * ip]), fp),
+                scale(self.rot_t([0.0, ip, -xp[1] * ip * ip]), fp),
+            ];
+            let col = |k: usize| {
+                let mut s = [0.0f32; 3];
+                for jr in &j {
+                    s = add(s, scale(*jr, jr[k]));
+                }
+                s
+            };
+            let h = [col(0), col(1), col(2)];
+            let mut g = [0.0f32; 3];
+            for (jr, r) in j.iter().zip(res) {
+                g = add(g, scale(*jr, r));
+            }
+            let dh = det3(h[0], h[1], h[2]);
+            if dh.abs() < 1e-20 {
+                break;
+            }
+            let dx = [det3(g, h[1], h[2]) / dh, det3(h[0], g, h[2]) / dh, det3(h[0], h[1], g) / dh];
+            x = sub(x, dx);
+        }
+        let xp = add(self.rot(x), t);
+        let ok = x[2] > 0.0 && xp[2] > 0.0;
+        [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
+    }
+
+    fn pixel(&self, index: usize, d: [f32; 4], use_rows: bool) -> [f32; 4] {
+        let w = self.setup.width as usize;
+        let (u, v) = ((index % w) as f32, (index / w) as f32);
+        let have_col = d[1] > 0.0;
+        let have_row = d[3] > 0.0;
+        if !(have_col && (!use_rows || have_row)) {
+            return [0.0; 4];
+        }
+        let cam = &self.setup.camera;
+        let n = undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist);
+        let ray = [n[0], n[1], 1.0];
+        if use_rows {
+            self.two_view_point(ray, [d[0], d[2]])
+        } else {
+            self.column_point(ray, d[0])
+        }
+    }
+}
+
+fn packed(d: &Decoded, i: usize) -> [f32; 4] {
+    match d.row {
+        Some((r, q)) => [d.col[i], d.col_quality[i], r[i], q[i]],
+        None => [d.col[i], d.col_quality[i], 0.0, 0.0],
+    }
+}
+
+fn par_chunks<O: Send>(out: &mut [O], chunk: usize, threads: usize, f: impl Fn(usize, &mut [O]) + Sync) {
+    let band = out.len().div_ceil(threads.max(1)).div_ceil(chunk.max(1)).max(1) * chunk.max(1);
+    std::thread::scope(|s| {
+        for (i, c) in out.chunks_mut(band).enumerate() {
+            let f = &f;
+            s.spawn(move || f(i * band, c));
+        }
+    });
+}
+
+/// The CPU mirror of the `triangulate` entry point.
+pub fn triangulate_cpu(setup: &TriangulateSetup, decoded: &Decoded, threads: usize) -> Vec<[f32; 4]> {
+    let g = Geometry { setup: *setup };
+    let use_rows = decoded.row.is_some();
+    let mut out = vec![[0.0f32; 4]; decoded.col.len()];
+    par_chunks(&mut out, 1, threads, |start, chunk| {
+        for (k, o) in chunk.iter_mut().enumerate() {
+            let i = start + k;
+            let d = packed(decoded, i);
+            if d[1] > 0.0 {
+                *o = g.pixel(i, d, use_rows);
+            }
+        }
+    });
+    out
+}
+
+fn tangent(p: [f32; 4], lo: [f32; 4], hi: [f32; 4], max_step: f32) -> V3 {
+    let xyz = |q: [f32; 4]| [q[0], q[1], q[2]];
+    let dist = |q: [f32; 4]| {
+        let d = sub(xyz(q), xyz(p));
+        dot(d, d).sqrt()
+    };
+    let lo_ok = lo[3] > 0.0 && dist(lo) < max_step;
+    let hi_ok = hi[3] > 0.0 && dist(hi) < max_step;
+    match (lo_ok, hi_ok) {
+        (true, true) => sub(xyz(hi), xyz(lo)),
+        (false, true) => sub(xyz(hi), xyz(p)),
+        (true, false) => sub(xyz(p), xyz(lo)),
+        (false, false) => [0.0; 3],
+    }
+}
+
+/// The CPU mirror of the `normals` entry point.
+pub fn normals_cpu(setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32, threads: usize) -> Vec<[f32; 4]> {
+    let w = setup.width as usize;
+    let h = setup.height as usize;
+    let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
+    let mut out = vec![[0.0f32; 4]; points.len()];
+    par_chunks(&mut out, w, threads, |start, chunk| {
+        for (k, o) in chunk.iter_mut().enumerate() {
+            let i = start + k;
+            let p = points[i];
+            if p[3] <= 0.0 {
+                continue;
+            }
+            let (x, y) = (i % w, i / w);
+            let max_step = max_step_footprints * p[2] / focal;
+            let at = |j: Option<usize>| j.map_or([0.0; 4], |j| points[j]);
+            let l = at((x > 0).then(|| i - 1));
+            let r = at((x + 1 < w).then_some(i + 1));
+            let up = at((y > 0).then(|| i - w));
+            let dn = at((y + 1 < h).then_some(i + w));
+            let c = cross(tangent(p, up, dn, max_step), tangent(p, l, r, max_step));
+            let len = dot(c, c).sqrt();
+            if len > 0.0 {
+                let mut n = scale(c, 1.0 / len);
+                if dot(n, [p[0], p[1], p[2]]) > 0.0 {
+                    n = scale(n, -1.0);
+                }
+                *o = [n[0], n[1], n[2], 1.0];
+            }
+        }
+    });
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// GPU dispatch
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct NormalParams {
+    info: [u32; 4],
+    limits: [f32; 4],
+}
+
+/// The compiled triangulation and normal pipelines for one device.
+pub struct TriangulateKernel {
+    tri_layout: wgpu::BindGroupLayout,
+    normal_layout: wgpu::BindGroupLayout,
+    triangulate: wgpu::ComputePipeline,
+    normals: wgpu::ComputePipeline,
+}
+
+impl TriangulateKernel {
+    /// Compiles the kernel for `ctx`.
+    pub fn new(ctx: &GpuContext) -> Self {
+        use wgpu::BufferBindingType as B;
+        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("triangulate.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/triangulate.wgsl").into()),
+        });
+        let make_layout = |first: u32| {
+            ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("triangulate"),
+                entries: &[
+                    gpu::layout_entry(first, B::Uniform),
+                    gpu::layout_entry(first + 1, B::Storage { read_only: true }),
+                    gpu::layout_entry(first + 2, B::Storage { read_only: false }),
+                ],
+            })
+        };
+        let tri_layout = make_layout(0);
+        let normal_layout = make_layout(3);
+        let pipeline_for = |layout: &wgpu::BindGroupLayout, entry: &str| {
+            let pl = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(entry),
+                bind_group_layouts: &[Some(layout)],
+                immediate_size: 0,
+            });
+            gpu::pipeline(ctx, &pl, &module, entry)
+        };
+        Self {
+            triangulate: pipeline_for(&tri_layout, "triangulate"),
+            normals: pipeline_for(&normal_layout, "normals"),
+            tri_layout,
+            normal_layout,
+        }
+    }
+
+    fn bind(&self, ctx: &GpuContext, layout: &wgpu::BindGroupLayout, first: u32, bufs: [&wgpu::Buffer; 3]) -> wgpu::BindGroup {
+        let entries: Vec<_> = bufs
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry { binding: first + i as u32, resource: b.as_entire_binding() })
+            .collect();
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
+    }
+
+    /// GPU version of [`triangulate_cpu`], in tiles of pixels under the binding limit.
+    pub fn triangulate(&self, ctx: &GpuContext, setup: &TriangulateSetup, decoded: &Decoded) -> Result<Vec<[f32; 4]>, Error> {
+        check_lengths(setup, decoded)?;
+        let n = decoded.col.len();
+        let per_tile = ((ctx.max_binding_bytes() / 16) as usize).min(u32::MAX as usize / 2).max(1);
+        let mut out = Vec::with_capacity(n);
+        let mut start = 0usize;
+        while start < n {
+            let count = per_tile.min(n - start);
+            let input: Vec<[f32; 4]> = (start..start + count).map(|i| packed(decoded, i)).collect();
+            let params = setup.params(start as u32, count as u32, decoded.row.is_some());
+            let ubuf = gpu::uniform(ctx, &params, "triangulate params");
+            let ibuf = gpu::storage_init(ctx, bytemuck::cast_slice(&input), "decoded");
+            let obuf = gpu::storage(ctx, (count * 16) as u64, "points");
+            let bind = self.bind(ctx, &self.tri_layout, 0, [&ubuf, &ibuf, &obuf]);
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            gpu::dispatch(ctx, &mut encoder, &self.triangulate, &bind, count as u32);
+            ctx.queue.submit([encoder.finish()]);
+            out.extend(gpu::read_back::<[f32; 4]>(ctx, &obuf, count)?);
+            start += count;
+        }
+        Ok(out)
+    }
+
+    /// GPU version of [`normals_cpu`], in row tiles with one row of halo.
+    pub fn normals(&self, ctx: &GpuContext, setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32) -> Result<Vec<[f32; 4]>, Error> {
+        let w = setup.width as usize;
+        let h = setup.height as usize;
+        let max_rows = (ctx.max_binding_bytes() as usize / (16 * w.max(1))).saturating_sub(2).max(1);
+        let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
+        let mut out = Vec::with_capacity(points.len());
+        let mut row = 0usize;
+        while row < h {
+            let rows = max_rows.min(h - row);
+            let t0 = row.saturating_sub(1);
+            let t1 = (row + rows + 1).min(h);
+            let params = NormalParams {
+                info: [setup.width, (t1 - t0) as u32, (row - t0) as u32, rows as u32],
+                limits: [max_step_footprints, focal, 0.0, 0.0],
+            };
+            let ubuf = gpu::uniform(ctx, &params, "normal params");
+            let ibuf = gpu::storage_init(ctx, bytemuck::cast_slice(&points[t0 * w..t1 * w]), "range points");
+            let obuf = gpu::storage(ctx, (rows * w * 16) as u64, "normals");
+            let bind = self.bind(ctx, &self.normal_layout, 3, [&ubuf, &ibuf, &obuf]);
+            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            gpu::dispatch(ctx, &mut encoder, &self.normals, &bind, (rows * w) as u32);
+            ctx.queue.submit([encoder.finish()]);
+            out.extend(gpu::read_back::<[f32; 4]>(ctx, &obuf, rows * w)?);
+            row += rows;
+        }
+        Ok(out)
+    }
+}
