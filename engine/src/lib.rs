@@ -1,1 +1,18 @@
-//! placeholder
+//! The arch3d engine: camera model, rig, patterns, captures, reconstruction and point-cloud I/O.
+//! Nothing here prints; the CLI reports.
+
+pub mod bench;
+pub mod camera;
+pub mod capture;
+pub mod error;
+pub mod fsutil;
+pub mod image;
+pub mod json_fields;
+pub mod opencv;
+pub mod patterns;
+pub mod ply;
+pub mod reconstruct;
+pub mod rig;
+
+pub use arch3d_kernels as kernels;
+pub use error::{Error, Result};

@@ -38,7 +38,7 @@ struct Plan {
     extent: f32,
     shadow_threshold: f32,
     min_modulation: f32,
-    _pad: u32,
+    fit_lines: u32,
 }
 
 const KIND_GRAY: u32 = 0u;
@@ -186,18 +186,33 @@ fn classify(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
     }
 }
 
-// A stripe boundary found by scanning from a pixel: camera position along the scan axis,
-// projector coordinate of the edge, and whether the two stripes are adjacent (found = 1),
-// not adjacent (found = 2) or no boundary was found (found = 0).
-struct Boundary {
-    pos: f32,
-    edge: f32,
-    found: u32,
+// Stripe boundaries found by scanning from a pixel along the scan axis in one direction: up to
+// FIT_EDGES boundaries within FIT_SPAN camera pixels along one monotonic run of stripes. `first`
+// is 0 when no boundary was found, 1 when one was, 2 when the first step is too large (a wrong
+// code or a discontinuity).
+const FIT_EDGES: u32 = 3u;
+const FIT_SPAN: f32 = 6.0;
+// Steps of up to MAX_JUMP stripes between neighbouring pixels are stripes finer than a camera
+// pixel (kept, at weight JUMP_WEIGHT, crossing at mid-pixel); larger steps end a run.
+const MAX_JUMP: u32 = 4u;
+const JUMP_WEIGHT: f32 = 0.1;
+
+struct Scan {
+    pos: array<f32, 3>,     // camera position along the scan axis
+    edge: array<f32, 3>,    // projector coordinate of the boundary
+    weight: array<f32, 3>,  // |signal slope| across the crossing
+    n: u32,
+    first: u32,
+    step_sign: i32,         // +1 when the stripe index grows away from the pixel, -1 when it falls
 }
 
-fn boundary(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Boundary {
-    var out = Boundary(0.0, 0.0, 0u);
+fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
+    var out: Scan;
+    out.n = 0u;
+    out.first = 0u;
+    out.step_sign = 0;
     let step = select(1u, geo.width, plan.scan_axis == 1u);
+    var cur = c;
     for (var d = 1u; d <= plan.search_radius; d = d + 1u) {
         var q: u32;
         if (dir < 0) {
@@ -209,38 +224,61 @@ fn boundary(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Boundary {
         }
         let cq = codes[q];
         if (cq == INVALID) { break; }
-        if (cq == c) { continue; }
-        // q holds the other stripe; its neighbour towards p holds c.
+        if (cq == cur) { continue; }
+        let sign = select(-1, 1, cq > cur);
+        let jump = max(cq, cur) - min(cq, cur);
+        if (jump > MAX_JUMP || (out.n > 0u && sign != out.step_sign)) {
+            if (out.n == 0u) { out.first = 2u; }
+            break;
+        }
+        // q holds stripe cq; its neighbour towards p holds cur.
         var inner: u32;
         if (dir < 0) { inner = q + step; } else { inner = q - step; }
-        let hi = max(cq, c);
-        out.edge = f32(hi) * plan.stripe_width - 0.5;
-        let diff = binary_to_gray(cq) ^ binary_to_gray(c);
-        if (max(cq, c) - min(cq, c) != 1u) {
-            out.found = 2u;
-            return out;
-        }
-        let plane = plan.gray_bits - 1u - firstTrailingBit(diff);
-        // Signals on the lower-coordinate side (a) and the higher one (b) along the scan.
-        var a: f32;
-        var b: f32;
         var pos_a: f32;
-        if (dir < 0) {
-            a = bit_signal(plane, q);
-            b = bit_signal(plane, inner);
-            pos_a = f32(along - d);
-        } else {
-            a = bit_signal(plane, inner);
-            b = bit_signal(plane, q);
-            pos_a = f32(along + d - 1u);
-        }
+        if (dir < 0) { pos_a = f32(along - d); } else { pos_a = f32(along + d - 1u); }
         var t = 0.5;
-        if ((a > 0.0) != (b > 0.0)) { t = clamp(a / (a - b), 0.0, 1.0); }
-        out.pos = pos_a + t;
-        out.found = 1u;
-        return out;
+        var weight = JUMP_WEIGHT;
+        if (jump == 1u) {
+            // Exactly one Gray bit changes: locate its zero crossing.
+            let plane = plan.gray_bits - 1u - firstTrailingBit(binary_to_gray(cq) ^ binary_to_gray(cur));
+            var a: f32;
+            var b: f32;
+            if (dir < 0) {
+                a = bit_signal(plane, q);
+                b = bit_signal(plane, inner);
+            } else {
+                a = bit_signal(plane, inner);
+                b = bit_signal(plane, q);
+            }
+            if ((a > 0.0) != (b > 0.0)) { t = clamp(a / (a - b), 0.0, 1.0); }
+            weight = max(abs(a - b), JUMP_WEIGHT);
+        }
+        let pos = pos_a + t;
+        if (out.n > 0u && abs(pos - f32(along)) > FIT_SPAN) { break; }
+        out.pos[out.n] = pos;
+        // Between stripes lo and hi (hi > lo): the middle of the edges the step crosses.
+        out.edge[out.n] = 0.5 * (f32(min(cq, cur) + 1u + max(cq, cur))) * plan.stripe_width - 0.5;
+        out.weight[out.n] = weight;
+        if (out.n == 0u) {
+            out.first = 1u;
+            out.step_sign = sign;
+        }
+        out.n = out.n + 1u;
+        cur = cq;
+        if (out.n == FIT_EDGES) { break; }
     }
     return out;
+}
+
+// Adds the boundaries of one scan to the weighted normal equations of
+// coord = c0 + c1 * (along offset) + c2 * (across offset).
+fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Scan, along: u32, across: f32) {
+    for (var i = 0u; i < sc.n; i = i + 1u) {
+        let x = vec3<f32>(1.0, sc.pos[i] - f32(along), across);
+        let w = sc.weight[i];
+        *m = *m + mat3x3<f32>(x * (w * x.x), x * (w * x.y), x * (w * x.z));
+        *r = *r + x * (w * sc.edge[i]);
+    }
 }
 
 @compute @workgroup_size(64)
@@ -254,23 +292,70 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
     if (c == INVALID) { return; }
     var along: u32;
     var limit: u32;
+    var across: u32;
+    var across_limit: u32;
+    var across_step: u32;
     if (plan.scan_axis == 1u) {
         along = p / geo.width;
         limit = geo.tile_rows;
+        across = p % geo.width;
+        across_limit = geo.width;
+        across_step = 1u;
     } else {
         along = p % geo.width;
         limit = geo.width;
+        across = p / geo.width;
+        across_limit = geo.tile_rows;
+        across_step = geo.width;
     }
-    let lo = boundary(p, along, limit, -1, c);
-    let hi = boundary(p, along, limit, 1, c);
-    let contrast = (level(plan.white, p) - level(plan.black, p)) / 255.0;
-    if (lo.found == 1u && hi.found == 1u) {
-        let f = (f32(along) - lo.pos) / (hi.pos - lo.pos);
-        coord[o] = lo.edge + f * (hi.edge - lo.edge);
-        quality[o] = min(contrast, 1.0);
-        return;
+    let lo = scan(p, along, limit, -1, c);
+    let hi = scan(p, along, limit, 1, c);
+    let contrast = min((level(plan.white, p) - level(plan.black, p)) / 255.0, 1.0);
+    if (lo.first == 1u && hi.first == 1u && lo.step_sign == -hi.step_sign) {
+        var m = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+        var r = vec3<f32>(0.0);
+        accumulate(&m, &r, lo, along, 0.0);
+        accumulate(&m, &r, hi, along, 0.0);
+        // Neighbouring scan lines of the same run of stripes (the edges continue across them).
+        let half = plan.fit_lines / 2u;
+        var lines = 0u;
+        for (var k = 1u; k <= half; k = k + 1u) {
+            for (var side = 0u; side < 2u; side = side + 1u) {
+                var q: u32;
+                var off: f32;
+                if (side == 0u) {
+                    if (k > across) { continue; }
+                    q = p - k * across_step;
+                    off = -f32(k);
+                } else {
+                    if (across + k >= across_limit) { continue; }
+                    q = p + k * across_step;
+                    off = f32(k);
+                }
+                let cq = codes[q];
+                if (cq == INVALID || max(cq, c) - min(cq, c) > MAX_JUMP) { continue; }
+                let l = scan(q, along, limit, -1, cq);
+                let h = scan(q, along, limit, 1, cq);
+                if (l.first != 1u || h.first != 1u || l.step_sign != lo.step_sign || h.step_sign != hi.step_sign) { continue; }
+                accumulate(&m, &r, l, along, off);
+                accumulate(&m, &r, h, along, off);
+                lines = lines + 1u;
+            }
+        }
+        if (lines == 0u) {
+            // One line only: the across term is undetermined; fix it at zero.
+            m[2] = vec3<f32>(0.0, 0.0, 1.0);
+            m[0].z = 0.0;
+            m[1].z = 0.0;
+        }
+        let det = determinant(m);
+        if (abs(det) > 1e-9) {
+            coord[o] = determinant(mat3x3<f32>(r, m[1], m[2])) / det;
+            quality[o] = contrast;
+            return;
+        }
     }
-    if (lo.found == 2u && hi.found == 2u) { return; }
+    if (lo.first == 2u && hi.first == 2u) { return; }
     coord[o] = f32(c) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0);
-    quality[o] = 0.5 * min(contrast, 1.0);
+    quality[o] = 0.5 * contrast;
 }

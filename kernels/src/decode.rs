@@ -5,11 +5,15 @@
 //! them. Semantics (both paths):
 //! - Gray axes: a pixel is lit when white − black exceeds `shadow_threshold`; each bit is the sign
 //!   of pattern − inverse (or pattern − (white+black)/2 without inverses); the stripe index is the
-//!   Gray-decoded code. The subpixel coordinate interpolates linearly between the two stripe
-//!   boundaries around the pixel along `scan_axis`, each located at the zero crossing of the one
-//!   bit that changes there (signals normalised by the local white − black). Where a boundary is
-//!   missing the stripe centre is used at half quality; a pixel whose two boundaries are both to
-//!   non-adjacent stripes is an isolated wrong code and is rejected.
+//!   Gray-decoded code. Each stripe boundary along `scan_axis` is located at the zero crossing of
+//!   the one bit that changes there (signals normalised by the local white − black). The subpixel
+//!   coordinate is a weighted least-squares line through up to three boundaries on each side of
+//!   the pixel (within six camera pixels, along one monotonic run of stripes), evaluated at the
+//!   pixel; with one boundary a side it is linear interpolation between them. Steps of up to four
+//!   stripes between neighbouring pixels (stripes finer than a pixel) join the fit at low weight.
+//!   Where a side has no boundary, or the pixel's code is a local extremum of its line, the stripe
+//!   centre is used at half quality; a pixel whose nearest steps are both too large is a wrong
+//!   code and rejected.
 //! - Gray + phase axes: the wrapped phase of N shifts gives the position within a period, the Gray
 //!   stripe (half a period wide) picks the period.
 //! - Two-frequency axes: the phase of a one-period cue sequence picks the period.
@@ -80,8 +84,8 @@ pub struct AxisPlan {
     pub shadow_threshold: f32,
     /// Least phase amplitude, in 8-bit levels.
     pub min_modulation: f32,
-    /// Padding to the uniform alignment.
-    pub _pad: u32,
+    /// Gray axes: scan lines (odd; 1 = this line only) whose boundaries join the subpixel fit.
+    pub fit_lines: u32,
 }
 
 impl AxisPlan {
@@ -115,10 +119,10 @@ impl AxisPlan {
 
     /// Rows of context a tile needs above and below its output rows.
     pub fn halo_rows(&self) -> u32 {
-        if self.kind == AxisKind::Gray as u32 && self.scan_axis == 1 {
-            self.search_radius
-        } else {
-            0
+        match (self.kind == AxisKind::Gray as u32, self.scan_axis) {
+            (true, 1) => self.search_radius,
+            (true, _) => self.fit_lines / 2,
+            _ => 0,
         }
     }
 }
@@ -313,10 +317,12 @@ impl<T: Level> Mirror<'_, T> {
         (u, (2.0 * amp / 255.0).min(1.0))
     }
 
-    /// See `boundary` in the shader: (found, camera position, projector edge).
-    fn boundary(&self, codes: &[u32], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> (u32, f32, f32) {
+    /// See `scan` in the shader.
+    fn scan(&self, codes: &[u32], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> Scan {
         let plan = &self.plan;
+        let mut out = Scan::default();
         let step = if plan.scan_axis == 1 { self.width } else { 1 };
+        let mut cur = c;
         for d in 1..=plan.search_radius as usize {
             let q = if dir < 0 {
                 if d > along {
@@ -333,25 +339,50 @@ impl<T: Level> Mirror<'_, T> {
             if cq == INVALID {
                 break;
             }
-            if cq == c {
+            if cq == cur {
                 continue;
             }
-            let inner = if dir < 0 { q + step } else { q - step };
-            let edge = cq.max(c) as f32 * plan.stripe_width - 0.5;
-            if cq.max(c) - cq.min(c) != 1 {
-                return (2, 0.0, edge);
+            let sign = if cq > cur { 1 } else { -1 };
+            let jump = cq.max(cur) - cq.min(cur);
+            if jump > MAX_JUMP || (out.n > 0 && sign != out.step_sign) {
+                if out.n == 0 {
+                    out.first = 2;
+                }
+                break;
             }
-            let diff = binary_to_gray(cq) ^ binary_to_gray(c);
-            let plane = plan.gray_bits - 1 - diff.trailing_zeros();
-            let (a, b, pos_a) = if dir < 0 {
-                (self.bit_signal(plane, q), self.bit_signal(plane, inner), (along - d) as f32)
-            } else {
-                (self.bit_signal(plane, inner), self.bit_signal(plane, q), (along + d - 1) as f32)
-            };
-            let t = if (a > 0.0) != (b > 0.0) { (a / (a - b)).clamp(0.0, 1.0) } else { 0.5 };
-            return (1, pos_a + t, edge);
+            let inner = if dir < 0 { q + step } else { q - step };
+            let pos_a = if dir < 0 { (along - d) as f32 } else { (along + d - 1) as f32 };
+            let (mut t, mut weight) = (0.5, JUMP_WEIGHT);
+            if jump == 1 {
+                let plane = plan.gray_bits - 1 - (binary_to_gray(cq) ^ binary_to_gray(cur)).trailing_zeros();
+                let (a, b) = if dir < 0 {
+                    (self.bit_signal(plane, q), self.bit_signal(plane, inner))
+                } else {
+                    (self.bit_signal(plane, inner), self.bit_signal(plane, q))
+                };
+                if (a > 0.0) != (b > 0.0) {
+                    t = (a / (a - b)).clamp(0.0, 1.0);
+                }
+                weight = (a - b).abs().max(JUMP_WEIGHT);
+            }
+            let pos = pos_a + t;
+            if out.n > 0 && (pos - along as f32).abs() > FIT_SPAN {
+                break;
+            }
+            out.pos[out.n] = pos;
+            out.edge[out.n] = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
+            out.weight[out.n] = weight;
+            if out.n == 0 {
+                out.first = 1;
+                out.step_sign = sign;
+            }
+            out.n += 1;
+            cur = cq;
+            if out.n == FIT_EDGES {
+                break;
+            }
         }
-        (0, 0.0, 0.0)
+        out
     }
 
     fn refine(&self, codes: &[u32], p: usize) -> (f32, f32) {
@@ -360,23 +391,103 @@ impl<T: Level> Mirror<'_, T> {
         if c == INVALID {
             return (f32::NAN, 0.0);
         }
-        let (along, limit) = if plan.scan_axis == 1 {
-            (p / self.width, self.height)
+        let (along, limit, across, across_limit, across_step) = if plan.scan_axis == 1 {
+            (p / self.width, self.height, p % self.width, self.width, 1)
         } else {
-            (p % self.width, self.width)
+            (p % self.width, self.width, p / self.width, self.height, self.width)
         };
-        let (lo_found, lo_pos, lo_edge) = self.boundary(codes, p, along, limit, -1, c);
-        let (hi_found, hi_pos, hi_edge) = self.boundary(codes, p, along, limit, 1, c);
-        let contrast = (self.level(plan.white, p) - self.level(plan.black, p)) / 255.0;
-        if lo_found == 1 && hi_found == 1 {
-            let f = (along as f32 - lo_pos) / (hi_pos - lo_pos);
-            return (lo_edge + f * (hi_edge - lo_edge), contrast.min(1.0));
+        let lo = self.scan(codes, p, along, limit, -1, c);
+        let hi = self.scan(codes, p, along, limit, 1, c);
+        let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
+        if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
+            let mut m = [[0.0f32; 3]; 3];
+            let mut r = [0.0f32; 3];
+            accumulate(&mut m, &mut r, &lo, along, 0.0);
+            accumulate(&mut m, &mut r, &hi, along, 0.0);
+            let mut lines = 0;
+            for k in 1..=(plan.fit_lines / 2) as usize {
+                for side in 0..2 {
+                    let (q, off) = if side == 0 {
+                        if k > across {
+                            continue;
+                        }
+                        (p - k * across_step, -(k as f32))
+                    } else {
+                        if across + k >= across_limit {
+                            continue;
+                        }
+                        (p + k * across_step, k as f32)
+                    };
+                    let cq = codes[q];
+                    if cq == INVALID || cq.max(c) - cq.min(c) > MAX_JUMP {
+                        continue;
+                    }
+                    let l = self.scan(codes, q, along, limit, -1, cq);
+                    let h = self.scan(codes, q, along, limit, 1, cq);
+                    if l.first != 1 || h.first != 1 || l.step_sign != lo.step_sign || h.step_sign != hi.step_sign {
+                        continue;
+                    }
+                    accumulate(&mut m, &mut r, &l, along, off);
+                    accumulate(&mut m, &mut r, &h, along, off);
+                    lines += 1;
+                }
+            }
+            if lines == 0 {
+                m[2] = [0.0, 0.0, 1.0];
+                m[0][2] = 0.0;
+                m[1][2] = 0.0;
+            }
+            let det = det3(m[0], m[1], m[2]);
+            if det.abs() > 1e-9 {
+                return (det3(r, m[1], m[2]) / det, contrast);
+            }
         }
-        if lo_found == 2 && hi_found == 2 {
+        if lo.first == 2 && hi.first == 2 {
             return (f32::NAN, 0.0);
         }
-        (c as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0), 0.5 * contrast.min(1.0))
+        (c as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0), 0.5 * contrast)
     }
+}
+
+/// Adds a scan's boundaries to the normal equations of coord = c0 + c1·along + c2·across
+/// (`m` holds columns, as the shader's mat3x3).
+fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, along: usize, across: f32) {
+    for i in 0..sc.n {
+        let x = [1.0, sc.pos[i] - along as f32, across];
+        let w = sc.weight[i];
+        for (col, xc) in m.iter_mut().zip(x) {
+            for (e, xr) in col.iter_mut().zip(x) {
+                *e += xr * (w * xc);
+            }
+        }
+        for (e, xr) in r.iter_mut().zip(x) {
+            *e += xr * (w * sc.edge[i]);
+        }
+    }
+}
+
+/// Boundaries used for one side of a subpixel fit (see `scan` in the shader).
+const FIT_EDGES: usize = 3;
+/// Farthest boundary used in a fit, in camera pixels.
+const FIT_SPAN: f32 = 6.0;
+/// Largest stripe step between neighbouring pixels that continues a run (stripes finer than a
+/// camera pixel); such steps cross at mid-pixel with weight [`JUMP_WEIGHT`].
+const MAX_JUMP: u32 = 4;
+/// Fit weight of a multi-stripe step.
+const JUMP_WEIGHT: f32 = 0.1;
+
+#[derive(Default)]
+struct Scan {
+    pos: [f32; FIT_EDGES],
+    edge: [f32; FIT_EDGES],
+    weight: [f32; FIT_EDGES],
+    n: usize,
+    first: u32,
+    step_sign: i32,
+}
+
+fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
+    a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
 }
 
 fn gray_to_binary(g: u32) -> u32 {

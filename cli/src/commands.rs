@@ -1,0 +1,358 @@
+//! The subcommands. Each one validates its inputs fully before it writes anything.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use arch3d_engine::capture::{shared_root, CaptureManifest, FrameStack};
+use arch3d_engine::kernels::{Compute, ComputeMode};
+use arch3d_engine::opencv::{self, FileStorage, SizeOverrides};
+use arch3d_engine::patterns::{Axes, Codec};
+use arch3d_engine::reconstruct::{self, Reconstructor, StageTimes};
+use arch3d_engine::{bench, fsutil, image, ply, Error, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde_json::json;
+
+/// arch3d: structured-light dental arch scanning and guided implant drilling.
+#[derive(Parser, Debug)]
+#[command(name = "arch3d", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Write the projector images of a pattern codec as PNG files.
+    Patterns(PatternsArgs),
+    /// Reconstruct a point cloud from a capture set and a rig.
+    Reconstruct(ReconstructArgs),
+    /// Rig files: import an OpenCV calibration.
+    #[command(subcommand)]
+    Rig(RigCommand),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum CodecName {
+    GrayInverse,
+    GrayReference,
+    GrayPhase,
+    TwoFrequencyPhase,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum AxesArg {
+    Columns,
+    Rows,
+    Both,
+}
+
+#[derive(Args, Debug)]
+struct PatternsArgs {
+    /// The codec.
+    #[arg(long)]
+    codec: CodecName,
+    /// Projector size, WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    projector: (u32, u32),
+    /// Axes to code.
+    #[arg(long, value_enum, default_value = "columns")]
+    axes: AxesArg,
+    /// gray-reference: least significant bits not projected.
+    #[arg(long, default_value_t = 0)]
+    skip_lsb: u32,
+    /// gray-phase: period in projector pixels.
+    #[arg(long, default_value_t = 16)]
+    period: u32,
+    /// Phase shifts per sequence (gray-phase: 8 as in Arch3D; two-frequency-phase: 3).
+    #[arg(long)]
+    steps: Option<u32>,
+    /// two-frequency-phase: periods across the projector.
+    #[arg(long, default_value_t = 16)]
+    periods: u32,
+    /// Output directory (created; must be empty unless --force).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Write into a non-empty directory.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args, Debug)]
+struct ReconstructArgs {
+    /// The capture manifest (arch3d-capture/1).
+    capture: PathBuf,
+    /// The rig: arch3d-rig/1 JSON or an OpenCV FileStorage calibration.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Projector size WIDTHxHEIGHT for an OpenCV calibration that does not store it
+    /// (default: the capture's projector size).
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
+    /// Compute path: auto, gpu or cpu (default: $ARCH3D_COMPUTE, else auto).
+    #[arg(long)]
+    compute: Option<String>,
+    /// Output cloud (binary PLY).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Optional JSON report.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum RigCommand {
+    /// Convert an OpenCV FileStorage projector-camera calibration into arch3d-rig/1.
+    Import(RigImportArgs),
+}
+
+#[derive(Args, Debug)]
+struct RigImportArgs {
+    /// The FileStorage file (XML or YAML).
+    input: PathBuf,
+    /// Key layout (default: detected from the keys).
+    #[arg(long)]
+    layout: Option<String>,
+    /// Camera size WIDTHxHEIGHT when the file lacks it.
+    #[arg(long, value_parser = parse_size)]
+    camera_size: Option<(u32, u32)>,
+    /// Projector size WIDTHxHEIGHT when the file lacks it.
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
+    /// Length unit of the calibration's translations.
+    #[arg(long, default_value = "mm")]
+    length_unit: String,
+    /// Output rig file.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// Decode + triangulate one view with the frames in memory, on the CPU mirror and the GPU,
+    /// beside a plain pass over every frame byte.
+    Reconstruct(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// The capture manifest.
+    capture: PathBuf,
+    /// The rig.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Projector size for an OpenCV calibration that lacks it.
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
+    /// Timed runs per path (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Also write the figures as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, found '{s}'"))?;
+    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in '{s}'"))?;
+    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in '{s}'"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("size must be positive, found '{s}'"));
+    }
+    Ok((w, h))
+}
+
+/// Runs one command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Patterns(a) => patterns(a),
+        Command::Reconstruct(a) => reconstruct_cmd(a),
+        Command::Rig(RigCommand::Import(a)) => rig_import(a),
+        Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
+    }
+}
+
+fn codec_from(a: &PatternsArgs) -> Result<Codec> {
+    let axes = match a.axes {
+        AxesArg::Columns => Axes::Columns,
+        AxesArg::Rows => Axes::Rows,
+        AxesArg::Both => Axes::Both,
+    };
+    let codec = match a.codec {
+        CodecName::GrayInverse => Codec::GrayInverse { axes },
+        CodecName::GrayReference => Codec::GrayReference { axes, skip_lsb: a.skip_lsb },
+        CodecName::GrayPhase => Codec::GrayPhase { axes, period: a.period, steps: a.steps.unwrap_or(8) },
+        CodecName::TwoFrequencyPhase => Codec::TwoFrequencyPhase { axes, periods: a.periods, steps: a.steps.unwrap_or(3) },
+    };
+    codec.validate().map_err(|m| Error::Usage(format!("--codec {}: {m}", codec.name())))?;
+    Ok(codec)
+}
+
+fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() {
+        let non_empty = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_some();
+        if non_empty && !force {
+            return Err(Error::Usage(format!("{} exists and is not empty (use --force to write into it)", dir.display())));
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+fn patterns(a: PatternsArgs) -> Result<()> {
+    let codec = codec_from(&a)?;
+    let (w, h) = a.projector;
+    prepare_output_dir(&a.output, a.force)?;
+    let n = codec.frame_count(w, h);
+    let bar = indicatif::ProgressBar::new(u64::from(n));
+    let mut names = Vec::new();
+    for i in 0..n {
+        let frame = codec.frame(i, w, h).ok_or_else(|| Error::Usage(format!("frame {i} out of range")))?;
+        let name = format!("{i:02}-{}.png", frame.name);
+        image::write_png_u8(&a.output.join(&name), w, h, &frame.render(w, h))?;
+        names.push(name);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let listing = json!({
+        "format": "arch3d-patterns/1",
+        "codec": serde_json::to_value(&codec).map_err(|e| Error::Usage(e.to_string()))?,
+        "projector": {"width": w, "height": h},
+        "frames": names,
+    });
+    fsutil::write_json(&a.output.join("patterns.json"), &listing)?;
+    println!("wrote {n} frames of {} for a {w}x{h} projector to {}", codec.name(), a.output.display());
+    Ok(())
+}
+
+fn compute_from(flag: Option<&str>) -> Result<Compute> {
+    let mode = match flag {
+        Some(s) => s.parse::<ComputeMode>()?,
+        None => ComputeMode::from_env()?,
+    };
+    Ok(Compute::select(mode)?)
+}
+
+fn load_inputs(capture: &Path, rig_path: &Path, projector_size: Option<(u32, u32)>) -> Result<(CaptureManifest, arch3d_engine::rig::Rig, Vec<usize>)> {
+    let manifest = CaptureManifest::load(capture, &shared_root())?;
+    let sizes = SizeOverrides { camera: None, projector: Some(projector_size.unwrap_or(manifest.projector_size)) };
+    let rig = reconstruct::load_rig(rig_path, sizes)?;
+    let cams = reconstruct::match_cameras(&manifest, rig_path, &rig)?;
+    Ok((manifest, rig, cams))
+}
+
+fn threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+fn reconstruct_cmd(a: ReconstructArgs) -> Result<()> {
+    let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let compute = compute_from(a.compute.as_deref())?;
+    let rec = Reconstructor::new(compute);
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let mut points = Vec::new();
+    let mut counts = Vec::new();
+    let mut total = StageTimes::default();
+    let mut load_s = 0.0;
+    for (cam_frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
+        bar.set_message(format!("{}: loading frames", cam_frames.name));
+        let t = Instant::now();
+        let stack = FrameStack::load(&cam_frames.files, manifest.bit_depth, threads())?;
+        load_s += t.elapsed().as_secs_f64();
+        reconstruct::check_frame_size(&stack, &a.rig, &rig, rig_index, &cam_frames.files[0])?;
+        bar.set_message(format!("{}: decoding and triangulating", cam_frames.name));
+        let (p, c, times) = rec.reconstruct_camera(&rig, rig_index, &stack, &manifest)?;
+        points.extend(p);
+        counts.push(c);
+        total.decode_s += times.decode_s;
+        total.triangulate_s += times.triangulate_s;
+        total.normals_s += times.normals_s;
+    }
+    bar.set_message("writing");
+    let t = Instant::now();
+    let comment = format!("arch3d reconstruct {}\nunits {} in the scanner frame", manifest.path.display(), rig.length_unit);
+    ply::write_cloud(&a.output, &points, manifest.cameras.len() > 1, &comment)?;
+    let write_s = t.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let report = reconstruct::report_json(&manifest, &a.rig, rec.compute(), &counts, load_s, &total, write_s);
+    if let Some(r) = &a.report {
+        fsutil::write_json(r, &report)?;
+    }
+    println!(
+        "{} points -> {} ({}; load {:.3} s, decode {:.3} s, triangulate {:.3} s, normals {:.3} s, write {:.3} s)",
+        points.len(),
+        a.output.display(),
+        rec.compute().describe(),
+        load_s,
+        total.decode_s,
+        total.triangulate_s,
+        total.normals_s,
+        write_s
+    );
+    Ok(())
+}
+
+fn rig_import(a: RigImportArgs) -> Result<()> {
+    let fs = FileStorage::load(&a.input)?;
+    let layout = match &a.layout {
+        Some(name) => opencv::ProcamLayout::by_name(name).ok_or_else(|| {
+            Error::Usage(format!("unknown layout '{name}' (known: {})", opencv::LAYOUTS.map(|l| l.name).join(", ")))
+        })?,
+        None => opencv::detect_layout(&fs)?,
+    };
+    let rig = opencv::import_procam(&fs, &layout, SizeOverrides { camera: a.camera_size, projector: a.projector_size }, &a.length_unit)?;
+    rig.save(&a.output)?;
+    println!("imported {} ({} layout) -> {}", a.input.display(), layout.name, a.output.display());
+    Ok(())
+}
+
+fn bench_reconstruct(a: BenchArgs) -> Result<()> {
+    let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let cam = manifest.cameras.first().ok_or_else(|| Error::Usage("capture has no camera".into()))?;
+    let stack = FrameStack::load(&cam.files, manifest.bit_depth, threads())?;
+    reconstruct::check_frame_size(&stack, &a.rig, &rig, cams[0], &cam.files[0])?;
+    let cpu = Compute::cpu();
+    let threads = match cpu {
+        Compute::Cpu { threads } => threads,
+        Compute::Gpu(_) => 1,
+    };
+    let (floor_s, checksum) = bench::memory_floor(&stack, threads, a.repeats.max(3) * 3);
+    let mut rows = vec![bench::time_path(&Reconstructor::new(cpu), &rig, &stack, &manifest, a.repeats)?];
+    match Compute::select(ComputeMode::Gpu) {
+        Ok(gpu) => rows.push(bench::time_path(&Reconstructor::new(gpu), &rig, &stack, &manifest, a.repeats)?),
+        Err(e) => println!("no GPU path: {e}"),
+    }
+    let mb = stack.byte_len() as f64 / 1e6;
+    println!("frames in memory: {} x {}x{} = {mb:.1} MB (checksum {checksum})", stack.frames, stack.width, stack.height);
+    println!("memory floor (read every frame byte once, {threads} threads): {:.2} ms = {:.1} GB/s", floor_s * 1e3, mb / 1e3 / floor_s);
+    println!("{:<44} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}", "path", "decode", "triang.", "normals", "total", "×floor", "points");
+    for r in &rows {
+        println!(
+            "{:<44} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>9}",
+            r.device,
+            r.decode_s * 1e3,
+            r.triangulate_s * 1e3,
+            r.normals_s * 1e3,
+            r.total_s * 1e3,
+            r.total_s / floor_s,
+            r.points
+        );
+    }
+    if let Some(path) = &a.json {
+        let v = json!({
+            "format": "arch3d-bench-reconstruct/1",
+            "capture": manifest.path.display().to_string(),
+            "frame_bytes": stack.byte_len(),
+            "floor_s": floor_s,
+            "floor_threads": threads,
+            "paths": rows.iter().map(|r| json!({
+                "device": r.device, "decode_s": r.decode_s, "triangulate_s": r.triangulate_s,
+                "normals_s": r.normals_s, "total_s": r.total_s, "ratio_to_floor": r.total_s / floor_s, "points": r.points,
+            })).collect::<Vec<_>>(),
+        });
+        fsutil::write_json(path, &v)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,83 @@
+//! Benchmark of decode + triangulate with the frames already in memory, beside the
+//! memory-bandwidth floor: one plain pass that reads every frame byte once.
+
+use std::time::Instant;
+
+use crate::capture::{CaptureManifest, FrameStack};
+use crate::error::Result;
+use crate::image::Pixels;
+use crate::reconstruct::Reconstructor;
+use crate::rig::Rig;
+
+/// Median seconds of one compute path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathTiming {
+    /// The compute path.
+    pub device: String,
+    /// Decode.
+    pub decode_s: f64,
+    /// Triangulate.
+    pub triangulate_s: f64,
+    /// Normals and packing.
+    pub normals_s: f64,
+    /// Decode + triangulate + normals of one view, median over repeats.
+    pub total_s: f64,
+    /// Points of the view (to show both paths did the same work).
+    pub points: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// Seconds of one pass reading every sample of `stack` once on `threads` threads (median of
+/// `repeats`), and the checksum it computed (so the pass cannot be optimised away).
+pub fn memory_floor(stack: &FrameStack, threads: usize, repeats: usize) -> (f64, u64) {
+    let mut times = Vec::new();
+    let mut sum = 0u64;
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        sum = match &stack.samples {
+            Pixels::U8(s) => parallel_sum(s, threads, |c| c.iter().map(|&b| u64::from(b)).sum()),
+            Pixels::U16(s) => parallel_sum(s, threads, |c| c.iter().map(|&b| u64::from(b)).sum()),
+        };
+        times.push(t.elapsed().as_secs_f64());
+    }
+    (median(times), sum)
+}
+
+fn parallel_sum<T: Sync>(s: &[T], threads: usize, f: impl Fn(&[T]) -> u64 + Sync) -> u64 {
+    let chunk = s.len().div_ceil(threads.max(1)).max(1);
+    std::thread::scope(|sc| {
+        let hs: Vec<_> = s.chunks(chunk).map(|c| {
+            let f = &f;
+            sc.spawn(move || f(std::hint::black_box(c)))
+        }).collect();
+        hs.into_iter().map(|h| h.join().unwrap_or(0)).sum()
+    })
+}
+
+/// Times decode + triangulate + normals of camera 0 on `rec`: one warm-up, then the median of
+/// `repeats` runs.
+pub fn time_path(rec: &Reconstructor, rig: &Rig, stack: &FrameStack, manifest: &CaptureManifest, repeats: usize) -> Result<PathTiming> {
+    let mut runs = Vec::new();
+    let mut points = 0;
+    for i in 0..=repeats.max(1) {
+        let t = Instant::now();
+        let (p, _, times) = rec.reconstruct_camera(rig, 0, stack, manifest)?;
+        let total = t.elapsed().as_secs_f64();
+        points = p.len();
+        if i > 0 {
+            runs.push((times, total));
+        }
+    }
+    Ok(PathTiming {
+        device: rec.compute().describe(),
+        decode_s: median(runs.iter().map(|r| r.0.decode_s).collect()),
+        triangulate_s: median(runs.iter().map(|r| r.0.triangulate_s).collect()),
+        normals_s: median(runs.iter().map(|r| r.0.normals_s).collect()),
+        total_s: median(runs.iter().map(|r| r.1).collect()),
+        points,
+    })
+}

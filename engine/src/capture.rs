@@ -1,0 +1,237 @@
+//! Capture sets: a directory (or any place) with an `arch3d-capture/1` JSON manifest naming the
+//! codec, the projector size, and each camera's frame files in order (see docs/formats.md).
+
+use std::path::{Path, PathBuf};
+
+use arch3d_kernels::decode::{FrameView, Samples};
+use nalgebra::Isometry3;
+use serde_json::Value;
+
+use crate::error::{Error, Result};
+use crate::image::{read_png, Pixels};
+use crate::json_fields::{self, Fields};
+use crate::patterns::{Codec, DecodeParams};
+
+/// The format tag of a capture manifest.
+pub const CAPTURE_FORMAT: &str = "arch3d-capture/1";
+
+/// Environment variable naming the shared data root that `shared:` frame roots resolve against.
+pub const SHARED_ENV: &str = "ARCH3D_SHARED";
+
+/// Where `shared:` paths point.
+pub fn shared_root() -> PathBuf {
+    std::env::var_os(SHARED_ENV).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("../shared"))
+}
+
+/// One camera's frames in a capture.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFrames {
+    /// The rig camera these frames come from.
+    pub name: String,
+    /// Frame files in pattern order, resolved.
+    pub files: Vec<PathBuf>,
+}
+
+/// Where the scanner was when a view was captured.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ViewPose {
+    /// Slider-stage position in motor steps, one per axis.
+    pub stage_steps: Option<Vec<i64>>,
+    /// `T_arch_scanner` when known (maps scanner coordinates into the model frame).
+    pub t_arch_scanner: Option<Isometry3<f64>>,
+}
+
+/// A parsed capture manifest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureManifest {
+    /// The manifest file.
+    pub path: PathBuf,
+    /// The pattern codec.
+    pub codec: Codec,
+    /// Projector width and height in pixels.
+    pub projector_size: (u32, u32),
+    /// Bits per sample of the frames (8, 10, 12 or 16).
+    pub bit_depth: u32,
+    /// Frames per camera.
+    pub cameras: Vec<CameraFrames>,
+    /// Decoder thresholds.
+    pub decode: DecodeParams,
+    /// Optional pose of this view.
+    pub view_pose: Option<ViewPose>,
+}
+
+impl CaptureManifest {
+    /// Reads a manifest; frame paths resolve against `frames_root` (a path relative to the
+    /// manifest, or `shared:REL` relative to `shared`), default the manifest's directory.
+    pub fn load(path: &Path, shared: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let doc = json_fields::parse(path, &text)?;
+        let root = Fields::root(path, &doc)?;
+        let format = root.str("format")?;
+        if format != CAPTURE_FORMAT {
+            return Err(root.error("format", format!("unknown version '{format}', expected '{CAPTURE_FORMAT}'")));
+        }
+        let codec: Codec = serde_json::from_value(root.get("codec")?.clone()).map_err(|e| root.error("codec", e.to_string()))?;
+        codec.validate().map_err(|m| root.error("codec", m))?;
+        let proj = root.object("projector", "projector")?;
+        let projector_size = (proj.u32("width")?, proj.u32("height")?);
+        if projector_size.0 == 0 || projector_size.1 == 0 {
+            return Err(proj.error("width", "projector size must be positive"));
+        }
+        let bit_depth = root.u32("bit_depth")?;
+        if !matches!(bit_depth, 8 | 10 | 12 | 16) {
+            return Err(root.error("bit_depth", format!("{bit_depth} is not 8, 10, 12 or 16")));
+        }
+        let decode = match root.map.get("decode") {
+            None => DecodeParams::default(),
+            Some(v) => serde_json::from_value(v.clone()).map_err(|e| root.error("decode", e.to_string()))?,
+        };
+        if !(decode.shadow_threshold >= 0.0) || !(decode.min_modulation >= 0.0) {
+            return Err(root.error("decode", "thresholds must be non-negative numbers"));
+        }
+        let base = path.parent().unwrap_or(Path::new("."));
+        let frames_root = match root.map.get("frames_root").and_then(Value::as_str) {
+            None => base.to_path_buf(),
+            Some(r) => match r.strip_prefix("shared:") {
+                Some(rel) => shared.join(rel),
+                None => base.join(r),
+            },
+        };
+        let cams = root.get("cameras")?.as_array().ok_or_else(|| root.error("cameras", "expected an array"))?;
+        if cams.is_empty() {
+            return Err(root.error("cameras", "at least one camera is needed"));
+        }
+        let expected = codec.frame_count(projector_size.0, projector_size.1);
+        let mut cameras = Vec::new();
+        for (i, c) in cams.iter().enumerate() {
+            let at = format!("cameras[{i}]");
+            let Value::Object(map) = c else {
+                return Err(Error::invalid(path, at, "expected an object"));
+            };
+            let f = Fields { path, at: &at, map };
+            let list = f.get("frames")?.as_array().ok_or_else(|| f.error("frames", "expected an array of file names"))?;
+            if list.len() != expected as usize {
+                return Err(f.error(
+                    "frames",
+                    format!("{} frames, but codec {} on a {}x{} projector needs {expected}", list.len(), codec.name(), projector_size.0, projector_size.1),
+                ));
+            }
+            let files = list
+                .iter()
+                .enumerate()
+                .map(|(k, v)| v.as_str().map(|s| frames_root.join(s)).ok_or_else(|| f.error(&format!("frames[{k}]"), "expected a file name")))
+                .collect::<Result<Vec<_>>>()?;
+            cameras.push(CameraFrames { name: f.str("name")?.to_string(), files });
+        }
+        let view_pose = match root.map.get("view_pose") {
+            None | Some(Value::Null) => None,
+            Some(_) => Some(read_view_pose(root.object("view_pose", "view_pose")?)?),
+        };
+        Ok(Self { path: path.to_path_buf(), codec, projector_size, bit_depth, cameras, decode, view_pose })
+    }
+}
+
+fn read_view_pose(f: Fields) -> Result<ViewPose> {
+    let stage_steps = match f.map.get("stage_steps") {
+        None => None,
+        Some(v) => Some(
+            v.as_array()
+                .and_then(|a| a.iter().map(Value::as_i64).collect::<Option<Vec<_>>>())
+                .ok_or_else(|| f.error("stage_steps", "expected an array of integers"))?,
+        ),
+    };
+    let t_arch_scanner = match f.map.get("T_arch_scanner") {
+        None => None,
+        Some(_) => {
+            let at = f.name("T_arch_scanner");
+            let p = f.object("T_arch_scanner", &at)?;
+            let r = p.f64_array::<9>("rotation_row_major")?;
+            let t = p.f64_array::<3>("translation")?;
+            Some(
+                crate::rig::isometry_from(nalgebra::Matrix3::from_row_slice(&r), nalgebra::Vector3::from(t))
+                    .map_err(|m| p.error("rotation_row_major", m))?,
+            )
+        }
+    };
+    Ok(ViewPose { stage_steps, t_arch_scanner })
+}
+
+/// All frames of one camera in memory, frame-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameStack {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Number of frames.
+    pub frames: u32,
+    /// Bits per sample that carry signal (8, 10, 12, 16).
+    pub bit_depth: u32,
+    /// The samples: frame f, row y, column x at `f * width * height + y * width + x`.
+    pub samples: Pixels,
+}
+
+impl FrameStack {
+    /// Loads every file (in parallel over `threads`), checking that all have one size and the
+    /// manifest's bit depth.
+    pub fn load(files: &[PathBuf], bit_depth: u32, threads: usize) -> Result<Self> {
+        let mut images = Vec::with_capacity(files.len());
+        for batch in files.chunks(threads.max(1)) {
+            let decoded: Vec<Result<_>> = std::thread::scope(|s| {
+                let handles: Vec<_> = batch.iter().map(|f| s.spawn(move || read_png(f))).collect();
+                handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Error::Usage("PNG decoder panicked".into())))).collect()
+            });
+            for r in decoded {
+                images.push(r?);
+            }
+        }
+        let first = images.first().ok_or_else(|| Error::Usage("a capture needs at least one frame".into()))?;
+        let (width, height) = (first.width, first.height);
+        let want_bits = if bit_depth == 8 { 8 } else { 16 };
+        let n = width as usize * height as usize;
+        let mut u8s = Vec::new();
+        let mut u16s = Vec::new();
+        for (img, file) in images.iter().zip(files) {
+            if (img.width, img.height) != (width, height) {
+                return Err(Error::invalid(
+                    file,
+                    "size",
+                    format!("{}x{}, but the first frame ({}) is {width}x{height}", img.width, img.height, files[0].display()),
+                ));
+            }
+            if img.sample_bits() != want_bits {
+                return Err(Error::invalid(file, "bit depth", format!("{}-bit PNG, but the manifest says bit_depth {bit_depth}", img.sample_bits())));
+            }
+            match &img.pixels {
+                Pixels::U8(p) => u8s.extend_from_slice(p),
+                Pixels::U16(p) => u16s.extend_from_slice(p),
+            }
+        }
+        let samples = if want_bits == 8 { Pixels::U8(u8s) } else { Pixels::U16(u16s) };
+        debug_assert!(match &samples { Pixels::U8(s) => s.len(), Pixels::U16(s) => s.len() } == n * files.len());
+        Ok(Self { width, height, frames: files.len() as u32, bit_depth, samples })
+    }
+
+    /// The stack as the kernels see it.
+    pub fn view(&self) -> FrameView<'_> {
+        let level_scale = 255.0 / ((1u32 << self.bit_depth) - 1) as f32;
+        FrameView {
+            samples: match &self.samples {
+                Pixels::U8(s) => Samples::U8(s),
+                Pixels::U16(s) => Samples::U16(s),
+            },
+            width: self.width,
+            height: self.height,
+            frames: self.frames,
+            level_scale,
+        }
+    }
+
+    /// Total bytes of sample data.
+    pub fn byte_len(&self) -> usize {
+        match &self.samples {
+            Pixels::U8(s) => s.len(),
+            Pixels::U16(s) => s.len() * 2,
+        }
+    }
+}

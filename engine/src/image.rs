@@ -1,0 +1,108 @@
+//! Grey-scale PNG frames: reading 8- and 16-bit files (colour is converted to luma) and writing
+//! 8-bit pattern images.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::fsutil;
+
+/// A decoded grey image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrayImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Samples, row-major.
+    pub pixels: Pixels,
+}
+
+/// 8- or 16-bit samples.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    /// 8 bits per sample.
+    U8(Vec<u8>),
+    /// 16 bits per sample.
+    U16(Vec<u16>),
+}
+
+impl GrayImage {
+    /// Bits per stored sample (8 or 16).
+    pub fn sample_bits(&self) -> u32 {
+        match self.pixels {
+            Pixels::U8(_) => 8,
+            Pixels::U16(_) => 16,
+        }
+    }
+}
+
+/// Reads a PNG as grey; errors name the file.
+pub fn read_png(path: &Path) -> Result<GrayImage> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let bad = |field: &str, e: &dyn std::fmt::Display| Error::invalid(path, field, format!("cannot decode PNG: {e}"));
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| bad("header", &e))?;
+    let size = reader.output_buffer_size().ok_or_else(|| bad("header", &"image too large"))?;
+    let mut buf = vec![0u8; size];
+    let info = reader.next_frame(&mut buf).map_err(|e| bad("image data", &e))?;
+    let (w, h) = (info.width, info.height);
+    let channels = info.color_type.samples();
+    let n = w as usize * h as usize;
+    let pixels = match info.bit_depth {
+        png::BitDepth::Eight => Pixels::U8(to_gray(&buf[..n * channels], channels, |c| f32::from(c[0]), |v| v.round() as u8)),
+        png::BitDepth::Sixteen => {
+            let samples: Vec<u16> = buf[..n * channels * 2].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
+            Pixels::U16(to_gray(&samples, channels, |c| f32::from(c[0]), |v| v.round() as u16))
+        }
+        other => return Err(Error::invalid(path, "bit depth", format!("unsupported PNG bit depth {other:?}"))),
+    };
+    Ok(GrayImage { width: w, height: h, pixels })
+}
+
+/// Converts interleaved samples with `channels` channels to grey (Rec. 601 luma for colour,
+/// alpha ignored).
+fn to_gray<T: Copy>(s: &[T], channels: usize, val: impl Fn(&[T]) -> f32, back: impl Fn(f32) -> T) -> Vec<T> {
+    match channels {
+        1 => s.to_vec(),
+        2 => s.chunks_exact(2).map(|c| c[0]).collect(),
+        _ => s
+            .chunks_exact(channels)
+            .map(|c| back(0.299 * val(&c[0..1]) + 0.587 * val(&c[1..2]) + 0.114 * val(&c[2..3])))
+            .collect(),
+    }
+}
+
+/// Writes an 8-bit grey PNG atomically.
+pub fn write_png_u8(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Result<()> {
+    fsutil::write_atomic(path, |w| {
+        let mut enc = png::Encoder::new(w, width, height);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
+        let mut writer = enc.write_header().map_err(std::io::Error::other)?;
+        writer.write_image_data(pixels).map_err(std::io::Error::other)?;
+        writer.finish().map_err(std::io::Error::other)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_and_reads_back_and_names_a_truncated_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.png");
+        let pixels: Vec<u8> = (0..64 * 32).map(|i| (i * 7 % 256) as u8).collect();
+        write_png_u8(&p, 64, 32, &pixels).unwrap();
+        let img = read_png(&p).unwrap();
+        assert_eq!((img.width, img.height), (64, 32));
+        assert_eq!(img.pixels, Pixels::U8(pixels));
+        let bytes = std::fs::read(&p).unwrap();
+        let t = dir.path().join("truncated.png");
+        std::fs::write(&t, &bytes[..bytes.len() / 2]).unwrap();
+        let err = read_png(&t).unwrap_err().to_string();
+        assert!(err.contains("truncated.png") && err.contains("image data"), "{err}");
+    }
+}

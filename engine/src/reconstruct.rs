@@ -1,0 +1,271 @@
+//! From a capture and a rig to a point cloud: decode every axis, triangulate, estimate normals.
+//! Kernels are compiled once per [`Reconstructor`], so repeated views (and benchmarks) pay for
+//! compilation once.
+
+use std::path::Path;
+use std::time::Instant;
+
+use arch3d_kernels::decode::{self, AxisDecode, DecodeKernel};
+use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateKernel, TriangulateSetup};
+use arch3d_kernels::Compute;
+use nalgebra::Point3;
+use serde_json::{json, Value};
+
+use crate::capture::{CaptureManifest, FrameStack};
+use crate::error::{Error, Result};
+use crate::opencv::{self, FileStorage, SizeOverrides};
+use crate::patterns::{Axis, Codec, DecodeParams};
+use crate::ply::CloudPoint;
+use crate::rig::Rig;
+
+/// Largest distance between range-image neighbours used for a normal, in pixel footprints.
+const NORMAL_MAX_STEP_FOOTPRINTS: f32 = 8.0;
+
+/// Reads a rig: `arch3d-rig/1` JSON, or an OpenCV FileStorage calibration (XML/YAML) whose
+/// layout is detected from its keys.
+pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    if text.trim_start().starts_with('{') {
+        return Rig::from_json_text(path, &text);
+    }
+    let fs = FileStorage::parse(path, &text)?;
+    let layout = opencv::detect_layout(&fs)?;
+    opencv::import_procam(&fs, &layout, sizes, "mm")
+}
+
+/// Seconds spent in each stage of one view.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Decoding every axis.
+    pub decode_s: f64,
+    /// Triangulation.
+    pub triangulate_s: f64,
+    /// Normals and packing into points.
+    pub normals_s: f64,
+}
+
+/// Counts for one camera of a view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraCounts {
+    /// Camera name.
+    pub name: String,
+    /// Camera pixels.
+    pub pixels: usize,
+    /// Pixels with a valid projector column (or the first axis decoded).
+    pub decoded: Vec<(String, usize)>,
+    /// Points triangulated.
+    pub points: usize,
+}
+
+/// The decoded projector coordinates of one camera, per axis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodedView {
+    /// Projector columns, when coded.
+    pub column: Option<AxisDecode>,
+    /// Projector rows, when coded.
+    pub row: Option<AxisDecode>,
+}
+
+/// Compiled kernels on one compute path.
+pub struct Reconstructor {
+    compute: Compute,
+    gpu: Option<(DecodeKernel, TriangulateKernel)>,
+}
+
+impl Reconstructor {
+    /// Compiles the kernels for `compute`.
+    pub fn new(compute: Compute) -> Self {
+        let gpu = match &compute {
+            Compute::Gpu(ctx) => Some((DecodeKernel::new(ctx), TriangulateKernel::new(ctx))),
+            Compute::Cpu { .. } => None,
+        };
+        Self { compute, gpu }
+    }
+
+    /// The compute path, for reports.
+    pub fn compute(&self) -> &Compute {
+        &self.compute
+    }
+
+    /// Decodes the axes of `codec` from one camera's frames.
+    pub fn decode(&self, stack: &FrameStack, codec: &Codec, projector: (u32, u32), params: &DecodeParams) -> Result<DecodedView> {
+        let plans = codec.plans(projector.0, projector.1, params);
+        let just_plans: Vec<_> = plans.iter().map(|(_, p)| *p).collect();
+        let view = stack.view();
+        let results = match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((k, _))) => k.run(ctx, &view, &just_plans)?,
+            (Compute::Cpu { threads }, _) => decode::decode_cpu(&view, &just_plans, *threads)?,
+            (c, _) => decode::decode(c, &view, &just_plans)?,
+        };
+        let mut out = DecodedView { column: None, row: None };
+        for ((axis, _), r) in plans.into_iter().zip(results) {
+            match axis {
+                Axis::Column => out.column = Some(r),
+                Axis::Row => out.row = Some(r),
+            }
+        }
+        Ok(out)
+    }
+
+    /// Points of camera `camera` of `rig` in that camera's frame: (x, y, z, valid) per pixel.
+    pub fn triangulate(&self, rig: &Rig, camera: usize, decoded: &DecodedView) -> Result<(TriangulateSetup, Vec<[f32; 4]>)> {
+        let setup = setup_for(rig, camera);
+        let col = decoded.column.as_ref().ok_or_else(|| Error::Usage("triangulation needs projector columns; the codec codes rows only".into()))?;
+        let input = Decoded { col: &col.coord, col_quality: &col.quality, row: decoded.row.as_ref().map(|r| (&r.coord[..], &r.quality[..])) };
+        let points = match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((_, k))) => k.triangulate(ctx, &setup, &input)?,
+            (c, _) => tri::triangulate(c, &setup, &input)?,
+        };
+        Ok((setup, points))
+    }
+
+    /// Normals of a range image from [`Reconstructor::triangulate`].
+    pub fn normals(&self, setup: &TriangulateSetup, points: &[[f32; 4]]) -> Result<Vec<[f32; 4]>> {
+        Ok(match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((_, k))) => k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
+            (c, _) => tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
+        })
+    }
+
+    /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
+    pub fn reconstruct_camera(
+        &self,
+        rig: &Rig,
+        camera: usize,
+        stack: &FrameStack,
+        manifest: &CaptureManifest,
+    ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
+        let mut times = StageTimes::default();
+        let t = Instant::now();
+        let decoded = self.decode(stack, &manifest.codec, manifest.projector_size, &manifest.decode)?;
+        times.decode_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let (setup, range) = self.triangulate(rig, camera, &decoded)?;
+        times.triangulate_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let normals = self.normals(&setup, &range)?;
+        let quality = combined_quality(&decoded);
+        let t_scanner_cam = rig.cameras[camera].t_scanner_device;
+        let identity = t_scanner_cam == nalgebra::Isometry3::identity();
+        let width = stack.width as usize;
+        let mut points = Vec::new();
+        for (i, (p, n)) in range.iter().zip(&normals).enumerate() {
+            if p[3] <= 0.0 {
+                continue;
+            }
+            let (position, normal) = if identity {
+                ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
+            } else {
+                let q = t_scanner_cam * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                let m = t_scanner_cam.rotation * nalgebra::Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
+                ([q.x as f32, q.y as f32, q.z as f32], [m.x as f32, m.y as f32, m.z as f32])
+            };
+            points.push(CloudPoint { position, normal, quality: quality[i], u: (i % width) as u32, v: (i / width) as u32, camera: camera as u8 });
+        }
+        times.normals_s = t.elapsed().as_secs_f64();
+        let count = |d: &Option<AxisDecode>| d.as_ref().map(|a| a.quality.iter().filter(|q| **q > 0.0).count());
+        let mut decoded_counts = Vec::new();
+        if let Some(n) = count(&decoded.column) {
+            decoded_counts.push(("columns".to_string(), n));
+        }
+        if let Some(n) = count(&decoded.row) {
+            decoded_counts.push(("rows".to_string(), n));
+        }
+        let counts = CameraCounts { name: rig.cameras[camera].name.clone(), pixels: range.len(), decoded: decoded_counts, points: points.len() };
+        Ok((points, counts, times))
+    }
+}
+
+fn combined_quality(d: &DecodedView) -> Vec<f32> {
+    match (&d.column, &d.row) {
+        (Some(c), Some(r)) => c.quality.iter().zip(&r.quality).map(|(a, b)| a.min(*b)).collect(),
+        (Some(c), None) => c.quality.clone(),
+        (None, Some(r)) => r.quality.clone(),
+        (None, None) => Vec::new(),
+    }
+}
+
+/// The kernels' view of camera `camera` of `rig`.
+pub fn setup_for(rig: &Rig, camera: usize) -> TriangulateSetup {
+    let cam = &rig.cameras[camera].model;
+    let t = rig.t_proj_cam(camera);
+    let r = t.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let v = t.translation.vector;
+    TriangulateSetup {
+        camera: cam.to_lens_f32(),
+        projector: rig.projector.model.to_lens_f32(),
+        r_proj_cam: [
+            [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
+            [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
+            [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
+        ],
+        t_proj_cam: [v.x as f32, v.y as f32, v.z as f32],
+        width: cam.width,
+        height: cam.height,
+    }
+}
+
+/// Checks that the rig fits the capture: every capture camera is a rig camera of the frames'
+/// size, and the projectors agree. Returns the rig index of each capture camera.
+pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> Result<Vec<usize>> {
+    let (pw, ph) = manifest.projector_size;
+    let pm = &rig.projector.model;
+    if (pm.width, pm.height) != (pw, ph) {
+        return Err(Error::invalid(
+            rig_path,
+            "projector.model.width/height",
+            format!("{}x{}, but the capture {} was made with a {pw}x{ph} projector", pm.width, pm.height, manifest.path.display()),
+        ));
+    }
+    manifest
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            rig.cameras.iter().position(|d| d.name == c.name).ok_or_else(|| {
+                Error::invalid(&manifest.path, format!("cameras[{i}].name"), format!("'{}' is not a camera of rig {}", c.name, rig_path.display()))
+            })
+        })
+        .collect()
+}
+
+/// Checks that frames have the size of their rig camera.
+pub fn check_frame_size(stack: &FrameStack, rig_path: &Path, rig: &Rig, camera: usize, first_frame: &Path) -> Result<()> {
+    let m = &rig.cameras[camera].model;
+    if (m.width, m.height) != (stack.width, stack.height) {
+        return Err(Error::invalid(
+            first_frame,
+            "size",
+            format!("{}x{}, but camera '{}' of rig {} is {}x{}", stack.width, stack.height, rig.cameras[camera].name, rig_path.display(), m.width, m.height),
+        ));
+    }
+    Ok(())
+}
+
+/// The JSON report of a reconstruction.
+pub fn report_json(manifest: &CaptureManifest, rig_path: &Path, compute: &Compute, cams: &[CameraCounts], load_s: f64, times: &StageTimes, write_s: f64) -> Value {
+    let total: usize = cams.iter().map(|c| c.points).sum();
+    json!({
+        "format": "arch3d-reconstruct-report/1",
+        "capture": manifest.path.display().to_string(),
+        "rig": rig_path.display().to_string(),
+        "codec": manifest.codec.name(),
+        "compute": compute.describe(),
+        "points": total,
+        "cameras": cams.iter().map(|c| json!({
+            "name": c.name,
+            "pixels": c.pixels,
+            "decoded": c.decoded.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+            "points": c.points,
+        })).collect::<Vec<_>>(),
+        "timings_s": {
+            "load_frames": load_s,
+            "decode": times.decode_s,
+            "triangulate": times.triangulate_s,
+            "normals": times.normals_s,
+            "write": write_s,
+            "total": load_s + times.decode_s + times.triangulate_s + times.normals_s + write_s,
+        },
+    })
+}
