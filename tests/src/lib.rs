@@ -1,6 +1,8 @@
 //! Helpers for arch3d's end-to-end tests: where the shared data lives, range images of clouds
 //! keyed by camera pixel, and the comparison metrics the tests assert on.
 
+pub mod board;
+
 use std::path::PathBuf;
 
 use arch3d_engine::kernels::{Compute, ComputeMode};
