@@ -8,7 +8,9 @@ use serde_json::{Map, Value};
 
 use crate::error::{Error, Result};
 
-const NON_FINITE: &str = "\u{0}non-finite:";
+/// Prefix of the string a bare NaN or infinity becomes before parsing, so that [`number`] can
+/// name the field that held it.
+const NON_FINITE: &str = "__arch3d_non_finite__:";
 
 /// Parses `text` as JSON. Bare `NaN`, `Infinity` and `-Infinity` tokens (which some writers
 /// emit) are kept as markers so that reading the field reports them.
