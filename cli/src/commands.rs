@@ -155,9 +155,17 @@ struct BenchArgs {
 }
 
 fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, found '{s}'"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("bad width in '{s}'"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("bad height in '{s}'"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, found '{s}'"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in '{s}'"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in '{s}'"))?;
     if w == 0 || h == 0 {
         return Err(format!("size must be positive, found '{s}'"));
     }
@@ -182,19 +190,38 @@ fn codec_from(a: &PatternsArgs) -> Result<Codec> {
     };
     let codec = match a.codec {
         CodecName::GrayInverse => Codec::GrayInverse { axes },
-        CodecName::GrayReference => Codec::GrayReference { axes, skip_lsb: a.skip_lsb },
-        CodecName::GrayPhase => Codec::GrayPhase { axes, period: a.period, steps: a.steps.unwrap_or(8) },
-        CodecName::TwoFrequencyPhase => Codec::TwoFrequencyPhase { axes, periods: a.periods, steps: a.steps.unwrap_or(3) },
+        CodecName::GrayReference => Codec::GrayReference {
+            axes,
+            skip_lsb: a.skip_lsb,
+        },
+        CodecName::GrayPhase => Codec::GrayPhase {
+            axes,
+            period: a.period,
+            steps: a.steps.unwrap_or(8),
+        },
+        CodecName::TwoFrequencyPhase => Codec::TwoFrequencyPhase {
+            axes,
+            periods: a.periods,
+            steps: a.steps.unwrap_or(3),
+        },
     };
-    codec.validate().map_err(|m| Error::Usage(format!("--codec {}: {m}", codec.name())))?;
+    codec
+        .validate()
+        .map_err(|m| Error::Usage(format!("--codec {}: {m}", codec.name())))?;
     Ok(codec)
 }
 
 fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
     if dir.exists() {
-        let non_empty = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_some();
+        let non_empty = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(dir, e))?
+            .next()
+            .is_some();
         if non_empty && !force {
-            return Err(Error::Usage(format!("{} exists and is not empty (use --force to write into it)", dir.display())));
+            return Err(Error::Usage(format!(
+                "{} exists and is not empty (use --force to write into it)",
+                dir.display()
+            )));
         }
     }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
@@ -208,7 +235,9 @@ fn patterns(a: PatternsArgs) -> Result<()> {
     let bar = indicatif::ProgressBar::new(u64::from(n));
     let mut names = Vec::new();
     for i in 0..n {
-        let frame = codec.frame(i, w, h).ok_or_else(|| Error::Usage(format!("frame {i} out of range")))?;
+        let frame = codec
+            .frame(i, w, h)
+            .ok_or_else(|| Error::Usage(format!("frame {i} out of range")))?;
         let name = format!("{i:02}-{}.png", frame.name);
         image::write_png_u8(&a.output.join(&name), w, h, &frame.render(w, h))?;
         names.push(name);
@@ -222,7 +251,11 @@ fn patterns(a: PatternsArgs) -> Result<()> {
         "frames": names,
     });
     fsutil::write_json(&a.output.join("patterns.json"), &listing)?;
-    println!("wrote {n} frames of {} for a {w}x{h} projector to {}", codec.name(), a.output.display());
+    println!(
+        "wrote {n} frames of {} for a {w}x{h} projector to {}",
+        codec.name(),
+        a.output.display()
+    );
     Ok(())
 }
 
@@ -234,16 +267,25 @@ fn compute_from(flag: Option<&str>) -> Result<Compute> {
     Ok(Compute::select(mode)?)
 }
 
-fn load_inputs(capture: &Path, rig_path: &Path, projector_size: Option<(u32, u32)>) -> Result<(CaptureManifest, arch3d_engine::rig::Rig, Vec<usize>)> {
+fn load_inputs(
+    capture: &Path,
+    rig_path: &Path,
+    projector_size: Option<(u32, u32)>,
+) -> Result<(CaptureManifest, arch3d_engine::rig::Rig, Vec<usize>)> {
     let manifest = CaptureManifest::load(capture, &shared_root())?;
-    let sizes = SizeOverrides { camera: None, projector: Some(projector_size.unwrap_or(manifest.projector_size)) };
+    let sizes = SizeOverrides {
+        camera: None,
+        projector: Some(projector_size.unwrap_or(manifest.projector_size)),
+    };
     let rig = reconstruct::load_rig(rig_path, sizes)?;
     let cams = reconstruct::match_cameras(&manifest, rig_path, &rig)?;
     Ok((manifest, rig, cams))
 }
 
 fn threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 fn reconstruct_cmd(a: ReconstructArgs) -> Result<()> {
@@ -272,11 +314,23 @@ fn reconstruct_cmd(a: ReconstructArgs) -> Result<()> {
     }
     bar.set_message("writing");
     let t = Instant::now();
-    let comment = format!("arch3d reconstruct {}\nunits {} in the scanner frame", manifest.path.display(), rig.length_unit);
+    let comment = format!(
+        "arch3d reconstruct {}\nunits {} in the scanner frame",
+        manifest.path.display(),
+        rig.length_unit
+    );
     ply::write_cloud(&a.output, &points, manifest.cameras.len() > 1, &comment)?;
     let write_s = t.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let report = reconstruct::report_json(&manifest, &a.rig, rec.compute(), &counts, load_s, &total, write_s);
+    let report = reconstruct::report_json(
+        &manifest,
+        &a.rig,
+        rec.compute(),
+        &counts,
+        load_s,
+        &total,
+        write_s,
+    );
     if let Some(r) = &a.report {
         fsutil::write_json(r, &report)?;
     }
@@ -298,19 +352,38 @@ fn rig_import(a: RigImportArgs) -> Result<()> {
     let fs = FileStorage::load(&a.input)?;
     let layout = match &a.layout {
         Some(name) => opencv::ProcamLayout::by_name(name).ok_or_else(|| {
-            Error::Usage(format!("unknown layout '{name}' (known: {})", opencv::LAYOUTS.map(|l| l.name).join(", ")))
+            Error::Usage(format!(
+                "unknown layout '{name}' (known: {})",
+                opencv::LAYOUTS.map(|l| l.name).join(", ")
+            ))
         })?,
         None => opencv::detect_layout(&fs)?,
     };
-    let rig = opencv::import_procam(&fs, &layout, SizeOverrides { camera: a.camera_size, projector: a.projector_size }, &a.length_unit)?;
+    let rig = opencv::import_procam(
+        &fs,
+        &layout,
+        SizeOverrides {
+            camera: a.camera_size,
+            projector: a.projector_size,
+        },
+        &a.length_unit,
+    )?;
     rig.save(&a.output)?;
-    println!("imported {} ({} layout) -> {}", a.input.display(), layout.name, a.output.display());
+    println!(
+        "imported {} ({} layout) -> {}",
+        a.input.display(),
+        layout.name,
+        a.output.display()
+    );
     Ok(())
 }
 
 fn bench_reconstruct(a: BenchArgs) -> Result<()> {
     let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
-    let cam = manifest.cameras.first().ok_or_else(|| Error::Usage("capture has no camera".into()))?;
+    let cam = manifest
+        .cameras
+        .first()
+        .ok_or_else(|| Error::Usage("capture has no camera".into()))?;
     let stack = FrameStack::load(&cam.files, manifest.bit_depth, threads())?;
     reconstruct::check_frame_size(&stack, &a.rig, &rig, cams[0], &cam.files[0])?;
     let cpu = Compute::cpu();
@@ -319,15 +392,37 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         Compute::Gpu(_) => 1,
     };
     let (floor_s, checksum) = bench::memory_floor(&stack, threads, a.repeats.max(3) * 3);
-    let mut rows = vec![bench::time_path(&Reconstructor::new(cpu), &rig, &stack, &manifest, a.repeats)?];
+    let mut rows = vec![bench::time_path(
+        &Reconstructor::new(cpu),
+        &rig,
+        &stack,
+        &manifest,
+        a.repeats,
+    )?];
     match Compute::select(ComputeMode::Gpu) {
-        Ok(gpu) => rows.push(bench::time_path(&Reconstructor::new(gpu), &rig, &stack, &manifest, a.repeats)?),
+        Ok(gpu) => rows.push(bench::time_path(
+            &Reconstructor::new(gpu),
+            &rig,
+            &stack,
+            &manifest,
+            a.repeats,
+        )?),
         Err(e) => println!("no GPU path: {e}"),
     }
     let mb = stack.byte_len() as f64 / 1e6;
-    println!("frames in memory: {} x {}x{} = {mb:.1} MB (checksum {checksum})", stack.frames, stack.width, stack.height);
-    println!("memory floor (read every frame byte once, {threads} threads): {:.2} ms = {:.1} GB/s", floor_s * 1e3, mb / 1e3 / floor_s);
-    println!("{:<44} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}", "path", "decode", "triang.", "normals", "total", "×floor", "points");
+    println!(
+        "frames in memory: {} x {}x{} = {mb:.1} MB (checksum {checksum})",
+        stack.frames, stack.width, stack.height
+    );
+    println!(
+        "memory floor (read every frame byte once, {threads} threads): {:.2} ms = {:.1} GB/s",
+        floor_s * 1e3,
+        mb / 1e3 / floor_s
+    );
+    println!(
+        "{:<44} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "path", "decode", "triang.", "normals", "total", "×floor", "points"
+    );
     for r in &rows {
         println!(
             "{:<44} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>9}",

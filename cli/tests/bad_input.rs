@@ -11,8 +11,16 @@ const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
 const INPUT_ERROR: i32 = 3;
 
 fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(BIN).args(args).env("ARCH3D_COMPUTE", "cpu").output().expect("run arch3d");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(BIN)
+        .args(args)
+        .env("ARCH3D_COMPUTE", "cpu")
+        .output()
+        .expect("run arch3d");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 /// A small valid capture: the projector's own Gray-code frames used as camera frames of the
@@ -25,9 +33,19 @@ impl Fixture {
     fn new() -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
         let frames = dir.path().join("frames");
-        let (code, _, err) = run(&["patterns", "--codec", "gray-reference", "--projector", "64x32", "-o", frames.to_str().unwrap()]);
+        let (code, _, err) = run(&[
+            "patterns",
+            "--codec",
+            "gray-reference",
+            "--projector",
+            "64x32",
+            "-o",
+            frames.to_str().unwrap(),
+        ]);
         assert_eq!(code, 0, "patterns: {err}");
-        let listing: Value = serde_json::from_str(&std::fs::read_to_string(frames.join("patterns.json")).unwrap()).unwrap();
+        let listing: Value =
+            serde_json::from_str(&std::fs::read_to_string(frames.join("patterns.json")).unwrap())
+                .unwrap();
         let manifest = json!({
             "format": "arch3d-capture/1",
             "codec": listing["codec"],
@@ -42,12 +60,15 @@ impl Fixture {
         let identity = json!({"rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "translation": [0.0, 0.0, 0.0]});
         let mut proj_pose = identity.clone();
         proj_pose["translation"] = json!([40.0, 0.0, 0.0]);
-        f.write_json("rig.json", &json!({
-            "format": "arch3d-rig/1",
-            "length_unit": "mm",
-            "cameras": [{"name": "cam0", "model": model, "T_scanner_device": identity}],
-            "projector": {"name": "proj", "model": model, "T_scanner_device": proj_pose},
-        }));
+        f.write_json(
+            "rig.json",
+            &json!({
+                "format": "arch3d-rig/1",
+                "length_unit": "mm",
+                "cameras": [{"name": "cam0", "model": model, "T_scanner_device": identity}],
+                "projector": {"name": "proj", "model": model, "T_scanner_device": proj_pose},
+            }),
+        );
         f
     }
 
@@ -65,7 +86,8 @@ impl Fixture {
 
     fn frame(&self, i: usize) -> PathBuf {
         let m = self.read_json("capture.json");
-        self.path("frames").join(m["cameras"][0]["frames"][i].as_str().unwrap())
+        self.path("frames")
+            .join(m["cameras"][0]["frames"][i].as_str().unwrap())
     }
 
     fn reconstruct_with(&self, rig: &str) -> (i32, String) {
@@ -93,7 +115,11 @@ impl Fixture {
         for name in ["cloud.ply", "report.json"] {
             assert!(!self.path(name).exists(), "{name} was written");
         }
-        let leftovers: Vec<_> = std::fs::read_dir(self.dir.path()).unwrap().filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+        let leftovers: Vec<_> = std::fs::read_dir(self.dir.path())
+            .unwrap()
+            .filter_map(Result::ok)
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
         assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     }
 }
@@ -135,10 +161,23 @@ fn missing_frame_is_named() {
 fn frame_of_another_size_is_named() {
     let f = Fixture::new();
     let other = f.path("other");
-    let (code, _, err) = run(&["patterns", "--codec", "gray-reference", "--projector", "48x32", "-o", other.to_str().unwrap()]);
+    let (code, _, err) = run(&[
+        "patterns",
+        "--codec",
+        "gray-reference",
+        "--projector",
+        "48x32",
+        "-o",
+        other.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     let frame = f.frame(4);
-    let replacement = std::fs::read_dir(&other).unwrap().filter_map(Result::ok).find(|e| e.path().extension().is_some_and(|x| x == "png")).unwrap().path();
+    let replacement = std::fs::read_dir(&other)
+        .unwrap()
+        .filter_map(Result::ok)
+        .find(|e| e.path().extension().is_some_and(|x| x == "png"))
+        .unwrap()
+        .path();
     std::fs::copy(replacement, &frame).unwrap();
     assert_error(&f, f.reconstruct(), &frame, "size");
 }
@@ -149,15 +188,27 @@ fn frame_count_that_does_not_match_the_codec_is_named() {
     let mut m = f.read_json("capture.json");
     m["cameras"][0]["frames"].as_array_mut().unwrap().pop();
     f.write_json("capture.json", &m);
-    assert_error(&f, f.reconstruct(), &f.path("capture.json"), "cameras[0].frames");
+    assert_error(
+        &f,
+        f.reconstruct(),
+        &f.path("capture.json"),
+        "cameras[0].frames",
+    );
 }
 
 #[test]
 fn rig_with_nan_is_named() {
     let f = Fixture::new();
-    let text = std::fs::read_to_string(f.path("rig.json")).unwrap().replacen("\"fx\": 80.0", "\"fx\": NaN", 1);
+    let text = std::fs::read_to_string(f.path("rig.json"))
+        .unwrap()
+        .replacen("\"fx\": 80.0", "\"fx\": NaN", 1);
     std::fs::write(f.path("rig.json"), text).unwrap();
-    assert_error(&f, f.reconstruct(), &f.path("rig.json"), "cameras[0].model.fx");
+    assert_error(
+        &f,
+        f.reconstruct(),
+        &f.path("rig.json"),
+        "cameras[0].model.fx",
+    );
 }
 
 #[test]
@@ -185,13 +236,26 @@ fn opencv_file_missing_a_key_is_named() {
         mat("Tp", 3, 1, "-40. 0. 0."),
     );
     std::fs::write(f.path("calibration.xml"), xml).unwrap();
-    assert_error(&f, f.reconstruct_with("calibration.xml"), &f.path("calibration.xml"), "Kp");
+    assert_error(
+        &f,
+        f.reconstruct_with("calibration.xml"),
+        &f.path("calibration.xml"),
+        "Kp",
+    );
 }
 
 #[test]
 fn patterns_refuse_a_non_empty_directory() {
     let f = Fixture::new();
-    let (code, _, err) = run(&["patterns", "--codec", "gray-inverse", "--projector", "64x32", "-o", f.path("frames").to_str().unwrap()]);
+    let (code, _, err) = run(&[
+        "patterns",
+        "--codec",
+        "gray-inverse",
+        "--projector",
+        "64x32",
+        "-o",
+        f.path("frames").to_str().unwrap(),
+    ]);
     assert_ne!(code, 0);
     assert!(err.contains("not empty"), "{err}");
 }

@@ -50,17 +50,26 @@ pub fn memory_floor(stack: &FrameStack, threads: usize, repeats: usize) -> (f64,
 fn parallel_sum<T: Sync>(s: &[T], threads: usize, f: impl Fn(&[T]) -> u64 + Sync) -> u64 {
     let chunk = s.len().div_ceil(threads.max(1)).max(1);
     std::thread::scope(|sc| {
-        let hs: Vec<_> = s.chunks(chunk).map(|c| {
-            let f = &f;
-            sc.spawn(move || f(std::hint::black_box(c)))
-        }).collect();
+        let hs: Vec<_> = s
+            .chunks(chunk)
+            .map(|c| {
+                let f = &f;
+                sc.spawn(move || f(std::hint::black_box(c)))
+            })
+            .collect();
         hs.into_iter().map(|h| h.join().unwrap_or(0)).sum()
     })
 }
 
 /// Times decode + triangulate + normals of camera 0 on `rec`: one warm-up, then the median of
 /// `repeats` runs.
-pub fn time_path(rec: &Reconstructor, rig: &Rig, stack: &FrameStack, manifest: &CaptureManifest, repeats: usize) -> Result<PathTiming> {
+pub fn time_path(
+    rec: &Reconstructor,
+    rig: &Rig,
+    stack: &FrameStack,
+    manifest: &CaptureManifest,
+    repeats: usize,
+) -> Result<PathTiming> {
     let mut runs = Vec::new();
     let mut points = 0;
     for i in 0..=repeats.max(1) {

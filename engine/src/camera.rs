@@ -29,7 +29,8 @@ pub type IntrinsicsJacobian = SMatrix<f64, 2, 9>;
 
 impl PinholeModel {
     /// Names of the parameters in [`IntrinsicsJacobian`] order.
-    pub const PARAMETER_NAMES: [&'static str; 9] = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
+    pub const PARAMETER_NAMES: [&'static str; 9] =
+        ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
 
     /// Applies the distortion to a normalised point `(x/z, y/z)`.
     pub fn distort(&self, n: Vector2<f64>) -> Vector2<f64> {
@@ -121,7 +122,10 @@ impl PinholeModel {
     pub fn undistort_jacobian(&self, pixel: Point2<f64>) -> Matrix2<f64> {
         let n = self.undistort_pixel(pixel);
         let k_inv = Matrix2::new(1.0 / self.fx, 0.0, 0.0, 1.0 / self.fy);
-        self.distort_jacobian(n).try_inverse().unwrap_or_else(Matrix2::zeros) * k_inv
+        self.distort_jacobian(n)
+            .try_inverse()
+            .unwrap_or_else(Matrix2::zeros)
+            * k_inv
     }
 
     /// The model in f32 for the kernels.
@@ -158,7 +162,10 @@ mod tests {
         for &(u, v) in &[(0.0, 0.0), (1279.0, 1023.0), (640.0, 10.0), (587.2, 521.4)] {
             let n = m.undistort_pixel(Point2::new(u, v));
             let back = m.to_pixel(m.distort(n));
-            assert!((back.x - u).abs() < 1e-9 && (back.y - v).abs() < 1e-9, "{u},{v} -> {back}");
+            assert!(
+                (back.x - u).abs() < 1e-9 && (back.y - v).abs() < 1e-9,
+                "{u},{v} -> {back}"
+            );
         }
     }
 
@@ -171,7 +178,10 @@ mod tests {
             let mut dp = nalgebra::Vector3::zeros();
             dp[k] = 1e-3;
             let num = (m.project(&(p + dp)).unwrap() - m.project(&(p - dp)).unwrap()) / 2e-3;
-            assert!((num - jp.column(k)).norm() < 1e-6 * (1.0 + num.norm()), "point column {k}");
+            assert!(
+                (num - jp.column(k)).norm() < 1e-6 * (1.0 + num.norm()),
+                "point column {k}"
+            );
         }
         let ji = m.project_jacobian_intrinsics(&p);
         for k in 0..9 {
@@ -188,7 +198,11 @@ mod tests {
             bump(&mut a, h);
             bump(&mut b, -h);
             let num = (a.project(&p).unwrap() - b.project(&p).unwrap()) / (2.0 * h);
-            assert!((num - ji.column(k)).norm() < 1e-4 * (1.0 + num.norm()), "intrinsic {k}: {num} vs {}", ji.column(k));
+            assert!(
+                (num - ji.column(k)).norm() < 1e-4 * (1.0 + num.norm()),
+                "intrinsic {k}: {num} vs {}",
+                ji.column(k)
+            );
         }
         let pix = Point2::new(900.0, 100.0);
         let ju = m.undistort_jacobian(pix);

@@ -20,7 +20,9 @@ pub const SHARED_ENV: &str = "ARCH3D_SHARED";
 
 /// Where `shared:` paths point.
 pub fn shared_root() -> PathBuf {
-    std::env::var_os(SHARED_ENV).map(PathBuf::from).unwrap_or_else(|| PathBuf::from("../shared"))
+    std::env::var_os(SHARED_ENV)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../shared"))
 }
 
 /// One camera's frames in a capture.
@@ -69,9 +71,13 @@ impl CaptureManifest {
         let root = Fields::root(path, &doc)?;
         let format = root.str("format")?;
         if format != CAPTURE_FORMAT {
-            return Err(root.error("format", format!("unknown version '{format}', expected '{CAPTURE_FORMAT}'")));
+            return Err(root.error(
+                "format",
+                format!("unknown version '{format}', expected '{CAPTURE_FORMAT}'"),
+            ));
         }
-        let codec: Codec = serde_json::from_value(root.get("codec")?.clone()).map_err(|e| root.error("codec", e.to_string()))?;
+        let codec: Codec = serde_json::from_value(root.get("codec")?.clone())
+            .map_err(|e| root.error("codec", e.to_string()))?;
         codec.validate().map_err(|m| root.error("codec", m))?;
         let proj = root.object("projector", "projector")?;
         let projector_size = (proj.u32("width")?, proj.u32("height")?);
@@ -84,7 +90,8 @@ impl CaptureManifest {
         }
         let decode = match root.map.get("decode") {
             None => DecodeParams::default(),
-            Some(v) => serde_json::from_value(v.clone()).map_err(|e| root.error("decode", e.to_string()))?,
+            Some(v) => serde_json::from_value(v.clone())
+                .map_err(|e| root.error("decode", e.to_string()))?,
         };
         if !(decode.shadow_threshold >= 0.0) || !(decode.min_modulation >= 0.0) {
             return Err(root.error("decode", "thresholds must be non-negative numbers"));
@@ -97,7 +104,10 @@ impl CaptureManifest {
                 None => base.join(r),
             },
         };
-        let cams = root.get("cameras")?.as_array().ok_or_else(|| root.error("cameras", "expected an array"))?;
+        let cams = root
+            .get("cameras")?
+            .as_array()
+            .ok_or_else(|| root.error("cameras", "expected an array"))?;
         if cams.is_empty() {
             return Err(root.error("cameras", "at least one camera is needed"));
         }
@@ -109,25 +119,49 @@ impl CaptureManifest {
                 return Err(Error::invalid(path, at, "expected an object"));
             };
             let f = Fields { path, at: &at, map };
-            let list = f.get("frames")?.as_array().ok_or_else(|| f.error("frames", "expected an array of file names"))?;
+            let list = f
+                .get("frames")?
+                .as_array()
+                .ok_or_else(|| f.error("frames", "expected an array of file names"))?;
             if list.len() != expected as usize {
                 return Err(f.error(
                     "frames",
-                    format!("{} frames, but codec {} on a {}x{} projector needs {expected}", list.len(), codec.name(), projector_size.0, projector_size.1),
+                    format!(
+                        "{} frames, but codec {} on a {}x{} projector needs {expected}",
+                        list.len(),
+                        codec.name(),
+                        projector_size.0,
+                        projector_size.1
+                    ),
                 ));
             }
             let files = list
                 .iter()
                 .enumerate()
-                .map(|(k, v)| v.as_str().map(|s| frames_root.join(s)).ok_or_else(|| f.error(&format!("frames[{k}]"), "expected a file name")))
+                .map(|(k, v)| {
+                    v.as_str()
+                        .map(|s| frames_root.join(s))
+                        .ok_or_else(|| f.error(&format!("frames[{k}]"), "expected a file name"))
+                })
                 .collect::<Result<Vec<_>>>()?;
-            cameras.push(CameraFrames { name: f.str("name")?.to_string(), files });
+            cameras.push(CameraFrames {
+                name: f.str("name")?.to_string(),
+                files,
+            });
         }
         let view_pose = match root.map.get("view_pose") {
             None | Some(Value::Null) => None,
             Some(_) => Some(read_view_pose(root.object("view_pose", "view_pose")?)?),
         };
-        Ok(Self { path: path.to_path_buf(), codec, projector_size, bit_depth, cameras, decode, view_pose })
+        Ok(Self {
+            path: path.to_path_buf(),
+            codec,
+            projector_size,
+            bit_depth,
+            cameras,
+            decode,
+            view_pose,
+        })
     }
 }
 
@@ -148,12 +182,18 @@ fn read_view_pose(f: Fields) -> Result<ViewPose> {
             let r = p.f64_array::<9>("rotation_row_major")?;
             let t = p.f64_array::<3>("translation")?;
             Some(
-                crate::rig::isometry_from(nalgebra::Matrix3::from_row_slice(&r), nalgebra::Vector3::from(t))
-                    .map_err(|m| p.error("rotation_row_major", m))?,
+                crate::rig::isometry_from(
+                    nalgebra::Matrix3::from_row_slice(&r),
+                    nalgebra::Vector3::from(t),
+                )
+                .map_err(|m| p.error("rotation_row_major", m))?,
             )
         }
     };
-    Ok(ViewPose { stage_steps, t_arch_scanner })
+    Ok(ViewPose {
+        stage_steps,
+        t_arch_scanner,
+    })
 }
 
 /// All frames of one camera in memory, frame-major.
@@ -179,13 +219,21 @@ impl FrameStack {
         for batch in files.chunks(threads.max(1)) {
             let decoded: Vec<Result<_>> = std::thread::scope(|s| {
                 let handles: Vec<_> = batch.iter().map(|f| s.spawn(move || read_png(f))).collect();
-                handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Error::Usage("PNG decoder panicked".into())))).collect()
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join()
+                            .unwrap_or_else(|_| Err(Error::Usage("PNG decoder panicked".into())))
+                    })
+                    .collect()
             });
             for r in decoded {
                 images.push(r?);
             }
         }
-        let first = images.first().ok_or_else(|| Error::Usage("a capture needs at least one frame".into()))?;
+        let first = images
+            .first()
+            .ok_or_else(|| Error::Usage("a capture needs at least one frame".into()))?;
         let (width, height) = (first.width, first.height);
         let want_bits = if bit_depth == 8 { 8 } else { 16 };
         let n = width as usize * height as usize;
@@ -196,20 +244,47 @@ impl FrameStack {
                 return Err(Error::invalid(
                     file,
                     "size",
-                    format!("{}x{}, but the first frame ({}) is {width}x{height}", img.width, img.height, files[0].display()),
+                    format!(
+                        "{}x{}, but the first frame ({}) is {width}x{height}",
+                        img.width,
+                        img.height,
+                        files[0].display()
+                    ),
                 ));
             }
             if img.sample_bits() != want_bits {
-                return Err(Error::invalid(file, "bit depth", format!("{}-bit PNG, but the manifest says bit_depth {bit_depth}", img.sample_bits())));
+                return Err(Error::invalid(
+                    file,
+                    "bit depth",
+                    format!(
+                        "{}-bit PNG, but the manifest says bit_depth {bit_depth}",
+                        img.sample_bits()
+                    ),
+                ));
             }
             match &img.pixels {
                 Pixels::U8(p) => u8s.extend_from_slice(p),
                 Pixels::U16(p) => u16s.extend_from_slice(p),
             }
         }
-        let samples = if want_bits == 8 { Pixels::U8(u8s) } else { Pixels::U16(u16s) };
-        debug_assert!(match &samples { Pixels::U8(s) => s.len(), Pixels::U16(s) => s.len() } == n * files.len());
-        Ok(Self { width, height, frames: files.len() as u32, bit_depth, samples })
+        let samples = if want_bits == 8 {
+            Pixels::U8(u8s)
+        } else {
+            Pixels::U16(u16s)
+        };
+        debug_assert!(
+            match &samples {
+                Pixels::U8(s) => s.len(),
+                Pixels::U16(s) => s.len(),
+            } == n * files.len()
+        );
+        Ok(Self {
+            width,
+            height,
+            frames: files.len() as u32,
+            bit_depth,
+            samples,
+        })
     }
 
     /// The stack as the kernels see it.

@@ -39,30 +39,64 @@ impl GrayImage {
 /// Reads a PNG as grey; errors name the file.
 pub fn read_png(path: &Path) -> Result<GrayImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let bad = |field: &str, e: &dyn std::fmt::Display| Error::invalid(path, field, format!("cannot decode PNG: {e}"));
+    let bad = |field: &str, e: &dyn std::fmt::Display| {
+        Error::invalid(path, field, format!("cannot decode PNG: {e}"))
+    };
     let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(|e| bad("header", &e))?;
-    let size = reader.output_buffer_size().ok_or_else(|| bad("header", &"image too large"))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| bad("header", &"image too large"))?;
     let mut buf = vec![0u8; size];
-    let info = reader.next_frame(&mut buf).map_err(|e| bad("image data", &e))?;
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| bad("image data", &e))?;
     let (w, h) = (info.width, info.height);
     let channels = info.color_type.samples();
     let n = w as usize * h as usize;
     let pixels = match info.bit_depth {
-        png::BitDepth::Eight => Pixels::U8(to_gray(&buf[..n * channels], channels, |c| f32::from(c[0]), |v| v.round() as u8)),
+        png::BitDepth::Eight => Pixels::U8(to_gray(
+            &buf[..n * channels],
+            channels,
+            |c| f32::from(c[0]),
+            |v| v.round() as u8,
+        )),
         png::BitDepth::Sixteen => {
-            let samples: Vec<u16> = buf[..n * channels * 2].chunks_exact(2).map(|b| u16::from_be_bytes([b[0], b[1]])).collect();
-            Pixels::U16(to_gray(&samples, channels, |c| f32::from(c[0]), |v| v.round() as u16))
+            let samples: Vec<u16> = buf[..n * channels * 2]
+                .chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]))
+                .collect();
+            Pixels::U16(to_gray(
+                &samples,
+                channels,
+                |c| f32::from(c[0]),
+                |v| v.round() as u16,
+            ))
         }
-        other => return Err(Error::invalid(path, "bit depth", format!("unsupported PNG bit depth {other:?}"))),
+        other => {
+            return Err(Error::invalid(
+                path,
+                "bit depth",
+                format!("unsupported PNG bit depth {other:?}"),
+            ))
+        }
     };
-    Ok(GrayImage { width: w, height: h, pixels })
+    Ok(GrayImage {
+        width: w,
+        height: h,
+        pixels,
+    })
 }
 
 /// Converts interleaved samples with `channels` channels to grey (Rec. 601 luma for colour,
 /// alpha ignored).
-fn to_gray<T: Copy>(s: &[T], channels: usize, val: impl Fn(&[T]) -> f32, back: impl Fn(f32) -> T) -> Vec<T> {
+fn to_gray<T: Copy>(
+    s: &[T],
+    channels: usize,
+    val: impl Fn(&[T]) -> f32,
+    back: impl Fn(f32) -> T,
+) -> Vec<T> {
     match channels {
         1 => s.to_vec(),
         2 => s.chunks_exact(2).map(|c| c[0]).collect(),
@@ -81,7 +115,9 @@ pub fn write_png_u8(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Resu
         enc.set_depth(png::BitDepth::Eight);
         enc.set_compression(png::Compression::Fast);
         let mut writer = enc.write_header().map_err(std::io::Error::other)?;
-        writer.write_image_data(pixels).map_err(std::io::Error::other)?;
+        writer
+            .write_image_data(pixels)
+            .map_err(std::io::Error::other)?;
         writer.finish().map_err(std::io::Error::other)
     })
 }
@@ -103,6 +139,9 @@ mod tests {
         let t = dir.path().join("truncated.png");
         std::fs::write(&t, &bytes[..bytes.len() / 2]).unwrap();
         let err = read_png(&t).unwrap_err().to_string();
-        assert!(err.contains("truncated.png") && err.contains("image data"), "{err}");
+        assert!(
+            err.contains("truncated.png") && err.contains("image data"),
+            "{err}"
+        );
     }
 }

@@ -17,7 +17,11 @@ const NON_FINITE: &str = "__arch3d_non_finite__:";
 pub fn parse(path: &Path, text: &str) -> Result<Value> {
     let marked = mark_non_finite(text);
     serde_json::from_str(&marked).map_err(|e| {
-        Error::invalid(path, format!("line {} column {}", e.line(), e.column()), format!("not valid JSON: {e}"))
+        Error::invalid(
+            path,
+            format!("line {} column {}", e.line(), e.column()),
+            format!("not valid JSON: {e}"),
+        )
     })
 }
 
@@ -42,7 +46,9 @@ fn mark_non_finite(text: &str) -> String {
         if c == '"' {
             in_string = true;
         }
-        let token = ["-Infinity", "Infinity", "NaN"].into_iter().find(|t| rest.starts_with(t));
+        let token = ["-Infinity", "Infinity", "NaN"]
+            .into_iter()
+            .find(|t| rest.starts_with(t));
         if let Some(t) = token {
             out.push('"');
             out.push_str(NON_FINITE);
@@ -127,12 +133,17 @@ impl<'a> Fields<'a> {
 
     /// A required string.
     pub fn str(&self, key: &str) -> Result<&'a str> {
-        self.get(key)?.as_str().ok_or_else(|| self.error(key, "expected a string"))
+        self.get(key)?
+            .as_str()
+            .ok_or_else(|| self.error(key, "expected a string"))
     }
 
     /// A required array of finite numbers of length `n`.
     pub fn f64_array<const N: usize>(&self, key: &str) -> Result<[f64; N]> {
-        let arr = self.get(key)?.as_array().ok_or_else(|| self.error(key, "expected an array"))?;
+        let arr = self
+            .get(key)?
+            .as_array()
+            .ok_or_else(|| self.error(key, "expected an array"))?;
         if arr.len() != N {
             return Err(self.error(key, format!("expected {N} numbers, found {}", arr.len())));
         }
@@ -146,7 +157,11 @@ impl<'a> Fields<'a> {
     /// A required nested object; `at` must outlive the result, so the caller keeps the name.
     pub fn object(&self, key: &str, at: &'a str) -> Result<Fields<'a>> {
         match self.get(key)? {
-            Value::Object(map) => Ok(Fields { path: self.path, at, map }),
+            Value::Object(map) => Ok(Fields {
+                path: self.path,
+                at,
+                map,
+            }),
             _ => Err(self.error(key, "expected an object")),
         }
     }
@@ -155,10 +170,18 @@ impl<'a> Fields<'a> {
 /// A finite number at `field`.
 pub fn number(path: &Path, field: &str, v: &Value) -> Result<f64> {
     if let Some(s) = v.as_str().and_then(|s| s.strip_prefix(NON_FINITE)) {
-        return Err(Error::invalid(path, field, format!("is {s}, expected a finite number")));
+        return Err(Error::invalid(
+            path,
+            field,
+            format!("is {s}, expected a finite number"),
+        ));
     }
     match v.as_f64() {
         Some(x) if x.is_finite() => Ok(x),
-        _ => Err(Error::invalid(path, field, format!("expected a finite number, found {v}"))),
+        _ => Err(Error::invalid(
+            path,
+            field,
+            format!("expected a finite number, found {v}"),
+        )),
     }
 }

@@ -91,23 +91,43 @@ impl FileStorage {
         } else if trimmed.starts_with("%YAML") {
             parse_yaml(path, text)?
         } else {
-            return Err(Error::invalid(path, "(header)", "not an OpenCV FileStorage file (expected <?xml or %YAML)"));
+            return Err(Error::invalid(
+                path,
+                "(header)",
+                "not an OpenCV FileStorage file (expected <?xml or %YAML)",
+            ));
         };
-        Ok(Self { path: path.to_path_buf(), root })
+        Ok(Self {
+            path: path.to_path_buf(),
+            root,
+        })
     }
 
     fn node(&self, key: &str) -> Result<&FsNode> {
-        self.root.get(key).ok_or_else(|| Error::invalid(&self.path, key, "missing"))
+        self.root
+            .get(key)
+            .ok_or_else(|| Error::invalid(&self.path, key, "missing"))
     }
 
     /// The numbers under `key`, exactly `n` of them, all finite.
     pub fn numbers(&self, key: &str, n: usize) -> Result<Vec<f64>> {
-        let v = self.node(key)?.numbers().ok_or_else(|| Error::invalid(&self.path, key, "expected numbers"))?;
+        let v = self
+            .node(key)?
+            .numbers()
+            .ok_or_else(|| Error::invalid(&self.path, key, "expected numbers"))?;
         if v.len() != n {
-            return Err(Error::invalid(&self.path, key, format!("expected {n} numbers, found {}", v.len())));
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                format!("expected {n} numbers, found {}", v.len()),
+            ));
         }
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(Error::invalid(&self.path, format!("{key}[{i}]"), "not a finite number"));
+            return Err(Error::invalid(
+                &self.path,
+                format!("{key}[{i}]"),
+                "not a finite number",
+            ));
         }
         Ok(v)
     }
@@ -115,23 +135,43 @@ impl FileStorage {
     /// A 3x3 camera matrix under `key` (zero skew required).
     pub fn camera_matrix(&self, key: &str) -> Result<(f64, f64, f64, f64)> {
         let k = self.numbers(key, 9)?;
-        if k[1].abs() > 1e-9 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || (k[8] - 1.0).abs() > 1e-12 {
-            return Err(Error::invalid(&self.path, key, "expected [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)"));
+        if k[1].abs() > 1e-9
+            || k[3] != 0.0
+            || k[6] != 0.0
+            || k[7] != 0.0
+            || (k[8] - 1.0).abs() > 1e-12
+        {
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                "expected [fx 0 cx; 0 fy cy; 0 0 1] (skew is not supported)",
+            ));
         }
         Ok((k[0], k[4], k[2], k[5]))
     }
 
     /// Distortion coefficients under `key`: 1, 4, 5 or more (only k1 k2 p1 p2 k3 may be non-zero).
     pub fn distortion(&self, key: &str) -> Result<[f64; 5]> {
-        let v = self.node(key)?.numbers().ok_or_else(|| Error::invalid(&self.path, key, "expected numbers"))?;
+        let v = self
+            .node(key)?
+            .numbers()
+            .ok_or_else(|| Error::invalid(&self.path, key, "expected numbers"))?;
         if !matches!(v.len(), 1 | 4 | 5 | 8 | 12 | 14) {
-            return Err(Error::invalid(&self.path, key, format!("expected 4, 5, 8, 12 or 14 coefficients, found {}", v.len())));
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                format!("expected 4, 5, 8, 12 or 14 coefficients, found {}", v.len()),
+            ));
         }
         if v.iter().any(|x| !x.is_finite()) {
             return Err(Error::invalid(&self.path, key, "not a finite number"));
         }
         if v.iter().skip(5).any(|x| *x != 0.0) {
-            return Err(Error::invalid(&self.path, key, "rational or thin-prism terms are not supported"));
+            return Err(Error::invalid(
+                &self.path,
+                key,
+                "rational or thin-prism terms are not supported",
+            ));
         }
         let mut d = [0.0; 5];
         for (o, x) in d.iter_mut().zip(&v) {
@@ -145,10 +185,15 @@ impl FileStorage {
 // XML
 
 fn parse_xml(path: &Path, text: &str) -> Result<FsNode> {
-    let doc = roxmltree::Document::parse(text).map_err(|e| Error::invalid(path, "(xml)", e.to_string()))?;
+    let doc = roxmltree::Document::parse(text)
+        .map_err(|e| Error::invalid(path, "(xml)", e.to_string()))?;
     let root = doc.root_element();
     if root.tag_name().name() != "opencv_storage" {
-        return Err(Error::invalid(path, root.tag_name().name(), "expected <opencv_storage>"));
+        return Err(Error::invalid(
+            path,
+            root.tag_name().name(),
+            "expected <opencv_storage>",
+        ));
     }
     xml_node(path, root, "")
 }
@@ -161,9 +206,18 @@ fn xml_node(path: &Path, el: roxmltree::Node, at: &str) -> Result<FsNode> {
                 .iter()
                 .find(|c| c.tag_name().name() == name)
                 .map(|c| c.text().unwrap_or("").trim().to_string())
-                .ok_or_else(|| Error::invalid(path, format!("{at}.{name}"), "missing in opencv-matrix"))
+                .ok_or_else(|| {
+                    Error::invalid(path, format!("{at}.{name}"), "missing in opencv-matrix")
+                })
         };
-        return matrix(path, at, &field("rows")?, &field("cols")?, &field("dt")?, field("data")?.split_whitespace());
+        return matrix(
+            path,
+            at,
+            &field("rows")?,
+            &field("cols")?,
+            &field("dt")?,
+            field("data")?.split_whitespace(),
+        );
     }
     if children.is_empty() {
         let text = el.text().unwrap_or("").trim();
@@ -176,38 +230,79 @@ fn xml_node(path: &Path, el: roxmltree::Node, at: &str) -> Result<FsNode> {
         });
     }
     if children.iter().all(|c| c.tag_name().name() == "_") {
-        let items = children.iter().enumerate().map(|(i, c)| xml_node(path, *c, &format!("{at}[{i}]"))).collect::<Result<_>>()?;
+        let items = children
+            .iter()
+            .enumerate()
+            .map(|(i, c)| xml_node(path, *c, &format!("{at}[{i}]")))
+            .collect::<Result<_>>()?;
         return Ok(FsNode::Seq(items));
     }
     let mut map = Vec::new();
     for c in children {
         let name = c.tag_name().name().to_string();
-        let sub = if at.is_empty() { name.clone() } else { format!("{at}.{name}") };
+        let sub = if at.is_empty() {
+            name.clone()
+        } else {
+            format!("{at}.{name}")
+        };
         map.push((name, xml_node(path, c, &sub)?));
     }
     Ok(FsNode::Map(map))
 }
 
-fn matrix<'a>(path: &Path, at: &str, rows: &str, cols: &str, dt: &str, data: impl Iterator<Item = &'a str>) -> Result<FsNode> {
+fn matrix<'a>(
+    path: &Path,
+    at: &str,
+    rows: &str,
+    cols: &str,
+    dt: &str,
+    data: impl Iterator<Item = &'a str>,
+) -> Result<FsNode> {
     let parse_dim = |s: &str, name: &str| {
-        s.trim().parse::<usize>().map_err(|_| Error::invalid(path, format!("{at}.{name}"), format!("expected a count, found '{s}'")))
+        s.trim().parse::<usize>().map_err(|_| {
+            Error::invalid(
+                path,
+                format!("{at}.{name}"),
+                format!("expected a count, found '{s}'"),
+            )
+        })
     };
     let rows = parse_dim(rows, "rows")?;
     let cols = parse_dim(cols, "cols")?;
-    let channels = dt.trim().chars().next().and_then(|c| c.to_digit(10)).unwrap_or(1) as usize;
+    let channels = dt
+        .trim()
+        .chars()
+        .next()
+        .and_then(|c| c.to_digit(10))
+        .unwrap_or(1) as usize;
     let mut values = Vec::new();
     for (i, tok) in data.enumerate() {
         let tok = tok.trim().trim_end_matches(',');
         if tok.is_empty() {
             continue;
         }
-        let v = parse_real(tok).ok_or_else(|| Error::invalid(path, format!("{at}.data[{i}]"), format!("not a number: '{tok}'")))?;
+        let v = parse_real(tok).ok_or_else(|| {
+            Error::invalid(
+                path,
+                format!("{at}.data[{i}]"),
+                format!("not a number: '{tok}'"),
+            )
+        })?;
         values.push(v);
     }
     if values.len() != rows * cols * channels {
-        return Err(Error::invalid(path, format!("{at}.data"), format!("{} values for a {rows}x{cols} matrix", values.len())));
+        return Err(Error::invalid(
+            path,
+            format!("{at}.data"),
+            format!("{} values for a {rows}x{cols} matrix", values.len()),
+        ));
     }
-    Ok(FsNode::Mat(FsMatrix { rows, cols, dt: dt.trim().to_string(), data: values }))
+    Ok(FsNode::Mat(FsMatrix {
+        rows,
+        cols,
+        dt: dt.trim().to_string(),
+        data: values,
+    }))
 }
 
 fn parse_real(tok: &str) -> Option<f64> {
@@ -247,16 +342,28 @@ fn parse_yaml(path: &Path, text: &str) -> Result<FsNode> {
             let content = strip_comment(raw);
             let t = content.trim_end();
             let trimmed = t.trim_start();
-            if trimmed.is_empty() || trimmed.starts_with('%') || trimmed == "---" || trimmed == "..." {
+            if trimmed.is_empty()
+                || trimmed.starts_with('%')
+                || trimmed == "---"
+                || trimmed == "..."
+            {
                 return None;
             }
-            Some(Line { number: i + 1, indent: t.len() - trimmed.len(), text: trimmed })
+            Some(Line {
+                number: i + 1,
+                indent: t.len() - trimmed.len(),
+                text: trimmed,
+            })
         })
         .collect();
     let mut pos = 0;
     let node = yaml_block(path, &lines, &mut pos, 0)?;
     if pos < lines.len() {
-        return Err(Error::invalid(path, format!("line {}", lines[pos].number), "unexpected indentation"));
+        return Err(Error::invalid(
+            path,
+            format!("line {}", lines[pos].number),
+            "unexpected indentation",
+        ));
     }
     Ok(node)
 }
@@ -274,7 +381,9 @@ fn strip_comment(line: &str) -> &str {
 }
 
 fn yaml_block(path: &Path, lines: &[Line], pos: &mut usize, min_indent: usize) -> Result<FsNode> {
-    let Some(first) = lines.get(*pos) else { return Ok(FsNode::Map(Vec::new())) };
+    let Some(first) = lines.get(*pos) else {
+        return Ok(FsNode::Map(Vec::new()));
+    };
     if first.indent < min_indent {
         return Ok(FsNode::Map(Vec::new()));
     }
@@ -301,10 +410,18 @@ fn yaml_block(path: &Path, lines: &[Line], pos: &mut usize, min_indent: usize) -
             break;
         }
         if l.indent > indent {
-            return Err(Error::invalid(path, format!("line {}", l.number), "unexpected indentation"));
+            return Err(Error::invalid(
+                path,
+                format!("line {}", l.number),
+                "unexpected indentation",
+            ));
         }
         let Some((key, rest)) = l.text.split_once(':') else {
-            return Err(Error::invalid(path, format!("line {}", l.number), "expected 'key: value'"));
+            return Err(Error::invalid(
+                path,
+                format!("line {}", l.number),
+                "expected 'key: value'",
+            ));
         };
         *pos += 1;
         let key = key.trim().trim_matches('"').to_string();
@@ -314,7 +431,14 @@ fn yaml_block(path: &Path, lines: &[Line], pos: &mut usize, min_indent: usize) -
     Ok(FsNode::Map(map))
 }
 
-fn yaml_value(path: &Path, lines: &[Line], pos: &mut usize, rest: &str, number: usize, child_indent: usize) -> Result<FsNode> {
+fn yaml_value(
+    path: &Path,
+    lines: &[Line],
+    pos: &mut usize,
+    rest: &str,
+    number: usize,
+    child_indent: usize,
+) -> Result<FsNode> {
     if let Some(tag) = rest.strip_prefix("!!") {
         let node = yaml_block(path, lines, pos, child_indent)?;
         if tag.trim() == "opencv-matrix" {
@@ -322,12 +446,22 @@ fn yaml_value(path: &Path, lines: &[Line], pos: &mut usize, rest: &str, number: 
                 match node.get(k) {
                     Some(FsNode::Int(i)) => Ok(i.to_string()),
                     Some(FsNode::Str(s)) => Ok(s.clone()),
-                    _ => Err(Error::invalid(path, format!("line {number}: {k}"), "missing in opencv-matrix")),
+                    _ => Err(Error::invalid(
+                        path,
+                        format!("line {number}: {k}"),
+                        "missing in opencv-matrix",
+                    )),
                 }
             };
             let data = match node.get("data") {
                 Some(FsNode::Seq(items)) => items.clone(),
-                _ => return Err(Error::invalid(path, format!("line {number}: data"), "missing in opencv-matrix")),
+                _ => {
+                    return Err(Error::invalid(
+                        path,
+                        format!("line {number}: data"),
+                        "missing in opencv-matrix",
+                    ))
+                }
             };
             let toks: Vec<String> = data
                 .iter()
@@ -338,16 +472,31 @@ fn yaml_value(path: &Path, lines: &[Line], pos: &mut usize, rest: &str, number: 
                     _ => String::from("?"),
                 })
                 .collect();
-            return matrix(path, &format!("line {number}"), &field("rows")?, &field("cols")?, &field("dt")?, toks.iter().map(String::as_str));
+            return matrix(
+                path,
+                &format!("line {number}"),
+                &field("rows")?,
+                &field("cols")?,
+                &field("dt")?,
+                toks.iter().map(String::as_str),
+            );
         }
         return Ok(node);
     }
     if rest.starts_with('[') || rest.starts_with('{') {
-        let (open, close) = if rest.starts_with('[') { ('[', ']') } else { ('{', '}') };
+        let (open, close) = if rest.starts_with('[') {
+            ('[', ']')
+        } else {
+            ('{', '}')
+        };
         let mut text = rest.to_string();
         while depth(&text, open, close) > 0 {
             let Some(l) = lines.get(*pos) else {
-                return Err(Error::invalid(path, format!("line {number}"), format!("unclosed '{open}'")));
+                return Err(Error::invalid(
+                    path,
+                    format!("line {number}"),
+                    format!("unclosed '{open}'"),
+                ));
             };
             text.push(' ');
             text.push_str(l.text);
@@ -355,11 +504,24 @@ fn yaml_value(path: &Path, lines: &[Line], pos: &mut usize, rest: &str, number: 
         }
         let inner = text.trim().trim_start_matches(open).trim_end_matches(close);
         if open == '[' {
-            return Ok(FsNode::Seq(inner.split(',').map(str::trim).filter(|s| !s.is_empty()).map(scalar).collect()));
+            return Ok(FsNode::Seq(
+                inner
+                    .split(',')
+                    .map(str::trim)
+                    .filter(|s| !s.is_empty())
+                    .map(scalar)
+                    .collect(),
+            ));
         }
         let mut map = Vec::new();
         for item in inner.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-            let (k, v) = item.split_once(':').ok_or_else(|| Error::invalid(path, format!("line {number}"), "expected 'key: value' in a flow map"))?;
+            let (k, v) = item.split_once(':').ok_or_else(|| {
+                Error::invalid(
+                    path,
+                    format!("line {number}"),
+                    "expected 'key: value' in a flow map",
+                )
+            })?;
             map.push((k.trim().to_string(), scalar(v)));
         }
         return Ok(FsNode::Map(map));
@@ -371,7 +533,15 @@ fn yaml_value(path: &Path, lines: &[Line], pos: &mut usize, rest: &str, number: 
 }
 
 fn depth(text: &str, open: char, close: char) -> i32 {
-    text.chars().fold(0, |d, c| if c == open { d + 1 } else if c == close { d - 1 } else { d })
+    text.chars().fold(0, |d, c| {
+        if c == open {
+            d + 1
+        } else if c == close {
+            d - 1
+        } else {
+            d
+        }
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -443,7 +613,14 @@ pub const LAYOUTS: [ProcamLayout; 2] = [SLSTUDIO, PROCAM];
 
 impl ProcamLayout {
     fn keys(&self) -> Vec<&'static str> {
-        let mut k = vec![self.camera_matrix, self.camera_dist, self.projector_matrix, self.projector_dist, self.rotation, self.translation];
+        let mut k = vec![
+            self.camera_matrix,
+            self.camera_dist,
+            self.projector_matrix,
+            self.projector_dist,
+            self.rotation,
+            self.translation,
+        ];
         for s in [self.camera_size, self.projector_size] {
             match s {
                 SizeKeys::WidthHeight(w, h) => k.extend([w, h]),
@@ -472,15 +649,33 @@ pub struct SizeOverrides {
 /// Picks the layout whose keys are all in the file; when none fits, an error naming the first
 /// missing key of the closest layout.
 pub fn detect_layout(fs: &FileStorage) -> Result<ProcamLayout> {
-    let missing = |l: &ProcamLayout| l.keys().into_iter().filter(|k| fs.root.get(k).is_none()).collect::<Vec<_>>();
-    let best = LAYOUTS.iter().min_by_key(|l| missing(l).len()).copied().unwrap_or(SLSTUDIO);
+    let missing = |l: &ProcamLayout| {
+        l.keys()
+            .into_iter()
+            .filter(|k| fs.root.get(k).is_none())
+            .collect::<Vec<_>>()
+    };
+    let best = LAYOUTS
+        .iter()
+        .min_by_key(|l| missing(l).len())
+        .copied()
+        .unwrap_or(SLSTUDIO);
     match missing(&best).first() {
         None => Ok(best),
-        Some(k) => Err(Error::invalid(&fs.path, *k, format!("missing (closest known layout: {})", best.name))),
+        Some(k) => Err(Error::invalid(
+            &fs.path,
+            *k,
+            format!("missing (closest known layout: {})", best.name),
+        )),
     }
 }
 
-fn size(fs: &FileStorage, keys: SizeKeys, given: Option<(u32, u32)>, what: &str) -> Result<(u32, u32)> {
+fn size(
+    fs: &FileStorage,
+    keys: SizeKeys,
+    given: Option<(u32, u32)>,
+    what: &str,
+) -> Result<(u32, u32)> {
     if let Some(s) = given {
         return Ok(s);
     }
@@ -488,33 +683,62 @@ fn size(fs: &FileStorage, keys: SizeKeys, given: Option<(u32, u32)>, what: &str)
         if v >= 1.0 && v.fract() == 0.0 && v < 1e6 {
             Ok(v as u32)
         } else {
-            Err(Error::invalid(&fs.path, key, format!("not an image size: {v}")))
+            Err(Error::invalid(
+                &fs.path,
+                key,
+                format!("not an image size: {v}"),
+            ))
         }
     };
     match keys {
-        SizeKeys::WidthHeight(w, h) => Ok((as_size(w, fs.numbers(w, 1)?[0])?, as_size(h, fs.numbers(h, 1)?[0])?)),
+        SizeKeys::WidthHeight(w, h) => Ok((
+            as_size(w, fs.numbers(w, 1)?[0])?,
+            as_size(h, fs.numbers(h, 1)?[0])?,
+        )),
         SizeKeys::RowsCols(k) => {
             let v = fs.numbers(k, 2)?;
             Ok((as_size(k, v[1])?, as_size(k, v[0])?))
         }
-        SizeKeys::Absent => Err(Error::invalid(&fs.path, format!("{what} size"), "not stored in this file: give it on the command line")),
+        SizeKeys::Absent => Err(Error::invalid(
+            &fs.path,
+            format!("{what} size"),
+            "not stored in this file: give it on the command line",
+        )),
     }
 }
 
 /// Builds a one-camera rig (scanner frame = camera frame) from a FileStorage calibration.
-pub fn import_procam(fs: &FileStorage, layout: &ProcamLayout, sizes: SizeOverrides, length_unit: &str) -> Result<Rig> {
+pub fn import_procam(
+    fs: &FileStorage,
+    layout: &ProcamLayout,
+    sizes: SizeOverrides,
+    length_unit: &str,
+) -> Result<Rig> {
     let (cw, ch) = size(fs, layout.camera_size, sizes.camera, "camera")?;
     let (pw, ph) = size(fs, layout.projector_size, sizes.projector, "projector")?;
     let model = |m: &str, d: &str, w: u32, h: u32| -> Result<PinholeModel> {
         let (fx, fy, cx, cy) = fs.camera_matrix(m)?;
-        Ok(PinholeModel { width: w, height: h, fx, fy, cx, cy, dist: fs.distortion(d)? })
+        Ok(PinholeModel {
+            width: w,
+            height: h,
+            fx,
+            fy,
+            cx,
+            cy,
+            dist: fs.distortion(d)?,
+        })
     };
     let r = fs.numbers(layout.rotation, 9)?;
     let t = fs.numbers(layout.translation, 3)?;
-    let t_proj_cam: Isometry3<f64> = isometry_from(Matrix3::from_row_slice(&r), Vector3::new(t[0], t[1], t[2]))
-        .map_err(|m| Error::invalid(&fs.path, layout.rotation, m))?;
+    let t_proj_cam: Isometry3<f64> =
+        isometry_from(Matrix3::from_row_slice(&r), Vector3::new(t[0], t[1], t[2]))
+            .map_err(|m| Error::invalid(&fs.path, layout.rotation, m))?;
     Ok(Rig {
-        cameras: vec![RigDevice { name: "cam0".into(), model: model(layout.camera_matrix, layout.camera_dist, cw, ch)?, t_scanner_device: Isometry3::identity() }],
+        cameras: vec![RigDevice {
+            name: "cam0".into(),
+            model: model(layout.camera_matrix, layout.camera_dist, cw, ch)?,
+            t_scanner_device: Isometry3::identity(),
+        }],
         projector: RigDevice {
             name: "proj".into(),
             model: model(layout.projector_matrix, layout.projector_dist, pw, ph)?,
@@ -535,7 +759,16 @@ mod tests {
         let fs = FileStorage::parse(Path::new("t.yml"), YAML).unwrap();
         assert_eq!(fs.root.get("image_width"), Some(&FsNode::Int(640)));
         assert_eq!(fs.root.get("name"), Some(&FsNode::Str("left cam".into())));
-        assert_eq!(fs.root.get("images").and_then(|n| if let FsNode::Seq(s) = n { Some(s.len()) } else { None }), Some(2));
+        assert_eq!(
+            fs.root
+                .get("images")
+                .and_then(|n| if let FsNode::Seq(s) = n {
+                    Some(s.len())
+                } else {
+                    None
+                }),
+            Some(2)
+        );
         assert_eq!(fs.camera_matrix("K").unwrap(), (500.0, 501.0, 320.0, 240.0));
         assert_eq!(fs.distortion("D").unwrap(), [0.1, -0.2, 0.0, 0.0, 0.0]);
     }
@@ -543,7 +776,12 @@ mod tests {
     #[test]
     fn a_short_matrix_names_its_key() {
         let bad = YAML.replace("0., 0., 1. ]", "0., 0. ]");
-        let err = FileStorage::parse(Path::new("t.yml"), &bad).unwrap_err().to_string();
-        assert!(err.contains("t.yml") && err.contains("data") && err.contains("8 values"), "{err}");
+        let err = FileStorage::parse(Path::new("t.yml"), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("t.yml") && err.contains("data") && err.contains("8 values"),
+            "{err}"
+        );
     }
 }

@@ -108,7 +108,12 @@ pub struct DecodeParams {
 
 impl Default for DecodeParams {
     fn default() -> Self {
-        Self { shadow_threshold: 20.0, min_modulation: 8.0, search_radius: 32, fit_lines: 3 }
+        Self {
+            shadow_threshold: 20.0,
+            min_modulation: 8.0,
+            search_radius: 32,
+            fit_lines: 3,
+        }
     }
 }
 
@@ -138,7 +143,9 @@ impl Codec {
     /// Checks the parameters; the message names the parameter.
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            Codec::GrayReference { skip_lsb, .. } if skip_lsb > 8 => Err(format!("skip_lsb {skip_lsb} is more than 8")),
+            Codec::GrayReference { skip_lsb, .. } if skip_lsb > 8 => {
+                Err(format!("skip_lsb {skip_lsb} is more than 8"))
+            }
             Codec::GrayPhase { period, steps, .. } => {
                 if period < 4 || period % 2 != 0 {
                     Err(format!("period {period} must be even and at least 4"))
@@ -163,7 +170,10 @@ impl Codec {
 
     fn axes(&self) -> Axes {
         match *self {
-            Codec::GrayInverse { axes } | Codec::GrayReference { axes, .. } | Codec::GrayPhase { axes, .. } | Codec::TwoFrequencyPhase { axes, .. } => axes,
+            Codec::GrayInverse { axes }
+            | Codec::GrayReference { axes, .. }
+            | Codec::GrayPhase { axes, .. }
+            | Codec::TwoFrequencyPhase { axes, .. } => axes,
         }
     }
 
@@ -199,7 +209,12 @@ impl Codec {
 
     /// Number of frames for a projector of `width` × `height`.
     pub fn frame_count(&self, width: u32, height: u32) -> u32 {
-        let blocks: u32 = self.axes().list().iter().map(|&a| self.axis_frames(Self::extent(a, width, height))).sum();
+        let blocks: u32 = self
+            .axes()
+            .list()
+            .iter()
+            .map(|&a| self.axis_frames(Self::extent(a, width, height)))
+            .sum();
         let refs = match self {
             Codec::TwoFrequencyPhase { .. } => 0,
             _ => 2,
@@ -289,10 +304,16 @@ impl Codec {
         }
         let (white, black, starts) = self.layout(width, height);
         if index == white {
-            return Some(PatternFrame { name: "white".into(), kind: FrameKind::Constant(255) });
+            return Some(PatternFrame {
+                name: "white".into(),
+                kind: FrameKind::Constant(255),
+            });
         }
         if index == black {
-            return Some(PatternFrame { name: "black".into(), kind: FrameKind::Constant(0) });
+            return Some(PatternFrame {
+                name: "black".into(),
+                kind: FrameKind::Constant(0),
+            });
         }
         let (axis, first) = starts.iter().rev().find(|(_, f)| index >= *f).copied()?;
         let extent = Self::extent(axis, width, height);
@@ -300,12 +321,24 @@ impl Codec {
         let tag = if axis == Axis::Column { "col" } else { "row" };
         let bits = self.gray_bits(extent);
         let gray_frame = |bit_plane: u32, inverse: bool| PatternFrame {
-            name: format!("{tag}-gray{bit_plane:02}{}", if inverse { "-inv" } else { "" }),
-            kind: FrameKind::GrayBit { axis, stripe_width: self.stripe_width(), bit: bits - 1 - bit_plane, inverse },
+            name: format!(
+                "{tag}-gray{bit_plane:02}{}",
+                if inverse { "-inv" } else { "" }
+            ),
+            kind: FrameKind::GrayBit {
+                axis,
+                stripe_width: self.stripe_width(),
+                bit: bits - 1 - bit_plane,
+                inverse,
+            },
         };
         let phase = |step: u32, steps: u32, period: f64, label: &str| PatternFrame {
             name: format!("{tag}-{label}{step:02}"),
-            kind: FrameKind::Phase { axis, period, shift: step as f64 / steps as f64 },
+            kind: FrameKind::Phase {
+                axis,
+                period,
+                shift: step as f64 / steps as f64,
+            },
         };
         Some(match *self {
             Codec::GrayInverse { .. } => gray_frame(local / 2, local % 2 == 1),
@@ -370,7 +403,12 @@ impl PatternFrame {
     pub fn intensity(&self, x: f64, y: f64) -> f64 {
         match self.kind {
             FrameKind::Constant(v) => f64::from(v) / 255.0,
-            FrameKind::GrayBit { axis, stripe_width, bit, inverse } => {
+            FrameKind::GrayBit {
+                axis,
+                stripe_width,
+                bit,
+                inverse,
+            } => {
                 let c = if axis == Axis::Column { x } else { y };
                 let stripe = ((c + 0.5).floor().max(0.0) as u32) / stripe_width;
                 let on = (gray(stripe) >> bit) & 1 == 1;
@@ -380,7 +418,11 @@ impl PatternFrame {
                     0.0
                 }
             }
-            FrameKind::Phase { axis, period, shift } => {
+            FrameKind::Phase {
+                axis,
+                period,
+                shift,
+            } => {
                 let c = if axis == Axis::Column { x } else { y };
                 0.5 + 0.5 * (std::f64::consts::TAU * (c / period - shift)).cos()
             }
@@ -405,11 +447,37 @@ mod tests {
 
     #[test]
     fn frame_counts_match_the_real_layouts() {
-        assert_eq!(Codec::GrayInverse { axes: Axes::Both }.frame_count(1024, 768), 42);
-        assert_eq!(Codec::GrayReference { axes: Axes::Columns, skip_lsb: 1 }.frame_count(1824, 1140), 12);
-        assert_eq!(Codec::TwoFrequencyPhase { axes: Axes::Columns, periods: 16, steps: 3 }.frame_count(1824, 1140), 6);
+        assert_eq!(
+            Codec::GrayInverse { axes: Axes::Both }.frame_count(1024, 768),
+            42
+        );
+        assert_eq!(
+            Codec::GrayReference {
+                axes: Axes::Columns,
+                skip_lsb: 1
+            }
+            .frame_count(1824, 1140),
+            12
+        );
+        assert_eq!(
+            Codec::TwoFrequencyPhase {
+                axes: Axes::Columns,
+                periods: 16,
+                steps: 3
+            }
+            .frame_count(1824, 1140),
+            6
+        );
         // Arch3D: 800 px projector, period 16: 100 half-period stripes = 7 Gray bits, 8 shifts.
-        assert_eq!(Codec::GrayPhase { axes: Axes::Columns, period: 16, steps: 8 }.frame_count(800, 600), 2 + 7 + 8);
+        assert_eq!(
+            Codec::GrayPhase {
+                axes: Axes::Columns,
+                period: 16,
+                steps: 8
+            }
+            .frame_count(800, 600),
+            2 + 7 + 8
+        );
     }
 
     #[test]

@@ -26,7 +26,12 @@ pub struct CloudPoint {
 
 /// Writes `points` as binary little-endian PLY with `x y z nx ny nz quality u v` (plus `camera`
 /// when `with_camera`), atomically.
-pub fn write_cloud(path: &Path, points: &[CloudPoint], with_camera: bool, comment: &str) -> Result<()> {
+pub fn write_cloud(
+    path: &Path,
+    points: &[CloudPoint],
+    with_camera: bool,
+    comment: &str,
+) -> Result<()> {
     fsutil::write_atomic(path, |w| {
         writeln!(w, "ply\nformat binary_little_endian 1.0")?;
         for line in comment.lines() {
@@ -45,7 +50,12 @@ pub fn write_cloud(path: &Path, points: &[CloudPoint], with_camera: bool, commen
         for chunk in points.chunks(4096) {
             buf.clear();
             for p in chunk {
-                for f in p.position.iter().chain(&p.normal).chain(std::iter::once(&p.quality)) {
+                for f in p
+                    .position
+                    .iter()
+                    .chain(&p.normal)
+                    .chain(std::iter::once(&p.quality))
+                {
                     buf.extend_from_slice(&f.to_le_bytes());
                 }
                 buf.extend_from_slice(&(p.u as i32).to_le_bytes());
@@ -156,12 +166,23 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
                     if count.is_some() || !props.is_empty() {
                         return Err(bad("element vertex", "declared twice".into()));
                     }
-                    count = Some(n.parse::<usize>().map_err(|_| bad("element vertex", format!("bad count '{n}'")))?);
+                    count = Some(
+                        n.parse::<usize>()
+                            .map_err(|_| bad("element vertex", format!("bad count '{n}'")))?,
+                    );
                 } else if count.is_none() {
-                    return Err(bad("element", format!("'{name}' comes before the vertex element")));
+                    return Err(bad(
+                        "element",
+                        format!("'{name}' comes before the vertex element"),
+                    ));
                 }
             }
-            ["property", "list", ..] if in_vertex => return Err(bad("property", "list properties on vertices are not supported".into())),
+            ["property", "list", ..] if in_vertex => {
+                return Err(bad(
+                    "property",
+                    "list properties on vertices are not supported".into(),
+                ))
+            }
             ["property", ty, name] if in_vertex => {
                 scalar_size(ty).ok_or_else(|| bad("property", format!("unknown type {ty}")))?;
                 props.push((ty.to_string(), name.to_string()));
@@ -175,10 +196,18 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
     match enc {
         Encoding::Ascii => {
             for i in 0..count {
-                read_line(&mut r, &mut line).map_err(|_| bad(&format!("vertex {i}"), "file ends early".into()))?;
-                let vals: Vec<f64> = line.split_whitespace().take(props.len()).map(|s| s.parse::<f64>().unwrap_or(f64::NAN)).collect();
+                read_line(&mut r, &mut line)
+                    .map_err(|_| bad(&format!("vertex {i}"), "file ends early".into()))?;
+                let vals: Vec<f64> = line
+                    .split_whitespace()
+                    .take(props.len())
+                    .map(|s| s.parse::<f64>().unwrap_or(f64::NAN))
+                    .collect();
                 if vals.len() != props.len() || vals.iter().any(|v| v.is_nan()) {
-                    return Err(bad(&format!("vertex {i}"), format!("expected {} numbers", props.len())));
+                    return Err(bad(
+                        &format!("vertex {i}"),
+                        format!("expected {} numbers", props.len()),
+                    ));
                 }
                 rows.push(vals);
             }
@@ -186,7 +215,8 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
         _ => {
             let stride: usize = props.iter().filter_map(|(t, _)| scalar_size(t)).sum();
             let mut buf = vec![0u8; stride * count];
-            r.read_exact(&mut buf).map_err(|_| bad("vertex data", format!("file ends before {count} vertices")))?;
+            r.read_exact(&mut buf)
+                .map_err(|_| bad("vertex data", format!("file ends before {count} vertices")))?;
             for rec in buf.chunks_exact(stride) {
                 let mut at = 0;
                 let mut row = Vec::with_capacity(props.len());
@@ -199,7 +229,10 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
             }
         }
     }
-    Ok(PlyVertices { names: props.into_iter().map(|(_, n)| n).collect(), rows })
+    Ok(PlyVertices {
+        names: props.into_iter().map(|(_, n)| n).collect(),
+        rows,
+    })
 }
 
 #[cfg(test)]
@@ -211,12 +244,32 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("c.ply");
         let pts = vec![
-            CloudPoint { position: [1.0, 2.0, 3.0], normal: [0.0, 0.0, -1.0], quality: 0.5, u: 7, v: 9, camera: 0 },
-            CloudPoint { position: [-1.5, 0.25, 300.0], normal: [0.0; 3], quality: 1.0, u: 1687, v: 1351, camera: 0 },
+            CloudPoint {
+                position: [1.0, 2.0, 3.0],
+                normal: [0.0, 0.0, -1.0],
+                quality: 0.5,
+                u: 7,
+                v: 9,
+                camera: 0,
+            },
+            CloudPoint {
+                position: [-1.5, 0.25, 300.0],
+                normal: [0.0; 3],
+                quality: 1.0,
+                u: 1687,
+                v: 1351,
+                camera: 0,
+            },
         ];
         write_cloud(&p, &pts, false, "test").unwrap();
         let v = read_vertices(&p).unwrap();
-        assert_eq!(v.names, ["x", "y", "z", "nx", "ny", "nz", "quality", "u", "v"]);
-        assert_eq!(v.rows[1], vec![-1.5, 0.25, 300.0, 0.0, 0.0, 0.0, 1.0, 1687.0, 1351.0]);
+        assert_eq!(
+            v.names,
+            ["x", "y", "z", "nx", "ny", "nz", "quality", "u", "v"]
+        );
+        assert_eq!(
+            v.rows[1],
+            vec![-1.5, 0.25, 300.0, 0.0, 0.0, 0.0, 1.0, 1687.0, 1351.0]
+        );
     }
 }

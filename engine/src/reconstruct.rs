@@ -88,7 +88,13 @@ impl Reconstructor {
     }
 
     /// Decodes the axes of `codec` from one camera's frames.
-    pub fn decode(&self, stack: &FrameStack, codec: &Codec, projector: (u32, u32), params: &DecodeParams) -> Result<DecodedView> {
+    pub fn decode(
+        &self,
+        stack: &FrameStack,
+        codec: &Codec,
+        projector: (u32, u32),
+        params: &DecodeParams,
+    ) -> Result<DecodedView> {
         let plans = codec.plans(projector.0, projector.1, params);
         let just_plans: Vec<_> = plans.iter().map(|(_, p)| *p).collect();
         let view = stack.view();
@@ -97,7 +103,10 @@ impl Reconstructor {
             (Compute::Cpu { threads }, _) => decode::decode_cpu(&view, &just_plans, *threads)?,
             (c, _) => decode::decode(c, &view, &just_plans)?,
         };
-        let mut out = DecodedView { column: None, row: None };
+        let mut out = DecodedView {
+            column: None,
+            row: None,
+        };
         for ((axis, _), r) in plans.into_iter().zip(results) {
             match axis {
                 Axis::Column => out.column = Some(r),
@@ -108,10 +117,21 @@ impl Reconstructor {
     }
 
     /// Points of camera `camera` of `rig` in that camera's frame: (x, y, z, valid) per pixel.
-    pub fn triangulate(&self, rig: &Rig, camera: usize, decoded: &DecodedView) -> Result<(TriangulateSetup, Vec<[f32; 4]>)> {
+    pub fn triangulate(
+        &self,
+        rig: &Rig,
+        camera: usize,
+        decoded: &DecodedView,
+    ) -> Result<(TriangulateSetup, Vec<[f32; 4]>)> {
         let setup = setup_for(rig, camera);
-        let col = decoded.column.as_ref().ok_or_else(|| Error::Usage("triangulation needs projector columns; the codec codes rows only".into()))?;
-        let input = Decoded { col: &col.coord, col_quality: &col.quality, row: decoded.row.as_ref().map(|r| (&r.coord[..], &r.quality[..])) };
+        let col = decoded.column.as_ref().ok_or_else(|| {
+            Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
+        })?;
+        let input = Decoded {
+            col: &col.coord,
+            col_quality: &col.quality,
+            row: decoded.row.as_ref().map(|r| (&r.coord[..], &r.quality[..])),
+        };
         let points = match (&self.compute, &self.gpu) {
             (Compute::Gpu(ctx), Some((_, k))) => k.triangulate(ctx, &setup, &input)?,
             (c, _) => tri::triangulate(c, &setup, &input)?,
@@ -122,7 +142,9 @@ impl Reconstructor {
     /// Normals of a range image from [`Reconstructor::triangulate`].
     pub fn normals(&self, setup: &TriangulateSetup, points: &[[f32; 4]]) -> Result<Vec<[f32; 4]>> {
         Ok(match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((_, k))) => k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
+            (Compute::Gpu(ctx), Some((_, k))) => {
+                k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
+            }
             (c, _) => tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
         })
     }
@@ -137,7 +159,12 @@ impl Reconstructor {
     ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
         let mut times = StageTimes::default();
         let t = Instant::now();
-        let decoded = self.decode(stack, &manifest.codec, manifest.projector_size, &manifest.decode)?;
+        let decoded = self.decode(
+            stack,
+            &manifest.codec,
+            manifest.projector_size,
+            &manifest.decode,
+        )?;
         times.decode_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
         let (setup, range) = self.triangulate(rig, camera, &decoded)?;
@@ -156,14 +183,29 @@ impl Reconstructor {
             let (position, normal) = if identity {
                 ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
             } else {
-                let q = t_scanner_cam * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                let m = t_scanner_cam.rotation * nalgebra::Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
-                ([q.x as f32, q.y as f32, q.z as f32], [m.x as f32, m.y as f32, m.z as f32])
+                let q =
+                    t_scanner_cam * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                let m = t_scanner_cam.rotation
+                    * nalgebra::Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
+                (
+                    [q.x as f32, q.y as f32, q.z as f32],
+                    [m.x as f32, m.y as f32, m.z as f32],
+                )
             };
-            points.push(CloudPoint { position, normal, quality: quality[i], u: (i % width) as u32, v: (i / width) as u32, camera: camera as u8 });
+            points.push(CloudPoint {
+                position,
+                normal,
+                quality: quality[i],
+                u: (i % width) as u32,
+                v: (i / width) as u32,
+                camera: camera as u8,
+            });
         }
         times.normals_s = t.elapsed().as_secs_f64();
-        let count = |d: &Option<AxisDecode>| d.as_ref().map(|a| a.quality.iter().filter(|q| **q > 0.0).count());
+        let count = |d: &Option<AxisDecode>| {
+            d.as_ref()
+                .map(|a| a.quality.iter().filter(|q| **q > 0.0).count())
+        };
         let mut decoded_counts = Vec::new();
         if let Some(n) = count(&decoded.column) {
             decoded_counts.push(("columns".to_string(), n));
@@ -171,14 +213,24 @@ impl Reconstructor {
         if let Some(n) = count(&decoded.row) {
             decoded_counts.push(("rows".to_string(), n));
         }
-        let counts = CameraCounts { name: rig.cameras[camera].name.clone(), pixels: range.len(), decoded: decoded_counts, points: points.len() };
+        let counts = CameraCounts {
+            name: rig.cameras[camera].name.clone(),
+            pixels: range.len(),
+            decoded: decoded_counts,
+            points: points.len(),
+        };
         Ok((points, counts, times))
     }
 }
 
 fn combined_quality(d: &DecodedView) -> Vec<f32> {
     match (&d.column, &d.row) {
-        (Some(c), Some(r)) => c.quality.iter().zip(&r.quality).map(|(a, b)| a.min(*b)).collect(),
+        (Some(c), Some(r)) => c
+            .quality
+            .iter()
+            .zip(&r.quality)
+            .map(|(a, b)| a.min(*b))
+            .collect(),
         (Some(c), None) => c.quality.clone(),
         (None, Some(r)) => r.quality.clone(),
         (None, None) => Vec::new(),
@@ -215,7 +267,12 @@ pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> 
         return Err(Error::invalid(
             rig_path,
             "projector.model.width/height",
-            format!("{}x{}, but the capture {} was made with a {pw}x{ph} projector", pm.width, pm.height, manifest.path.display()),
+            format!(
+                "{}x{}, but the capture {} was made with a {pw}x{ph} projector",
+                pm.width,
+                pm.height,
+                manifest.path.display()
+            ),
         ));
     }
     manifest
@@ -223,28 +280,57 @@ pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> 
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            rig.cameras.iter().position(|d| d.name == c.name).ok_or_else(|| {
-                Error::invalid(&manifest.path, format!("cameras[{i}].name"), format!("'{}' is not a camera of rig {}", c.name, rig_path.display()))
-            })
+            rig.cameras
+                .iter()
+                .position(|d| d.name == c.name)
+                .ok_or_else(|| {
+                    Error::invalid(
+                        &manifest.path,
+                        format!("cameras[{i}].name"),
+                        format!("'{}' is not a camera of rig {}", c.name, rig_path.display()),
+                    )
+                })
         })
         .collect()
 }
 
 /// Checks that frames have the size of their rig camera.
-pub fn check_frame_size(stack: &FrameStack, rig_path: &Path, rig: &Rig, camera: usize, first_frame: &Path) -> Result<()> {
+pub fn check_frame_size(
+    stack: &FrameStack,
+    rig_path: &Path,
+    rig: &Rig,
+    camera: usize,
+    first_frame: &Path,
+) -> Result<()> {
     let m = &rig.cameras[camera].model;
     if (m.width, m.height) != (stack.width, stack.height) {
         return Err(Error::invalid(
             first_frame,
             "size",
-            format!("{}x{}, but camera '{}' of rig {} is {}x{}", stack.width, stack.height, rig.cameras[camera].name, rig_path.display(), m.width, m.height),
+            format!(
+                "{}x{}, but camera '{}' of rig {} is {}x{}",
+                stack.width,
+                stack.height,
+                rig.cameras[camera].name,
+                rig_path.display(),
+                m.width,
+                m.height
+            ),
         ));
     }
     Ok(())
 }
 
 /// The JSON report of a reconstruction.
-pub fn report_json(manifest: &CaptureManifest, rig_path: &Path, compute: &Compute, cams: &[CameraCounts], load_s: f64, times: &StageTimes, write_s: f64) -> Value {
+pub fn report_json(
+    manifest: &CaptureManifest,
+    rig_path: &Path,
+    compute: &Compute,
+    cams: &[CameraCounts],
+    load_s: f64,
+    times: &StageTimes,
+    write_s: f64,
+) -> Value {
     let total: usize = cams.iter().map(|c| c.points).sum();
     json!({
         "format": "arch3d-reconstruct-report/1",

@@ -54,10 +54,16 @@ impl Rig {
         let root = Fields::root(path, &doc)?;
         let format = root.str("format")?;
         if format != RIG_FORMAT {
-            return Err(root.error("format", format!("unknown version '{format}', expected '{RIG_FORMAT}'")));
+            return Err(root.error(
+                "format",
+                format!("unknown version '{format}', expected '{RIG_FORMAT}'"),
+            ));
         }
         let length_unit = root.str("length_unit")?.to_string();
-        let cams = root.get("cameras")?.as_array().ok_or_else(|| root.error("cameras", "expected an array"))?;
+        let cams = root
+            .get("cameras")?
+            .as_array()
+            .ok_or_else(|| root.error("cameras", "expected an array"))?;
         if cams.is_empty() {
             return Err(root.error("cameras", "a rig needs at least one camera"));
         }
@@ -70,7 +76,11 @@ impl Rig {
             cameras.push(read_device(Fields { path, at, map })?);
         }
         let projector = read_device(root.object("projector", "projector")?)?;
-        Ok(Self { cameras, projector, length_unit })
+        Ok(Self {
+            cameras,
+            projector,
+            length_unit,
+        })
     }
 
     /// The rig as `arch3d-rig/1` JSON.
@@ -124,20 +134,30 @@ fn read_device(f: Fields) -> Result<RigDevice> {
     validate_model(&m, &model)?;
     let pose_at = f.name("T_scanner_device");
     let p = f.object("T_scanner_device", &pose_at)?;
-    let rows = p.get("rotation")?.as_array().ok_or_else(|| p.error("rotation", "expected 3 rows"))?;
+    let rows = p
+        .get("rotation")?
+        .as_array()
+        .ok_or_else(|| p.error("rotation", "expected 3 rows"))?;
     if rows.len() != 3 {
         return Err(p.error("rotation", "expected 3 rows of 3 numbers"));
     }
     let mut r = Matrix3::zeros();
     for (i, row) in rows.iter().enumerate() {
-        let cols = row.as_array().filter(|c| c.len() == 3).ok_or_else(|| p.error("rotation", format!("row {i} is not 3 numbers")))?;
+        let cols = row
+            .as_array()
+            .filter(|c| c.len() == 3)
+            .ok_or_else(|| p.error("rotation", format!("row {i} is not 3 numbers")))?;
         for (j, v) in cols.iter().enumerate() {
             r[(i, j)] = json_fields::number(p.path, &format!("{}.rotation[{i}][{j}]", pose_at), v)?;
         }
     }
     let t = p.f64_array::<3>("translation")?;
     let pose = isometry_from(r, Vector3::from(t)).map_err(|msg| p.error("rotation", msg))?;
-    Ok(RigDevice { name, model, t_scanner_device: pose })
+    Ok(RigDevice {
+        name,
+        model,
+        t_scanner_device: pose,
+    })
 }
 
 fn validate_model(m: &Fields, model: &PinholeModel) -> Result<()> {
@@ -153,10 +173,16 @@ fn validate_model(m: &Fields, model: &PinholeModel) -> Result<()> {
 }
 
 /// An isometry from a rotation matrix that must be orthonormal with determinant +1 (to 1e-6).
-pub fn isometry_from(r: Matrix3<f64>, t: Vector3<f64>) -> std::result::Result<Isometry3<f64>, String> {
+pub fn isometry_from(
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+) -> std::result::Result<Isometry3<f64>, String> {
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
     if !(err < 1e-6) || !(r.determinant() > 0.0) {
-        return Err(format!("not a rotation (|RᵀR − I| = {err:.2e}, det = {:.6})", r.determinant()));
+        return Err(format!(
+            "not a rotation (|RᵀR − I| = {err:.2e}, det = {:.6})",
+            r.determinant()
+        ));
     }
     let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     Ok(Isometry3::from_parts(Translation3::from(t), rot))
@@ -167,11 +193,28 @@ mod tests {
     use super::*;
 
     fn sample() -> Rig {
-        let model = PinholeModel { width: 640, height: 480, fx: 500.0, fy: 501.0, cx: 320.0, cy: 240.0, dist: [0.1, -0.01, 0.0, 0.0, 0.0] };
-        let proj_pose = Isometry3::new(Vector3::new(100.0, 0.0, 5.0), Vector3::new(0.0, -0.2, 0.01));
+        let model = PinholeModel {
+            width: 640,
+            height: 480,
+            fx: 500.0,
+            fy: 501.0,
+            cx: 320.0,
+            cy: 240.0,
+            dist: [0.1, -0.01, 0.0, 0.0, 0.0],
+        };
+        let proj_pose =
+            Isometry3::new(Vector3::new(100.0, 0.0, 5.0), Vector3::new(0.0, -0.2, 0.01));
         Rig {
-            cameras: vec![RigDevice { name: "cam0".into(), model, t_scanner_device: Isometry3::identity() }],
-            projector: RigDevice { name: "proj".into(), model, t_scanner_device: proj_pose },
+            cameras: vec![RigDevice {
+                name: "cam0".into(),
+                model,
+                t_scanner_device: Isometry3::identity(),
+            }],
+            projector: RigDevice {
+                name: "proj".into(),
+                model,
+                t_scanner_device: proj_pose,
+            },
             length_unit: "mm".into(),
         }
     }
@@ -188,15 +231,29 @@ mod tests {
 
     #[test]
     fn nan_is_named_by_field() {
-        let text = serde_json::to_string_pretty(&sample().to_json()).unwrap().replace("\"fy\": 501.0", "\"fy\": NaN");
-        let err = Rig::from_json_text(Path::new("bad.json"), &text).unwrap_err().to_string();
-        assert!(err.contains("bad.json") && err.contains("cameras[0].model.fy") && err.contains("NaN"), "{err}");
+        let text = serde_json::to_string_pretty(&sample().to_json())
+            .unwrap()
+            .replace("\"fy\": 501.0", "\"fy\": NaN");
+        let err = Rig::from_json_text(Path::new("bad.json"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("bad.json") && err.contains("cameras[0].model.fy") && err.contains("NaN"),
+            "{err}"
+        );
     }
 
     #[test]
     fn unknown_version_is_refused() {
-        let text = serde_json::to_string(&sample().to_json()).unwrap().replace("arch3d-rig/1", "arch3d-rig/9");
-        let err = Rig::from_json_text(Path::new("r.json"), &text).unwrap_err().to_string();
-        assert!(err.contains("format") && err.contains("arch3d-rig/9"), "{err}");
+        let text = serde_json::to_string(&sample().to_json())
+            .unwrap()
+            .replace("arch3d-rig/1", "arch3d-rig/9");
+        let err = Rig::from_json_text(Path::new("r.json"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("format") && err.contains("arch3d-rig/9"),
+            "{err}"
+        );
     }
 }

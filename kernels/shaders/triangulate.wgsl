@@ -42,7 +42,8 @@ fn distort(p: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
     );
 }
 
-// Normalised undistorted coordinates of a distorted normalised point (Newton, 8 steps).
+// Normalised undistorted coordinates of a distorted normalised point (Newton, at most 8 steps,
+// stopping once the residual is below 1e-7, about 3e-4 px at a 3000 px focal length).
 fn undistort(goal: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
     var p = goal;
     for (var i = 0; i < 8; i = i + 1) {
@@ -52,6 +53,7 @@ fn undistort(goal: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
         let radial = 1.0 + r2 * (d.x + r2 * (d.y + r2 * k3));
         let dr = d.x + r2 * (2.0 * d.y + 3.0 * k3 * r2);
         let e = distort(p, d, k3) - goal;
+        if (max(abs(e.x), abs(e.y)) < 1e-7) { break; }
         let a = radial + 2.0 * x * x * dr + 2.0 * d.z * y + 6.0 * d.w * x;
         let b = 2.0 * x * y * dr + 2.0 * d.z * x + 2.0 * d.w * y;
         let c = 2.0 * x * y * dr + 2.0 * d.z * x + 2.0 * d.w * y;
@@ -94,7 +96,10 @@ fn column_point(ray: vec3<f32>, col: f32) -> vec4<f32> {
         let xp = rd * z + t;
         let pix = distort(xp.xy / xp.z, tp.proj_d, tp.proj_d2.x) * tp.proj_k.xy + tp.proj_k.zw;
         xu = proj_normalised(vec2<f32>(col, pix.y)).x;
-        z = plane_depth(rd, t, xu);
+        let z_new = plane_depth(rd, t, xu);
+        let converged = abs(z_new - z) <= 1e-6 * abs(z);
+        z = z_new;
+        if (converged) { break; }
     }
     let xp = rd * z + t;
     let ok = z > 0.0 && xp.z > 0.0 && abs(z) < 1e30;

@@ -75,7 +75,9 @@ pub struct GpuContext {
 
 impl fmt::Debug for GpuContext {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("GpuContext").field("adapter", &self.describe()).finish()
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.describe())
+            .finish()
     }
 }
 
@@ -115,12 +117,20 @@ impl GpuContext {
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
             .map_err(|e| Error::Device(e.to_string()))?;
-        Ok(Some(Self { device, queue, adapter_info: adapter.get_info(), limits }))
+        Ok(Some(Self {
+            device,
+            queue,
+            adapter_info: adapter.get_info(),
+            limits,
+        }))
     }
 
     /// "name (backend)" of the adapter.
     pub fn describe(&self) -> String {
-        format!("{} ({:?})", self.adapter_info.name, self.adapter_info.backend)
+        format!(
+            "{} ({:?})",
+            self.adapter_info.name, self.adapter_info.backend
+        )
     }
 
     /// The largest storage binding in bytes, as granted.
@@ -166,7 +176,9 @@ impl Compute {
 
     /// The CPU mirror with one thread per available core.
     pub fn cpu() -> Self {
-        let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let threads = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
         Self::Cpu { threads }
     }
 

@@ -351,10 +351,16 @@ impl<T: Level> Mirror<'_, T> {
                 break;
             }
             let inner = if dir < 0 { q + step } else { q - step };
-            let pos_a = if dir < 0 { (along - d) as f32 } else { (along + d - 1) as f32 };
+            let pos_a = if dir < 0 {
+                (along - d) as f32
+            } else {
+                (along + d - 1) as f32
+            };
             let (mut t, mut weight) = (0.5, JUMP_WEIGHT);
             if jump == 1 {
-                let plane = plan.gray_bits - 1 - (binary_to_gray(cq) ^ binary_to_gray(cur)).trailing_zeros();
+                let plane = plan.gray_bits
+                    - 1
+                    - (binary_to_gray(cq) ^ binary_to_gray(cur)).trailing_zeros();
                 let (a, b) = if dir < 0 {
                     (self.bit_signal(plane, q), self.bit_signal(plane, inner))
                 } else {
@@ -370,7 +376,8 @@ impl<T: Level> Mirror<'_, T> {
                 break;
             }
             out.pos[out.n] = pos;
-            out.edge[out.n] = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
+            out.edge[out.n] =
+                0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
             out.weight[out.n] = weight;
             if out.n == 0 {
                 out.first = 1;
@@ -394,7 +401,13 @@ impl<T: Level> Mirror<'_, T> {
         let (along, limit, across, across_limit, across_step) = if plan.scan_axis == 1 {
             (p / self.width, self.height, p % self.width, self.width, 1)
         } else {
-            (p % self.width, self.width, p / self.width, self.height, self.width)
+            (
+                p % self.width,
+                self.width,
+                p / self.width,
+                self.height,
+                self.width,
+            )
         };
         let lo = self.scan(codes, p, along, limit, -1, c);
         let hi = self.scan(codes, p, along, limit, 1, c);
@@ -424,7 +437,11 @@ impl<T: Level> Mirror<'_, T> {
                     }
                     let l = self.scan(codes, q, along, limit, -1, cq);
                     let h = self.scan(codes, q, along, limit, 1, cq);
-                    if l.first != 1 || h.first != 1 || l.step_sign != lo.step_sign || h.step_sign != hi.step_sign {
+                    if l.first != 1
+                        || h.first != 1
+                        || l.step_sign != lo.step_sign
+                        || h.step_sign != hi.step_sign
+                    {
                         continue;
                     }
                     accumulate(&mut m, &mut r, &l, along, off);
@@ -445,7 +462,10 @@ impl<T: Level> Mirror<'_, T> {
         if lo.first == 2 && hi.first == 2 {
             return (f32::NAN, 0.0);
         }
-        (c as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0), 0.5 * contrast)
+        (
+            c as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0),
+            0.5 * contrast,
+        )
     }
 }
 
@@ -487,7 +507,8 @@ struct Scan {
 }
 
 fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
-    a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+    a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+        + a[2] * (b[0] * c[1] - b[1] * c[0])
 }
 
 fn gray_to_binary(g: u32) -> u32 {
@@ -510,7 +531,12 @@ fn unwrap_px(fine_px: f32, coarse_px: f32, period: f32) -> f32 {
 }
 
 /// Runs `f(first_row, rows_slice...)` over row bands of `out` on `threads` threads.
-fn par_rows<O: Send>(out: &mut [O], width: usize, threads: usize, f: impl Fn(usize, &mut [O]) + Sync) {
+fn par_rows<O: Send>(
+    out: &mut [O],
+    width: usize,
+    threads: usize,
+    f: impl Fn(usize, &mut [O]) + Sync,
+) {
     let rows = out.len() / width.max(1);
     let band = rows.div_ceil(threads.max(1)).max(1);
     std::thread::scope(|s| {
@@ -522,7 +548,11 @@ fn par_rows<O: Send>(out: &mut [O], width: usize, threads: usize, f: impl Fn(usi
 }
 
 /// The CPU mirror of [`DecodeKernel::run`].
-pub fn decode_cpu(view: &FrameView, plans: &[AxisPlan], threads: usize) -> Result<Vec<AxisDecode>, Error> {
+pub fn decode_cpu(
+    view: &FrameView,
+    plans: &[AxisPlan],
+    threads: usize,
+) -> Result<Vec<AxisDecode>, Error> {
     view.check(plans)?;
     plans
         .iter()
@@ -533,7 +563,12 @@ pub fn decode_cpu(view: &FrameView, plans: &[AxisPlan], threads: usize) -> Resul
         .collect()
 }
 
-fn decode_axis_cpu<T: Level>(view: &FrameView, samples: &[T], plan: AxisPlan, threads: usize) -> AxisDecode {
+fn decode_axis_cpu<T: Level>(
+    view: &FrameView,
+    samples: &[T],
+    plan: AxisPlan,
+    threads: usize,
+) -> AxisDecode {
     let m = Mirror {
         samples,
         pixels: view.pixels(),
@@ -594,26 +629,32 @@ impl DecodeKernel {
     /// Compiles the kernel for `ctx`.
     pub fn new(ctx: &GpuContext) -> Self {
         use wgpu::BufferBindingType as B;
-        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("decode.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/decode.wgsl").into()),
-        });
-        let layout = ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("decode"),
-            entries: &[
-                gpu::layout_entry(0, B::Uniform),
-                gpu::layout_entry(1, B::Uniform),
-                gpu::layout_entry(2, B::Storage { read_only: true }),
-                gpu::layout_entry(3, B::Storage { read_only: false }),
-                gpu::layout_entry(4, B::Storage { read_only: false }),
-                gpu::layout_entry(5, B::Storage { read_only: false }),
-            ],
-        });
-        let pl = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("decode"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
+        let module = ctx
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("decode.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/decode.wgsl").into()),
+            });
+        let layout = ctx
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("decode"),
+                entries: &[
+                    gpu::layout_entry(0, B::Uniform),
+                    gpu::layout_entry(1, B::Uniform),
+                    gpu::layout_entry(2, B::Storage { read_only: true }),
+                    gpu::layout_entry(3, B::Storage { read_only: false }),
+                    gpu::layout_entry(4, B::Storage { read_only: false }),
+                    gpu::layout_entry(5, B::Storage { read_only: false }),
+                ],
+            });
+        let pl = ctx
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("decode"),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
         Self {
             classify: gpu::pipeline(ctx, &pl, &module, "classify"),
             refine: gpu::pipeline(ctx, &pl, &module, "refine"),
@@ -622,7 +663,12 @@ impl DecodeKernel {
     }
 
     /// Decodes every plan, in row tiles that fit the device's binding limit.
-    pub fn run(&self, ctx: &GpuContext, view: &FrameView, plans: &[AxisPlan]) -> Result<Vec<AxisDecode>, Error> {
+    pub fn run(
+        &self,
+        ctx: &GpuContext,
+        view: &FrameView,
+        plans: &[AxisPlan],
+    ) -> Result<Vec<AxisDecode>, Error> {
         self.run_with_budget(ctx, view, plans, ctx.max_binding_bytes())
     }
 
@@ -656,14 +702,28 @@ impl DecodeKernel {
         }
         let mut results: Vec<AxisDecode> = plans
             .iter()
-            .map(|_| AxisDecode { coord: vec![f32::NAN; width * height], quality: vec![0.0; width * height] })
+            .map(|_| AxisDecode {
+                coord: vec![f32::NAN; width * height],
+                quality: vec![0.0; width * height],
+            })
             .collect();
         let mut row = 0usize;
         while row < height {
             let out_rows = out_rows_per_tile.min(height - row);
             let tile_row0 = row.saturating_sub(halo);
             let tile_end = (row + out_rows + halo).min(height);
-            self.run_tile(ctx, view, plans, tile_row0, tile_end - tile_row0, row - tile_row0, out_rows, sample_bits, &mut results, row)?;
+            self.run_tile(
+                ctx,
+                view,
+                plans,
+                tile_row0,
+                tile_end - tile_row0,
+                row - tile_row0,
+                out_rows,
+                sample_bits,
+                &mut results,
+                row,
+            )?;
             row += out_rows;
         }
         Ok(results)
@@ -688,7 +748,11 @@ impl DecodeKernel {
         let samples_per_word = (32 / sample_bits) as usize;
         let frame_stride = tile_pixels.div_ceil(samples_per_word) * samples_per_word;
         let bytes_per_sample = (sample_bits / 8) as usize;
-        let frames_buf = gpu::storage(ctx, (frame_stride * bytes_per_sample * view.frames as usize) as u64, "frames");
+        let frames_buf = gpu::storage(
+            ctx,
+            (frame_stride * bytes_per_sample * view.frames as usize) as u64,
+            "frames",
+        );
         let start = tile_row0 * width;
         for f in 0..view.frames as usize {
             let range = f * view.pixels() + start..f * view.pixels() + start + tile_pixels;
@@ -696,7 +760,12 @@ impl DecodeKernel {
                 Samples::U8(s) => &s[range],
                 Samples::U16(s) => bytemuck::cast_slice(&s[range]),
             };
-            gpu::write_padded(ctx, &frames_buf, (f * frame_stride * bytes_per_sample) as u64, bytes);
+            gpu::write_padded(
+                ctx,
+                &frames_buf,
+                (f * frame_stride * bytes_per_sample) as u64,
+                bytes,
+            );
         }
         let geometry = Geometry {
             width: view.width,
@@ -719,12 +788,30 @@ impl DecodeKernel {
                 label: Some("decode"),
                 layout: &self.layout,
                 entries: &[
-                    wgpu::BindGroupEntry { binding: 0, resource: geo_buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 1, resource: plan_buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 2, resource: frames_buf.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 3, resource: codes.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 4, resource: coord.as_entire_binding() },
-                    wgpu::BindGroupEntry { binding: 5, resource: quality.as_entire_binding() },
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: geo_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: plan_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: frames_buf.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: codes.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: coord.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 5,
+                        resource: quality.as_entire_binding(),
+                    },
                 ],
             });
             let mut encoder = ctx.device.create_command_encoder(&Default::default());

@@ -26,22 +26,24 @@ pub fn storage_init(ctx: &GpuContext, data: &[u8], label: &str) -> wgpu::Buffer 
         padded = pad4(data);
         &padded
     };
-    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents,
-        usage: wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_SRC
-            | wgpu::BufferUsages::COPY_DST,
-    })
+    ctx.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+        })
 }
 
 /// A uniform buffer holding one plain struct.
 pub fn uniform<T: bytemuck::Pod>(ctx: &GpuContext, value: &T, label: &str) -> wgpu::Buffer {
-    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents: bytemuck::bytes_of(value),
-        usage: wgpu::BufferUsages::UNIFORM,
-    })
+    ctx.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM,
+        })
 }
 
 /// Writes `data` at byte `offset` of `buffer`, padding the tail to the 4-byte copy alignment.
@@ -67,7 +69,11 @@ pub fn layout_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGrou
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer { ty, has_dynamic_offset: false, min_binding_size: None },
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
         count: None,
     }
 }
@@ -79,14 +85,15 @@ pub fn pipeline(
     module: &wgpu::ShaderModule,
     entry: &str,
 ) -> wgpu::ComputePipeline {
-    ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(entry),
-        layout: Some(layout),
-        module,
-        entry_point: Some(entry),
-        compilation_options: Default::default(),
-        cache: None,
-    })
+    ctx.device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(layout),
+            module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        })
 }
 
 /// Records one dispatch of `pipeline` over `items` invocations.
@@ -135,7 +142,9 @@ pub fn read_back<T: bytemuck::Pod>(
     rx.recv()
         .map_err(|e| Error::Device(e.to_string()))?
         .map_err(|e| Error::Device(e.to_string()))?;
-    let view = slice.get_mapped_range().map_err(|e| Error::Device(e.to_string()))?;
+    let view = slice
+        .get_mapped_range()
+        .map_err(|e| Error::Device(e.to_string()))?;
     let out: Vec<T> = bytemuck::pod_collect_to_vec(&view[..bytes as usize]);
     drop(view);
     staging.unmap();

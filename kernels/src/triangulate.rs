@@ -3,7 +3,8 @@
 //!
 //! Column only: the camera ray meets the projector column surface. With a distortion-free
 //! projector that surface is the plane of Arch3D's Eq. 12; with distortion the plane is re-aimed
-//! four times through the undistorted projector pixel (column, current row), which converges to
+//! up to four times (until the depth moves by less than 1e-6 of itself) through the undistorted
+//! projector pixel (column, current row), which converges to
 //! the point whose distorted projection has exactly the decoded column. Column and row: the
 //! midpoint of the two rays, refined by three Gauss–Newton steps on the reprojection error in
 //! both devices (in pixels). Normals: cross product of the range image's central differences
@@ -87,7 +88,11 @@ impl TriangulateSetup {
 }
 
 /// Triangulates every pixel; the result holds (x, y, z, 1) for a point and zeros for none.
-pub fn triangulate(compute: &Compute, setup: &TriangulateSetup, decoded: &Decoded) -> Result<Vec<[f32; 4]>, Error> {
+pub fn triangulate(
+    compute: &Compute,
+    setup: &TriangulateSetup,
+    decoded: &Decoded,
+) -> Result<Vec<[f32; 4]>, Error> {
     check_lengths(setup, decoded)?;
     match compute {
         Compute::Gpu(ctx) => TriangulateKernel::new(ctx).triangulate(ctx, setup, decoded),
@@ -96,12 +101,24 @@ pub fn triangulate(compute: &Compute, setup: &TriangulateSetup, decoded: &Decode
 }
 
 /// Normals of a range image of points from [`triangulate`]: (nx, ny, nz, 1), or zeros.
-pub fn normals(compute: &Compute, setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32) -> Result<Vec<[f32; 4]>, Error> {
+pub fn normals(
+    compute: &Compute,
+    setup: &TriangulateSetup,
+    points: &[[f32; 4]],
+    max_step_footprints: f32,
+) -> Result<Vec<[f32; 4]>, Error> {
     if points.len() != setup.width as usize * setup.height as usize {
-        return Err(Error::Input(format!("{} points for a {}x{} range image", points.len(), setup.width, setup.height)));
+        return Err(Error::Input(format!(
+            "{} points for a {}x{} range image",
+            points.len(),
+            setup.width,
+            setup.height
+        )));
     }
     match compute {
-        Compute::Gpu(ctx) => TriangulateKernel::new(ctx).normals(ctx, setup, points, max_step_footprints),
+        Compute::Gpu(ctx) => {
+            TriangulateKernel::new(ctx).normals(ctx, setup, points, max_step_footprints)
+        }
         Compute::Cpu { threads } => Ok(normals_cpu(setup, points, max_step_footprints, *threads)),
     }
 }
@@ -113,7 +130,9 @@ fn check_lengths(setup: &TriangulateSetup, d: &Decoded) -> Result<(), Error> {
         lens.extend([r.len(), q.len()]);
     }
     if lens.iter().any(|&l| l != n) {
-        return Err(Error::Input(format!("decoded arrays of lengths {lens:?} for {n} pixels")));
+        return Err(Error::Input(format!(
+            "decoded arrays of lengths {lens:?} for {n} pixels"
+        )));
     }
     Ok(())
 }
@@ -136,7 +155,11 @@ fn scale(a: V3, s: f32) -> V3 {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 fn det3(c0: V3, c1: V3, c2: V3) -> f32 {
     dot(c0, cross(c1, c2))
@@ -153,7 +176,8 @@ pub fn distort_f32(p: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
     ]
 }
 
-/// Undistorts a normalised point by 8 Newton steps (f32, as the shader).
+/// Undistorts a normalised point by Newton steps (f32, as the shader: at most 8, stopping once
+/// the residual is below 1e-7).
 pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
     let mut p = target;
     for _ in 0..8 {
@@ -163,6 +187,9 @@ pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
         let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
         let d = distort_f32(p, k);
         let e = [d[0] - target[0], d[1] - target[1]];
+        if e[0].abs().max(e[1].abs()) < 1e-7 {
+            break;
+        }
         let a = radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x;
         let b = 2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y;
         let c = b;
@@ -171,7 +198,10 @@ pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
         if det.abs() < 1e-12 {
             break;
         }
-        p = [p[0] - (dd * e[0] - b * e[1]) / det, p[1] - (-c * e[0] + a * e[1]) / det];
+        p = [
+            p[0] - (dd * e[0] - b * e[1]) / det,
+            p[1] - (-c * e[0] + a * e[1]) / det,
+        ];
     }
     p
 }
@@ -194,7 +224,10 @@ impl Geometry {
     }
     fn proj_normalised(&self, pixel: [f32; 2]) -> [f32; 2] {
         let p = &self.setup.projector;
-        undistort_f32([(pixel[0] - p.cx) / p.fx, (pixel[1] - p.cy) / p.fy], &p.dist)
+        undistort_f32(
+            [(pixel[0] - p.cx) / p.fx, (pixel[1] - p.cy) / p.fy],
+            &p.dist,
+        )
     }
 
     fn column_point(&self, ray: V3, col: f32) -> [f32; 4] {
@@ -207,7 +240,12 @@ impl Geometry {
             let xp = add(scale(rd, z), t);
             let d = distort_f32([xp[0] / xp[2], xp[1] / xp[2]], &p.dist);
             let row = d[1] * p.fy + p.cy;
-            z = plane(self.proj_normalised([col, row])[0]);
+            let z_new = plane(self.proj_normalised([col, row])[0]);
+            let converged = (z_new - z).abs() <= 1e-6 * z.abs();
+            z = z_new;
+            if converged {
+                break;
+            }
         }
         let xp = add(scale(rd, z), t);
         let ok = z > 0.0 && xp[2] > 0.0 && z.abs() < 1e30;
@@ -265,7 +303,11 @@ impl Geometry {
             if dh.abs() < 1e-20 {
                 break;
             }
-            let dx = [det3(g, h[1], h[2]) / dh, det3(h[0], g, h[2]) / dh, det3(h[0], h[1], g) / dh];
+            let dx = [
+                det3(g, h[1], h[2]) / dh,
+                det3(h[0], g, h[2]) / dh,
+                det3(h[0], h[1], g) / dh,
+            ];
             x = sub(x, dx);
         }
         let xp = add(self.rot(x), t);
@@ -299,8 +341,18 @@ fn packed(d: &Decoded, i: usize) -> [f32; 4] {
     }
 }
 
-fn par_chunks<O: Send>(out: &mut [O], chunk: usize, threads: usize, f: impl Fn(usize, &mut [O]) + Sync) {
-    let band = out.len().div_ceil(threads.max(1)).div_ceil(chunk.max(1)).max(1) * chunk.max(1);
+fn par_chunks<O: Send>(
+    out: &mut [O],
+    chunk: usize,
+    threads: usize,
+    f: impl Fn(usize, &mut [O]) + Sync,
+) {
+    let band = out
+        .len()
+        .div_ceil(threads.max(1))
+        .div_ceil(chunk.max(1))
+        .max(1)
+        * chunk.max(1);
     std::thread::scope(|s| {
         for (i, c) in out.chunks_mut(band).enumerate() {
             let f = &f;
@@ -310,7 +362,11 @@ fn par_chunks<O: Send>(out: &mut [O], chunk: usize, threads: usize, f: impl Fn(u
 }
 
 /// The CPU mirror of the `triangulate` entry point.
-pub fn triangulate_cpu(setup: &TriangulateSetup, decoded: &Decoded, threads: usize) -> Vec<[f32; 4]> {
+pub fn triangulate_cpu(
+    setup: &TriangulateSetup,
+    decoded: &Decoded,
+    threads: usize,
+) -> Vec<[f32; 4]> {
     let g = Geometry { setup: *setup };
     let use_rows = decoded.row.is_some();
     let mut out = vec![[0.0f32; 4]; decoded.col.len()];
@@ -343,7 +399,12 @@ fn tangent(p: [f32; 4], lo: [f32; 4], hi: [f32; 4], max_step: f32) -> V3 {
 }
 
 /// The CPU mirror of the `normals` entry point.
-pub fn normals_cpu(setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32, threads: usize) -> Vec<[f32; 4]> {
+pub fn normals_cpu(
+    setup: &TriangulateSetup,
+    points: &[[f32; 4]],
+    max_step_footprints: f32,
+    threads: usize,
+) -> Vec<[f32; 4]> {
     let w = setup.width as usize;
     let h = setup.height as usize;
     let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
@@ -398,28 +459,35 @@ impl TriangulateKernel {
     /// Compiles the kernel for `ctx`.
     pub fn new(ctx: &GpuContext) -> Self {
         use wgpu::BufferBindingType as B;
-        let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("triangulate.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/triangulate.wgsl").into()),
-        });
+        let module = ctx
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("triangulate.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(
+                    include_str!("../shaders/triangulate.wgsl").into(),
+                ),
+            });
         let make_layout = |first: u32| {
-            ctx.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("triangulate"),
-                entries: &[
-                    gpu::layout_entry(first, B::Uniform),
-                    gpu::layout_entry(first + 1, B::Storage { read_only: true }),
-                    gpu::layout_entry(first + 2, B::Storage { read_only: false }),
-                ],
-            })
+            ctx.device
+                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some("triangulate"),
+                    entries: &[
+                        gpu::layout_entry(first, B::Uniform),
+                        gpu::layout_entry(first + 1, B::Storage { read_only: true }),
+                        gpu::layout_entry(first + 2, B::Storage { read_only: false }),
+                    ],
+                })
         };
         let tri_layout = make_layout(0);
         let normal_layout = make_layout(3);
         let pipeline_for = |layout: &wgpu::BindGroupLayout, entry: &str| {
-            let pl = ctx.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(entry),
-                bind_group_layouts: &[Some(layout)],
-                immediate_size: 0,
-            });
+            let pl = ctx
+                .device
+                .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: Some(entry),
+                    bind_group_layouts: &[Some(layout)],
+                    immediate_size: 0,
+                });
             gpu::pipeline(ctx, &pl, &module, entry)
         };
         Self {
@@ -430,20 +498,40 @@ impl TriangulateKernel {
         }
     }
 
-    fn bind(&self, ctx: &GpuContext, layout: &wgpu::BindGroupLayout, first: u32, bufs: [&wgpu::Buffer; 3]) -> wgpu::BindGroup {
+    fn bind(
+        &self,
+        ctx: &GpuContext,
+        layout: &wgpu::BindGroupLayout,
+        first: u32,
+        bufs: [&wgpu::Buffer; 3],
+    ) -> wgpu::BindGroup {
         let entries: Vec<_> = bufs
             .iter()
             .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry { binding: first + i as u32, resource: b.as_entire_binding() })
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: first + i as u32,
+                resource: b.as_entire_binding(),
+            })
             .collect();
-        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout,
+            entries: &entries,
+        })
     }
 
     /// GPU version of [`triangulate_cpu`], in tiles of pixels under the binding limit.
-    pub fn triangulate(&self, ctx: &GpuContext, setup: &TriangulateSetup, decoded: &Decoded) -> Result<Vec<[f32; 4]>, Error> {
+    pub fn triangulate(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        decoded: &Decoded,
+    ) -> Result<Vec<[f32; 4]>, Error> {
         check_lengths(setup, decoded)?;
         let n = decoded.col.len();
-        let per_tile = ((ctx.max_binding_bytes() / 16) as usize).min(u32::MAX as usize / 2).max(1);
+        let per_tile = ((ctx.max_binding_bytes() / 16) as usize)
+            .min(u32::MAX as usize / 2)
+            .max(1);
         let mut out = Vec::with_capacity(n);
         let mut start = 0usize;
         while start < n {
@@ -464,10 +552,18 @@ impl TriangulateKernel {
     }
 
     /// GPU version of [`normals_cpu`], in row tiles with one row of halo.
-    pub fn normals(&self, ctx: &GpuContext, setup: &TriangulateSetup, points: &[[f32; 4]], max_step_footprints: f32) -> Result<Vec<[f32; 4]>, Error> {
+    pub fn normals(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        points: &[[f32; 4]],
+        max_step_footprints: f32,
+    ) -> Result<Vec<[f32; 4]>, Error> {
         let w = setup.width as usize;
         let h = setup.height as usize;
-        let max_rows = (ctx.max_binding_bytes() as usize / (16 * w.max(1))).saturating_sub(2).max(1);
+        let max_rows = (ctx.max_binding_bytes() as usize / (16 * w.max(1)))
+            .saturating_sub(2)
+            .max(1);
         let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
         let mut out = Vec::with_capacity(points.len());
         let mut row = 0usize;
@@ -476,11 +572,20 @@ impl TriangulateKernel {
             let t0 = row.saturating_sub(1);
             let t1 = (row + rows + 1).min(h);
             let params = NormalParams {
-                info: [setup.width, (t1 - t0) as u32, (row - t0) as u32, rows as u32],
+                info: [
+                    setup.width,
+                    (t1 - t0) as u32,
+                    (row - t0) as u32,
+                    rows as u32,
+                ],
                 limits: [max_step_footprints, focal, 0.0, 0.0],
             };
             let ubuf = gpu::uniform(ctx, &params, "normal params");
-            let ibuf = gpu::storage_init(ctx, bytemuck::cast_slice(&points[t0 * w..t1 * w]), "range points");
+            let ibuf = gpu::storage_init(
+                ctx,
+                bytemuck::cast_slice(&points[t0 * w..t1 * w]),
+                "range points",
+            );
             let obuf = gpu::storage(ctx, (rows * w * 16) as u64, "normals");
             let bind = self.bind(ctx, &self.normal_layout, 3, [&ubuf, &ibuf, &obuf]);
             let mut encoder = ctx.device.create_command_encoder(&Default::default());

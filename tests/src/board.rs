@@ -26,7 +26,13 @@ fn blur(img: &[f32], w: usize, h: usize, r: usize, passes: usize) -> Vec<f32> {
 }
 
 /// The `count` strongest saddle points at least `min_dist` pixels apart, as (x, y).
-pub fn saddle_points(gray: &[u8], w: usize, h: usize, count: usize, min_dist: f64) -> Vec<(f64, f64)> {
+pub fn saddle_points(
+    gray: &[u8],
+    w: usize,
+    h: usize,
+    count: usize,
+    min_dist: f64,
+) -> Vec<(f64, f64)> {
     let img: Vec<f32> = gray.iter().map(|&v| f32::from(v)).collect();
     let s = blur(&img, w, h, 2, 2);
     let d = 3usize;
@@ -36,7 +42,8 @@ pub fn saddle_points(gray: &[u8], w: usize, h: usize, count: usize, min_dist: f6
             let at = |xx: usize, yy: usize| s[yy * w + xx];
             let ixx = at(x + d, y) - 2.0 * at(x, y) + at(x - d, y);
             let iyy = at(x, y + d) - 2.0 * at(x, y) + at(x, y - d);
-            let ixy = (at(x + d, y + d) - at(x + d, y - d) - at(x - d, y + d) + at(x - d, y - d)) / 4.0;
+            let ixy =
+                (at(x + d, y + d) - at(x + d, y - d) - at(x - d, y + d) + at(x - d, y - d)) / 4.0;
             resp[y * w + x] = (ixy * ixy - ixx * iyy).max(0.0);
         }
     }
@@ -45,7 +52,10 @@ pub fn saddle_points(gray: &[u8], w: usize, h: usize, count: usize, min_dist: f6
     let mut picked: Vec<(f64, f64)> = Vec::new();
     for i in order {
         let p = ((i % w) as f64, (i / w) as f64);
-        if picked.iter().all(|q| (q.0 - p.0).hypot(q.1 - p.1) >= min_dist) {
+        if picked
+            .iter()
+            .all(|q| (q.0 - p.0).hypot(q.1 - p.1) >= min_dist)
+        {
             picked.push(p);
             if picked.len() == count {
                 break;
@@ -58,13 +68,21 @@ pub fn saddle_points(gray: &[u8], w: usize, h: usize, count: usize, min_dist: f6
 /// Convex hull (counter-clockwise in image coordinates) by the monotone chain.
 pub fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
     let mut hull: Vec<(f64, f64)> = Vec::new();
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
                 hull.pop();
             }
             hull.push(p);

@@ -59,7 +59,12 @@ pub struct RangeImage {
 impl RangeImage {
     /// An empty image.
     pub fn new(width: usize, height: usize) -> Self {
-        Self { width, height, points: vec![None; width * height], normals: vec![None; width * height] }
+        Self {
+            width,
+            height,
+            points: vec![None; width * height],
+            normals: vec![None; width * height],
+        }
     }
 
     /// From reconstructed points.
@@ -67,8 +72,16 @@ impl RangeImage {
         let mut img = Self::new(width, height);
         for p in cloud {
             let i = p.v as usize * width + p.u as usize;
-            img.points[i] = Some(Vector3::new(f64::from(p.position[0]), f64::from(p.position[1]), f64::from(p.position[2])));
-            let n = Vector3::new(f64::from(p.normal[0]), f64::from(p.normal[1]), f64::from(p.normal[2]));
+            img.points[i] = Some(Vector3::new(
+                f64::from(p.position[0]),
+                f64::from(p.position[1]),
+                f64::from(p.position[2]),
+            ));
+            let n = Vector3::new(
+                f64::from(p.normal[0]),
+                f64::from(p.normal[1]),
+                f64::from(p.normal[2]),
+            );
             img.normals[i] = (n.norm() > 0.5).then_some(n);
         }
         img
@@ -77,7 +90,10 @@ impl RangeImage {
     /// From a PLY file with x y z u v.
     pub fn from_ply(width: usize, height: usize, path: &std::path::Path) -> Self {
         let v = ply::read_vertices(path).expect("reference PLY reads");
-        let col = |n: &str| v.column(n).unwrap_or_else(|| panic!("{}: no property {n}", path.display()));
+        let col = |n: &str| {
+            v.column(n)
+                .unwrap_or_else(|| panic!("{}: no property {n}", path.display()))
+        };
         let (x, y, z, u, vv) = (col("x"), col("y"), col("z"), col("u"), col("v"));
         let mut img = Self::new(width, height);
         for r in &v.rows {
@@ -128,9 +144,21 @@ pub fn plane_fit(pts: &[Vector3<f64>]) -> (Vector3<f64>, f64) {
         cov += d * d.transpose();
     }
     let eig = cov.symmetric_eigen();
-    let (imin, _) = eig.eigenvalues.iter().enumerate().fold((0, f64::INFINITY), |a, (i, &v)| if v < a.1 { (i, v) } else { a });
+    let (imin, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |a, (i, &v)| if v < a.1 { (i, v) } else { a },
+        );
     let normal = eig.eigenvectors.column(imin).into_owned();
-    let rms = (pts.iter().map(|p| (p - mean).dot(&normal).powi(2)).sum::<f64>() / n).sqrt();
+    let rms = (pts
+        .iter()
+        .map(|p| (p - mean).dot(&normal).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     (normal, rms)
 }
 

@@ -14,13 +14,40 @@ const CAM: (u32, u32) = (640, 480);
 const PROJ: (u32, u32) = (800, 600);
 
 fn rig() -> Rig {
-    let camera = PinholeModel { width: CAM.0, height: CAM.1, fx: 900.0, fy: 900.0, cx: 321.5, cy: 238.0, dist: [-0.08, 0.05, 2e-4, -1e-4, 0.0] };
-    let projector = PinholeModel { width: PROJ.0, height: PROJ.1, fx: 1100.0, fy: 1100.0, cx: 400.0, cy: 560.0, dist: [-0.03, 0.0, 0.0, 0.0, 0.0] };
+    let camera = PinholeModel {
+        width: CAM.0,
+        height: CAM.1,
+        fx: 900.0,
+        fy: 900.0,
+        cx: 321.5,
+        cy: 238.0,
+        dist: [-0.08, 0.05, 2e-4, -1e-4, 0.0],
+    };
+    let projector = PinholeModel {
+        width: PROJ.0,
+        height: PROJ.1,
+        fx: 1100.0,
+        fy: 1100.0,
+        cx: 400.0,
+        cy: 560.0,
+        dist: [-0.03, 0.0, 0.0, 0.0, 0.0],
+    };
     // Projector 90 mm to the right of the camera, turned 12° towards it.
-    let t_scanner_proj = Isometry3::new(Vector3::new(90.0, 5.0, 0.0), Vector3::new(0.01, -12f64.to_radians(), 0.0));
+    let t_scanner_proj = Isometry3::new(
+        Vector3::new(90.0, 5.0, 0.0),
+        Vector3::new(0.01, -12f64.to_radians(), 0.0),
+    );
     Rig {
-        cameras: vec![RigDevice { name: "cam0".into(), model: camera, t_scanner_device: Isometry3::identity() }],
-        projector: RigDevice { name: "proj".into(), model: projector, t_scanner_device: t_scanner_proj },
+        cameras: vec![RigDevice {
+            name: "cam0".into(),
+            model: camera,
+            t_scanner_device: Isometry3::identity(),
+        }],
+        projector: RigDevice {
+            name: "proj".into(),
+            model: projector,
+            t_scanner_device: t_scanner_proj,
+        },
         length_unit: "mm".into(),
     }
 }
@@ -71,7 +98,10 @@ impl Surface for Sphere {
 struct Lcg(u64);
 impl Lcg {
     fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
     }
     fn gauss(&mut self) -> f64 {
@@ -86,7 +116,9 @@ fn render(rig: &Rig, codec: &Codec, surface: &dyn Surface, noise_dn: f64, seed: 
     let t_proj_cam = rig.t_proj_cam(0);
     let proj_centre = Point3::from(rig.projector.t_scanner_device.translation.vector);
     let n = codec.frame_count(PROJ.0, PROJ.1);
-    let frames: Vec<_> = (0..n).map(|i| codec.frame(i, PROJ.0, PROJ.1).expect("frame")).collect();
+    let frames: Vec<_> = (0..n)
+        .map(|i| codec.frame(i, PROJ.0, PROJ.1).expect("frame"))
+        .collect();
     let mut rng = Lcg(seed);
     let mut samples = vec![0u16; (CAM.0 * CAM.1 * n) as usize];
     let pixels = (CAM.0 * CAM.1) as usize;
@@ -94,53 +126,95 @@ fn render(rig: &Rig, codec: &Codec, surface: &dyn Surface, noise_dn: f64, seed: 
         for u in 0..CAM.0 {
             let ray = cam.undistort_pixel(nalgebra::Point2::new(f64::from(u), f64::from(v)));
             let hit = surface.hit(&Vector3::new(ray.x, ray.y, 1.0));
-            let proj_px = hit.filter(|p| surface.lit(p, &proj_centre)).and_then(|p| rig.projector.model.project(&(t_proj_cam * p)));
+            let proj_px = hit
+                .filter(|p| surface.lit(p, &proj_centre))
+                .and_then(|p| rig.projector.model.project(&(t_proj_cam * p)));
             for (f, frame) in frames.iter().enumerate() {
                 let light = match proj_px {
-                    Some(q) if q.x > -0.5 && q.y > -0.5 && q.x < f64::from(PROJ.0) - 0.5 && q.y < f64::from(PROJ.1) - 0.5 => frame.intensity(q.x, q.y),
+                    Some(q)
+                        if q.x > -0.5
+                            && q.y > -0.5
+                            && q.x < f64::from(PROJ.0) - 0.5
+                            && q.y < f64::from(PROJ.1) - 0.5 =>
+                    {
+                        frame.intensity(q.x, q.y)
+                    }
                     _ => 0.0,
                 };
                 let level = 12.0 + 200.0 * light + noise_dn * rng.gauss();
-                samples[f * pixels + (v * CAM.0 + u) as usize] = (level / 255.0 * 65535.0).clamp(0.0, 65535.0).round() as u16;
+                samples[f * pixels + (v * CAM.0 + u) as usize] =
+                    (level / 255.0 * 65535.0).clamp(0.0, 65535.0).round() as u16;
             }
         }
     }
-    FrameStack { width: CAM.0, height: CAM.1, frames: n, bit_depth: 16, samples: Pixels::U16(samples) }
+    FrameStack {
+        width: CAM.0,
+        height: CAM.1,
+        frames: n,
+        bit_depth: 16,
+        samples: Pixels::U16(samples),
+    }
 }
 
 fn trueness(surface: &dyn Surface, noise_dn: f64) -> (f64, usize) {
     let rig = rig();
-    let codec = Codec::GrayPhase { axes: Axes::Columns, period: 16, steps: 8 };
+    let codec = Codec::GrayPhase {
+        axes: Axes::Columns,
+        period: 16,
+        steps: 8,
+    };
     let stack = render(&rig, &codec, surface, noise_dn, 7);
     let manifest = CaptureManifest {
         path: "synthetic".into(),
         codec,
         projector_size: PROJ,
         bit_depth: 16,
-        cameras: vec![CameraFrames { name: "cam0".into(), files: Vec::new() }],
+        cameras: vec![CameraFrames {
+            name: "cam0".into(),
+            files: Vec::new(),
+        }],
         decode: DecodeParams::default(),
         view_pose: None,
     };
-    let (points, _, _) = Reconstructor::new(Compute::cpu()).reconstruct_camera(&rig, 0, &stack, &manifest).expect("reconstruct");
+    let (points, _, _) = Reconstructor::new(Compute::cpu())
+        .reconstruct_camera(&rig, 0, &stack, &manifest)
+        .expect("reconstruct");
     let sq: f64 = points
         .iter()
-        .map(|p| surface.distance(&Point3::new(f64::from(p.position[0]), f64::from(p.position[1]), f64::from(p.position[2]))).powi(2))
+        .map(|p| {
+            surface
+                .distance(&Point3::new(
+                    f64::from(p.position[0]),
+                    f64::from(p.position[1]),
+                    f64::from(p.position[2]),
+                ))
+                .powi(2)
+        })
         .sum();
     ((sq / points.len() as f64).sqrt(), points.len())
 }
 
 fn plane() -> Plane {
     let normal = Vector3::new(0.15, -0.1, -1.0).normalize();
-    Plane { normal, offset: normal.dot(&Vector3::new(0.0, 0.0, 320.0)) }
+    Plane {
+        normal,
+        offset: normal.dot(&Vector3::new(0.0, 0.0, 320.0)),
+    }
 }
 
 fn sphere() -> Sphere {
-    Sphere { centre: Point3::new(8.0, -4.0, 300.0), radius: 45.0 }
+    Sphere {
+        centre: Point3::new(8.0, -4.0, 300.0),
+        radius: 45.0,
+    }
 }
 
 #[test]
 fn gray_phase_is_exact_without_noise() {
-    for (name, surface, min_points) in [("plane", &plane() as &dyn Surface, 150_000), ("sphere", &sphere(), 40_000)] {
+    for (name, surface, min_points) in [
+        ("plane", &plane() as &dyn Surface, 150_000),
+        ("sphere", &sphere(), 40_000),
+    ] {
         let (rms, n) = trueness(surface, 0.0);
         eprintln!("Arch3D Gray + 8-step, no noise, {name}: {n} points, RMS distance to the truth {:.5} mm", rms);
         assert!(n >= min_points, "{name}: {n} points");

@@ -4,7 +4,9 @@
 use arch3d_engine::capture::{CaptureManifest, FrameStack};
 use arch3d_engine::image::Pixels;
 use arch3d_engine::kernels::decode::{decode_cpu, AxisDecode, AxisPlan, DecodeKernel};
-use arch3d_engine::kernels::triangulate::{normals_cpu, triangulate_cpu, Decoded, TriangulateKernel};
+use arch3d_engine::kernels::triangulate::{
+    normals_cpu, triangulate_cpu, Decoded, TriangulateKernel,
+};
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
@@ -17,7 +19,10 @@ const COORD_TOLERANCE_PX: f32 = 1e-3;
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
 }
@@ -26,8 +31,16 @@ impl Lcg {
 /// ambient light and noise.
 fn random_stack(codec: &Codec, proj: (u32, u32), w: u32, h: u32, seed: u64) -> FrameStack {
     let mut rng = Lcg(seed);
-    let (a, b, c) = (rng.next() * 0.5 + 0.6, rng.next() * 0.2 - 0.1, rng.next() * 40.0);
-    let (d, e, f) = (rng.next() * 0.2 - 0.1, rng.next() * 0.5 + 0.6, rng.next() * 40.0);
+    let (a, b, c) = (
+        rng.next() * 0.5 + 0.6,
+        rng.next() * 0.2 - 0.1,
+        rng.next() * 40.0,
+    );
+    let (d, e, f) = (
+        rng.next() * 0.2 - 0.1,
+        rng.next() * 0.5 + 0.6,
+        rng.next() * 40.0,
+    );
     let n = codec.frame_count(proj.0, proj.1);
     let mut samples = Vec::with_capacity((w * h * n) as usize);
     let albedo: Vec<f64> = (0..w * h).map(|_| 0.3 + 0.7 * rng.next()).collect();
@@ -38,18 +51,31 @@ fn random_stack(codec: &Codec, proj: (u32, u32), w: u32, h: u32, seed: u64) -> F
                 let (xf, yf) = (f64::from(x), f64::from(y));
                 let px = a * xf + b * yf + c + 3.0 * (yf / 40.0).sin();
                 let py = d * xf + e * yf + f;
-                let v = 10.0 + 230.0 * albedo[(y * w + x) as usize] * frame.intensity(px, py) + 6.0 * (rng.next() - 0.5);
+                let v = 10.0
+                    + 230.0 * albedo[(y * w + x) as usize] * frame.intensity(px, py)
+                    + 6.0 * (rng.next() - 0.5);
                 samples.push(v.clamp(0.0, 255.0).round() as u8);
             }
         }
     }
-    FrameStack { width: w, height: h, frames: n, bit_depth: 8, samples: Pixels::U8(samples) }
+    FrameStack {
+        width: w,
+        height: h,
+        frames: n,
+        bit_depth: 8,
+        samples: Pixels::U8(samples),
+    }
 }
 
 fn compare(label: &str, cpu: &[AxisDecode], gpu: &[AxisDecode]) {
     for (axis, (c, g)) in cpu.iter().zip(gpu).enumerate() {
         let n = c.coord.len();
-        let same_validity = c.quality.iter().zip(&g.quality).filter(|(a, b)| (**a > 0.0) == (**b > 0.0)).count();
+        let same_validity = c
+            .quality
+            .iter()
+            .zip(&g.quality)
+            .filter(|(a, b)| (**a > 0.0) == (**b > 0.0))
+            .count();
         let mut worst = 0.0f32;
         for i in 0..n {
             if c.quality[i] > 0.0 && g.quality[i] > 0.0 {
@@ -59,26 +85,52 @@ fn compare(label: &str, cpu: &[AxisDecode], gpu: &[AxisDecode]) {
         let share = same_validity as f64 / n as f64;
         let valid = c.quality.iter().filter(|q| **q > 0.0).count();
         eprintln!("{label} axis {axis}: {valid} valid, validity agrees on {:.4} %, max |Δcoord| {worst:.2e} px", 100.0 * share);
-        assert!(valid > n / 10, "{label}: too few valid pixels ({valid}) for a meaningful comparison");
-        assert!(share >= 0.999, "{label} axis {axis}: validity agrees on {share}");
-        assert!(worst <= COORD_TOLERANCE_PX, "{label} axis {axis}: max difference {worst}");
+        assert!(
+            valid > n / 10,
+            "{label}: too few valid pixels ({valid}) for a meaningful comparison"
+        );
+        assert!(
+            share >= 0.999,
+            "{label} axis {axis}: validity agrees on {share}"
+        );
+        assert!(
+            worst <= COORD_TOLERANCE_PX,
+            "{label} axis {axis}: max difference {worst}"
+        );
     }
 }
 
 fn plans(codec: &Codec, proj: (u32, u32), params: &DecodeParams) -> Vec<AxisPlan> {
-    codec.plans(proj.0, proj.1, params).into_iter().map(|(_, p)| p).collect()
+    codec
+        .plans(proj.0, proj.1, params)
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect()
 }
 
 #[test]
 fn decode_matches_cpu_mirror_on_random_frames() {
-    let Some(Compute::Gpu(ctx)) = gpu_or_skip("decode_matches_cpu_mirror_on_random_frames") else { return };
+    let Some(Compute::Gpu(ctx)) = gpu_or_skip("decode_matches_cpu_mirror_on_random_frames") else {
+        return;
+    };
     let kernel = DecodeKernel::new(&ctx);
     let proj = (320, 240);
     let codecs = [
         Codec::GrayInverse { axes: Axes::Both },
-        Codec::GrayReference { axes: Axes::Both, skip_lsb: 1 },
-        Codec::GrayPhase { axes: Axes::Columns, period: 16, steps: 8 },
-        Codec::TwoFrequencyPhase { axes: Axes::Columns, periods: 10, steps: 4 },
+        Codec::GrayReference {
+            axes: Axes::Both,
+            skip_lsb: 1,
+        },
+        Codec::GrayPhase {
+            axes: Axes::Columns,
+            period: 16,
+            steps: 8,
+        },
+        Codec::TwoFrequencyPhase {
+            axes: Axes::Columns,
+            periods: 10,
+            steps: 4,
+        },
     ];
     for (k, codec) in codecs.iter().enumerate() {
         let stack = random_stack(codec, proj, 400, 300, 17 + k as u64);
@@ -88,20 +140,35 @@ fn decode_matches_cpu_mirror_on_random_frames() {
         compare(codec.name(), &cpu, &gpu);
         // Half the frame bytes per binding: several row tiles (halo included) whose seams must
         // not show.
-        let tiled = kernel.run_with_budget(&ctx, &stack.view(), &p, (stack.byte_len() / 2) as u64).expect("tiled");
+        let tiled = kernel
+            .run_with_budget(&ctx, &stack.view(), &p, (stack.byte_len() / 2) as u64)
+            .expect("tiled");
         compare(&format!("{} (tiled)", codec.name()), &gpu, &tiled);
     }
 }
 
 #[test]
 fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
-    let Some(Compute::Gpu(ctx)) = gpu_or_skip("decode_and_triangulate_match_cpu_mirror_on_real_captures") else { return };
+    let Some(Compute::Gpu(ctx)) =
+        gpu_or_skip("decode_and_triangulate_match_cpu_mirror_on_real_captures")
+    else {
+        return;
+    };
     let decode = DecodeKernel::new(&ctx);
     let tri = TriangulateKernel::new(&ctx);
     let cases = [
-        ("skull_gray.capture.json", "data/structured-light/slstudio-skull/calibration.xml"),
-        ("skull_2x3.capture.json", "data/structured-light/slstudio-skull/calibration.xml"),
-        ("kamino410_capture0.capture.json", "data/structured-light/kamino410-procam-capture0/calibration_result.xml"),
+        (
+            "skull_gray.capture.json",
+            "data/structured-light/slstudio-skull/calibration.xml",
+        ),
+        (
+            "skull_2x3.capture.json",
+            "data/structured-light/slstudio-skull/calibration.xml",
+        ),
+        (
+            "kamino410_capture0.capture.json",
+            "data/structured-light/kamino410-procam-capture0/calibration_result.xml",
+        ),
     ];
     for (name, rig_path) in cases {
         let m = CaptureManifest::load(&manifest(name), &shared_root()).expect("manifest");
@@ -111,11 +178,24 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         let gpu = decode.run(&ctx, &stack.view(), &p).expect("gpu");
         compare(name, &cpu, &gpu);
 
-        let rig = load_rig(&shared(rig_path), SizeOverrides { camera: None, projector: Some(m.projector_size) }).expect("rig");
+        let rig = load_rig(
+            &shared(rig_path),
+            SizeOverrides {
+                camera: None,
+                projector: Some(m.projector_size),
+            },
+        )
+        .expect("rig");
         let setup = setup_for(&rig, 0);
-        let input = Decoded { col: &cpu[0].coord, col_quality: &cpu[0].quality, row: cpu.get(1).map(|r| (&r.coord[..], &r.quality[..])) };
+        let input = Decoded {
+            col: &cpu[0].coord,
+            col_quality: &cpu[0].quality,
+            row: cpu.get(1).map(|r| (&r.coord[..], &r.quality[..])),
+        };
         let pc = triangulate_cpu(&setup, &input, 2);
-        let pg = tri.triangulate(&ctx, &setup, &input).expect("gpu triangulate");
+        let pg = tri
+            .triangulate(&ctx, &setup, &input)
+            .expect("gpu triangulate");
         let nc = normals_cpu(&setup, &pc, 8.0, 2);
         let ng = tri.normals(&ctx, &setup, &pc, 8.0).expect("gpu normals");
         let (mut same, mut worst, mut worst_n, mut both) = (0usize, 0.0f32, 0.0f32, 0usize);
@@ -123,11 +203,16 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
             same += usize::from((pc[i][3] > 0.0) == (pg[i][3] > 0.0));
             if pc[i][3] > 0.0 && pg[i][3] > 0.0 {
                 both += 1;
-                let d = ((0..3).map(|k| (pc[i][k] - pg[i][k]).powi(2)).sum::<f32>()).sqrt() / pc[i][2].abs();
+                let d = ((0..3).map(|k| (pc[i][k] - pg[i][k]).powi(2)).sum::<f32>()).sqrt()
+                    / pc[i][2].abs();
                 worst = worst.max(d);
             }
             if nc[i][3] > 0.0 && ng[i][3] > 0.0 {
-                worst_n = worst_n.max((0..3).map(|k| (nc[i][k] - ng[i][k]).abs()).fold(0.0, f32::max));
+                worst_n = worst_n.max(
+                    (0..3)
+                        .map(|k| (nc[i][k] - ng[i][k]).abs())
+                        .fold(0.0, f32::max),
+                );
             }
         }
         let share = same as f64 / pc.len() as f64;

@@ -19,17 +19,26 @@ use nalgebra::Vector3;
 
 #[test]
 fn chessboard_plane_is_flat_with_subpixel_columns_and_rows() {
-    let manifest = CaptureManifest::load(&manifest("kamino410_capture0.capture.json"), &shared_root()).expect("manifest");
+    let manifest =
+        CaptureManifest::load(&manifest("kamino410_capture0.capture.json"), &shared_root())
+            .expect("manifest");
     let rig = load_rig(
         &shared("data/structured-light/kamino410-procam-capture0/calibration_result.xml"),
-        SizeOverrides { camera: None, projector: Some((1024, 768)) },
+        SizeOverrides {
+            camera: None,
+            projector: Some((1024, 768)),
+        },
     )
     .expect("rig");
     let stack = FrameStack::load(&manifest.cameras[0].files, 8, 2).expect("frames");
-    let (points, _, _) = Reconstructor::new(Compute::cpu()).reconstruct_camera(&rig, 0, &stack, &manifest).expect("reconstruct");
+    let (points, _, _) = Reconstructor::new(Compute::cpu())
+        .reconstruct_camera(&rig, 0, &stack, &manifest)
+        .expect("reconstruct");
 
     let white = read_png(&manifest.cameras[0].files[40]).expect("white frame");
-    let Pixels::U8(gray) = &white.pixels else { panic!("8-bit frame expected") };
+    let Pixels::U8(gray) = &white.pixels else {
+        panic!("8-bit frame expected")
+    };
     let corners = saddle_points(gray, white.width as usize, white.height as usize, 63, 25.0);
     assert_eq!(corners.len(), 63, "the 9x7 inner corners");
     let hull = convex_hull(corners);
@@ -37,7 +46,13 @@ fn chessboard_plane_is_flat_with_subpixel_columns_and_rows() {
     let board: Vec<Vector3<f64>> = points
         .iter()
         .filter(|p| inside(&hull, (f64::from(p.u), f64::from(p.v))))
-        .map(|p| Vector3::new(f64::from(p.position[0]), f64::from(p.position[1]), f64::from(p.position[2])))
+        .map(|p| {
+            Vector3::new(
+                f64::from(p.position[0]),
+                f64::from(p.position[1]),
+                f64::from(p.position[2]),
+            )
+        })
         .collect();
     let (normal, rms) = plane_fit(&board);
     let quadric = quadric_rms(&board, &normal);
@@ -50,7 +65,10 @@ fn chessboard_plane_is_flat_with_subpixel_columns_and_rows() {
         normal.as_slice()
     );
     assert!(board.len() >= 100_000, "{} points", board.len());
-    assert!(rms <= 0.58, "plane RMS {rms}: no better than integer decoding");
+    assert!(
+        rms <= 0.58,
+        "plane RMS {rms}: no better than integer decoding"
+    );
     assert!(quadric <= 0.1, "quadric RMS {quadric}");
 }
 
@@ -75,6 +93,9 @@ fn quadric_rms(points: &[Vector3<f64>], normal: &Vector3<f64>) -> f64 {
         atb += x * *h;
     }
     let c = ata.cholesky().expect("well-posed quadric fit").solve(&atb);
-    let ss: f64 = rows.iter().map(|(x, h)| (h - nalgebra::SVector::<f64, 6>::from_row_slice(x).dot(&c)).powi(2)).sum();
+    let ss: f64 = rows
+        .iter()
+        .map(|(x, h)| (h - nalgebra::SVector::<f64, 6>::from_row_slice(x).dot(&c)).powi(2))
+        .sum();
     (ss / rows.len() as f64).sqrt()
 }

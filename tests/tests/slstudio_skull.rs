@@ -2,19 +2,26 @@
 
 use arch3d_engine::capture::{CaptureManifest, FrameStack};
 use arch3d_engine::kernels::Compute;
-use arch3d_engine::reconstruct::{load_rig, Reconstructor};
 use arch3d_engine::opencv::SizeOverrides;
+use arch3d_engine::reconstruct::{load_rig, Reconstructor};
 use arch3d_tests::*;
 
 const W: usize = 1688;
 const H: usize = 1352;
 
 fn reconstruct(manifest_name: &str) -> RangeImage {
-    let manifest = CaptureManifest::load(&manifest(manifest_name), &shared_root()).expect("manifest");
-    let rig = load_rig(&shared("data/structured-light/slstudio-skull/calibration.xml"), SizeOverrides::default()).expect("rig");
+    let manifest =
+        CaptureManifest::load(&manifest(manifest_name), &shared_root()).expect("manifest");
+    let rig = load_rig(
+        &shared("data/structured-light/slstudio-skull/calibration.xml"),
+        SizeOverrides::default(),
+    )
+    .expect("rig");
     let stack = FrameStack::load(&manifest.cameras[0].files, 8, 2).expect("frames");
     let rec = Reconstructor::new(Compute::cpu());
-    let (points, _, _) = rec.reconstruct_camera(&rig, 0, &stack, &manifest).expect("reconstruct");
+    let (points, _, _) = rec
+        .reconstruct_camera(&rig, 0, &stack, &manifest)
+        .expect("reconstruct");
     RangeImage::from_cloud(W, H, &points)
 }
 
@@ -36,10 +43,17 @@ struct Comparison {
 /// in u, spread ±2 px in v, checked by projecting them through calibration.xml), so a
 /// point-to-point distance would mostly measure that lateral labelling offset.
 fn compare(ours: &RangeImage, reference: &RangeImage) -> Comparison {
-    let mut c = Comparison { coverage: 0.0, surface_mm: Vec::new(), point_mm: Vec::new(), smooth_mm: (Vec::new(), Vec::new()) };
+    let mut c = Comparison {
+        coverage: 0.0,
+        surface_mm: Vec::new(),
+        point_mm: Vec::new(),
+        smooth_mm: (Vec::new(), Vec::new()),
+    };
     let mut matched = 0usize;
     for (i, r) in reference.points.iter().enumerate() {
-        let (Some(r), Some(o)) = (r, ours.points[i]) else { continue };
+        let (Some(r), Some(o)) = (r, ours.points[i]) else {
+            continue;
+        };
         matched += 1;
         c.point_mm.push((o - r).norm());
         if let Some(n) = ours.normals[i] {
@@ -57,8 +71,16 @@ fn compare(ours: &RangeImage, reference: &RangeImage) -> Comparison {
 #[test]
 fn gray_code_matches_slstudio_reference_and_is_smoother() {
     let ours = reconstruct("skull_gray.capture.json");
-    let reference = RangeImage::from_ply(W, H, &shared("data/structured-light/slstudio-skull/skull_gray/reference_cloud.ply"));
-    assert_eq!(reference.count(), 93_876, "reference cloud as documented in SOURCE.md");
+    let reference = RangeImage::from_ply(
+        W,
+        H,
+        &shared("data/structured-light/slstudio-skull/skull_gray/reference_cloud.ply"),
+    );
+    assert_eq!(
+        reference.count(),
+        93_876,
+        "reference cloud as documented in SOURCE.md"
+    );
     let mut c = compare(&ours, &reference);
     let median = quantile(&mut c.surface_mm, 0.5);
     let p90 = quantile(&mut c.surface_mm, 0.9);
@@ -82,13 +104,20 @@ fn gray_code_matches_slstudio_reference_and_is_smoother() {
     assert!(p90 <= 1.0, "p90 {p90}");
     // The median, not the mean: occlusion edges, where a plane is the wrong model, are alike in
     // both clouds and would otherwise dominate; the median measures the decoding noise.
-    assert!(ref_smooth >= 1.5 * ours_smooth, "smoothness {ours_smooth} vs {ref_smooth}");
+    assert!(
+        ref_smooth >= 1.5 * ours_smooth,
+        "smoothness {ours_smooth} vs {ref_smooth}"
+    );
 }
 
 #[test]
 fn two_frequency_phase_matches_slstudio_reference() {
     let ours = reconstruct("skull_2x3.capture.json");
-    let reference = RangeImage::from_ply(W, H, &shared("data/structured-light/slstudio-skull/skull_gray/reference_cloud.ply"));
+    let reference = RangeImage::from_ply(
+        W,
+        H,
+        &shared("data/structured-light/slstudio-skull/skull_gray/reference_cloud.ply"),
+    );
     let mut c = compare(&ours, &reference);
     let median = quantile(&mut c.surface_mm, 0.5);
     eprintln!(
