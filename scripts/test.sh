@@ -1,7 +1,13 @@
 #!/usr/bin/env bash
 # The test command of the README: builds the workspace and runs every test (unit, end-to-end on
-# ../shared/data, GPU against CPU mirror). Optimised test profile: the end-to-end tests decode
-# megapixel captures.
+# ../shared/data, GPU against CPU mirror), then prints one total line. Optimised test profile:
+# the end-to-end tests decode megapixel captures.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo test --workspace --release --locked -- --test-threads 2
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+status=0
+cargo test --workspace --release --locked --lib --bins --tests -- --test-threads 2 2>&1 | tee "$log" || status=$?
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i) ~ /^passed/) p += $(i-1); if ($(i) ~ /^failed/) f += $(i-1) } }
+     END { printf "%d passed, %d failed\n", p, f }' "$log"
+exit "$status"

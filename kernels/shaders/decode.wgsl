@@ -4,8 +4,11 @@
 // Entry points:
 //   classify: every pixel of the tile. Gray axes write the stripe index into `codes`; phase axes
 //             (Gray + phase, two-frequency phase) write the final coordinate and quality.
-//   refine:   every output pixel of a Gray axis. Subpixel coordinate from the crossings of the
-//             changing bit at the two stripe boundaries around the pixel.
+//   crossings: every pixel of a Gray axis. Where the stripe changes towards the next pixel along
+//             the scan axis, the subpixel position of the change (zero crossing of the one bit
+//             that changes) and its weight.
+//   refine:   every output pixel of a Gray axis. Subpixel coordinate from a fit through the
+//             stripe boundaries around the pixel.
 
 struct Geometry {
     width: u32,         // image width in pixels
@@ -53,6 +56,9 @@ const TAU: f32 = 6.283185307179586;
 @group(0) @binding(3) var<storage, read_write> codes: array<u32>;
 @group(0) @binding(4) var<storage, read_write> coord: array<f32>;
 @group(0) @binding(5) var<storage, read_write> quality: array<f32>;
+// Per pixel p, the crossing between p and its successor along the scan axis: (t, weight), or
+// t < 0 when the two are not neighbouring stripes of one run.
+@group(0) @binding(6) var<storage, read_write> crossing: array<vec2<f32>>;
 
 fn level(f: u32, p: u32) -> f32 {
     let i = f * geo.frame_stride + p;
@@ -232,28 +238,18 @@ fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
             break;
         }
         // q holds stripe cq; its neighbour towards p holds cur.
-        var inner: u32;
-        if (dir < 0) { inner = q + step; } else { inner = q - step; }
         var pos_a: f32;
-        if (dir < 0) { pos_a = f32(along - d); } else { pos_a = f32(along + d - 1u); }
-        var t = 0.5;
-        var weight = JUMP_WEIGHT;
-        if (jump == 1u) {
-            // Exactly one Gray bit changes: locate its zero crossing.
-            let plane = plan.gray_bits - 1u - firstTrailingBit(binary_to_gray(cq) ^ binary_to_gray(cur));
-            var a: f32;
-            var b: f32;
-            if (dir < 0) {
-                a = bit_signal(plane, q);
-                b = bit_signal(plane, inner);
-            } else {
-                a = bit_signal(plane, inner);
-                b = bit_signal(plane, q);
-            }
-            if ((a > 0.0) != (b > 0.0)) { t = clamp(a / (a - b), 0.0, 1.0); }
-            weight = max(abs(a - b), JUMP_WEIGHT);
+        var lower: u32;
+        if (dir < 0) {
+            pos_a = f32(along - d);
+            lower = q;
+        } else {
+            pos_a = f32(along + d - 1u);
+            lower = q - step;
         }
-        let pos = pos_a + t;
+        let cr = crossing[lower];
+        let weight = cr.y;
+        let pos = pos_a + cr.x;
         if (out.n > 0u && abs(pos - f32(along)) > FIT_SPAN) { break; }
         out.pos[out.n] = pos;
         // Between stripes lo and hi (hi > lo): the middle of the edges the step crosses.
@@ -268,6 +264,37 @@ fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
         if (out.n == FIT_EDGES) { break; }
     }
     return out;
+}
+
+@compute @workgroup_size(64)
+fn crossings(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
+    let p = flat_index(id, n);
+    if (p >= geo.width * geo.tile_rows) { return; }
+    crossing[p] = vec2<f32>(-1.0, 0.0);
+    var q: u32;
+    if (plan.scan_axis == 1u) {
+        if (p / geo.width + 1u >= geo.tile_rows) { return; }
+        q = p + geo.width;
+    } else {
+        if (p % geo.width + 1u >= geo.width) { return; }
+        q = p + 1u;
+    }
+    let cp = codes[p];
+    let cq = codes[q];
+    if (cp == INVALID || cq == INVALID || cp == cq) { return; }
+    let jump = max(cp, cq) - min(cp, cq);
+    if (jump > MAX_JUMP) { return; }
+    var t = 0.5;
+    var weight = JUMP_WEIGHT;
+    if (jump == 1u) {
+        // Exactly one Gray bit changes: locate its zero crossing.
+        let plane = plan.gray_bits - 1u - firstTrailingBit(binary_to_gray(cp) ^ binary_to_gray(cq));
+        let a = bit_signal(plane, p);
+        let b = bit_signal(plane, q);
+        if ((a > 0.0) != (b > 0.0)) { t = clamp(a / (a - b), 0.0, 1.0); }
+        weight = max(abs(a - b), JUMP_WEIGHT);
+    }
+    crossing[p] = vec2<f32>(t, weight);
 }
 
 // Adds the boundaries of one scan to the weighted normal equations of

@@ -317,8 +317,40 @@ impl<T: Level> Mirror<'_, T> {
         (u, (2.0 * amp / 255.0).min(1.0))
     }
 
+    /// See `crossings` in the shader.
+    fn crossing(&self, codes: &[u32], p: usize) -> [f32; 2] {
+        let plan = &self.plan;
+        let none = [-1.0, 0.0];
+        let q = if plan.scan_axis == 1 {
+            if p / self.width + 1 >= self.height {
+                return none;
+            }
+            p + self.width
+        } else {
+            if p % self.width + 1 >= self.width {
+                return none;
+            }
+            p + 1
+        };
+        let (cp, cq) = (codes[p], codes[q]);
+        if cp == INVALID || cq == INVALID || cp == cq {
+            return none;
+        }
+        let jump = cp.max(cq) - cp.min(cq);
+        if jump > MAX_JUMP {
+            return none;
+        }
+        if jump > 1 {
+            return [0.5, JUMP_WEIGHT];
+        }
+        let plane = plan.gray_bits - 1 - (binary_to_gray(cp) ^ binary_to_gray(cq)).trailing_zeros();
+        let (a, b) = (self.bit_signal(plane, p), self.bit_signal(plane, q));
+        let t = if (a > 0.0) != (b > 0.0) { (a / (a - b)).clamp(0.0, 1.0) } else { 0.5 };
+        [t, (a - b).abs().max(JUMP_WEIGHT)]
+    }
+
     /// See `scan` in the shader.
-    fn scan(&self, codes: &[u32], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> Scan {
+    fn scan(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> Scan {
         let plan = &self.plan;
         let mut out = Scan::default();
         let step = if plan.scan_axis == 1 { self.width } else { 1 };
@@ -350,27 +382,8 @@ impl<T: Level> Mirror<'_, T> {
                 }
                 break;
             }
-            let inner = if dir < 0 { q + step } else { q - step };
-            let pos_a = if dir < 0 {
-                (along - d) as f32
-            } else {
-                (along + d - 1) as f32
-            };
-            let (mut t, mut weight) = (0.5, JUMP_WEIGHT);
-            if jump == 1 {
-                let plane = plan.gray_bits
-                    - 1
-                    - (binary_to_gray(cq) ^ binary_to_gray(cur)).trailing_zeros();
-                let (a, b) = if dir < 0 {
-                    (self.bit_signal(plane, q), self.bit_signal(plane, inner))
-                } else {
-                    (self.bit_signal(plane, inner), self.bit_signal(plane, q))
-                };
-                if (a > 0.0) != (b > 0.0) {
-                    t = (a / (a - b)).clamp(0.0, 1.0);
-                }
-                weight = (a - b).abs().max(JUMP_WEIGHT);
-            }
+            let (pos_a, lower) = if dir < 0 { ((along - d) as f32, q) } else { ((along + d - 1) as f32, q - step) };
+            let [t, weight] = crossings[lower];
             let pos = pos_a + t;
             if out.n > 0 && (pos - along as f32).abs() > FIT_SPAN {
                 break;
@@ -392,7 +405,7 @@ impl<T: Level> Mirror<'_, T> {
         out
     }
 
-    fn refine(&self, codes: &[u32], p: usize) -> (f32, f32) {
+    fn refine(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize) -> (f32, f32) {
         let plan = &self.plan;
         let c = codes[p];
         if c == INVALID {
@@ -409,8 +422,8 @@ impl<T: Level> Mirror<'_, T> {
                 self.width,
             )
         };
-        let lo = self.scan(codes, p, along, limit, -1, c);
-        let hi = self.scan(codes, p, along, limit, 1, c);
+        let lo = self.scan(codes, crossings, p, along, limit, -1, c);
+        let hi = self.scan(codes, crossings, p, along, limit, 1, c);
         let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
         if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
             let mut m = [[0.0f32; 3]; 3];
@@ -435,8 +448,8 @@ impl<T: Level> Mirror<'_, T> {
                     if cq == INVALID || cq.max(c) - cq.min(c) > MAX_JUMP {
                         continue;
                     }
-                    let l = self.scan(codes, q, along, limit, -1, cq);
-                    let h = self.scan(codes, q, along, limit, 1, cq);
+                    let l = self.scan(codes, crossings, q, along, limit, -1, cq);
+                    let h = self.scan(codes, crossings, q, along, limit, 1, cq);
                     if l.first != 1
                         || h.first != 1
                         || l.step_sign != lo.step_sign
@@ -586,9 +599,15 @@ fn decode_axis_cpu<T: Level>(
                 *c = m.gray_stripe(start + i);
             }
         });
+        let mut crossings = vec![[-1.0f32, 0.0]; n];
+        par_rows(&mut crossings, m.width, threads, |start, chunk| {
+            for (i, c) in chunk.iter_mut().enumerate() {
+                *c = m.crossing(&codes, start + i);
+            }
+        });
         par_rows(&mut pairs, m.width, threads, |start, chunk| {
             for (i, o) in chunk.iter_mut().enumerate() {
-                *o = m.refine(&codes, start + i);
+                *o = m.refine(&codes, &crossings, start + i);
             }
         });
     } else {
@@ -622,6 +641,7 @@ struct Geometry {
 pub struct DecodeKernel {
     layout: wgpu::BindGroupLayout,
     classify: wgpu::ComputePipeline,
+    crossings: wgpu::ComputePipeline,
     refine: wgpu::ComputePipeline,
 }
 
@@ -646,6 +666,7 @@ impl DecodeKernel {
                     gpu::layout_entry(3, B::Storage { read_only: false }),
                     gpu::layout_entry(4, B::Storage { read_only: false }),
                     gpu::layout_entry(5, B::Storage { read_only: false }),
+                    gpu::layout_entry(6, B::Storage { read_only: false }),
                 ],
             });
         let pl = ctx
@@ -657,6 +678,7 @@ impl DecodeKernel {
             });
         Self {
             classify: gpu::pipeline(ctx, &pl, &module, "classify"),
+            crossings: gpu::pipeline(ctx, &pl, &module, "crossings"),
             refine: gpu::pipeline(ctx, &pl, &module, "refine"),
             layout,
         }
@@ -779,6 +801,7 @@ impl DecodeKernel {
         };
         let geo_buf = gpu::uniform(ctx, &geometry, "geometry");
         let codes = gpu::storage(ctx, (tile_pixels * 4) as u64, "codes");
+        let crossing = gpu::storage(ctx, (tile_pixels * 8) as u64, "crossing");
         let out_pixels = out_rows * width;
         let coord = gpu::storage(ctx, (out_pixels * 4) as u64, "coord");
         let quality = gpu::storage(ctx, (out_pixels * 4) as u64, "quality");
@@ -812,11 +835,16 @@ impl DecodeKernel {
                         binding: 5,
                         resource: quality.as_entire_binding(),
                     },
+                    wgpu::BindGroupEntry {
+                        binding: 6,
+                        resource: crossing.as_entire_binding(),
+                    },
                 ],
             });
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             gpu::dispatch(ctx, &mut encoder, &self.classify, &bind, tile_pixels as u32);
             if plan.kind == AxisKind::Gray as u32 {
+                gpu::dispatch(ctx, &mut encoder, &self.crossings, &bind, tile_pixels as u32);
                 gpu::dispatch(ctx, &mut encoder, &self.refine, &bind, out_pixels as u32);
             }
             ctx.queue.submit([encoder.finish()]);
