@@ -291,7 +291,7 @@ fn threads() -> usize {
 fn reconstruct_cmd(a: ReconstructArgs) -> Result<()> {
     let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
     let compute = compute_from(a.compute.as_deref())?;
-    let rec = Reconstructor::new(compute);
+    let rec = Reconstructor::new(compute)?;
     let bar = indicatif::ProgressBar::new_spinner();
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
     let mut points = Vec::new();
@@ -393,7 +393,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
     };
     let (floor_s, checksum) = bench::memory_floor(&stack, threads, a.repeats.max(3) * 3);
     let mut rows = vec![bench::time_path(
-        &Reconstructor::new(cpu),
+        &Reconstructor::new(cpu)?,
         &rig,
         &stack,
         &manifest,
@@ -401,7 +401,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
     )?];
     match Compute::select(ComputeMode::Gpu) {
         Ok(gpu) => rows.push(bench::time_path(
-            &Reconstructor::new(gpu),
+            &Reconstructor::new(gpu)?,
             &rig,
             &stack,
             &manifest,

@@ -74,12 +74,12 @@ pub struct Reconstructor {
 
 impl Reconstructor {
     /// Compiles the kernels for `compute`.
-    pub fn new(compute: Compute) -> Self {
+    pub fn new(compute: Compute) -> Result<Self> {
         let gpu = match &compute {
-            Compute::Gpu(ctx) => Some((DecodeKernel::new(ctx), TriangulateKernel::new(ctx))),
+            Compute::Gpu(ctx) => Some((DecodeKernel::new(ctx)?, TriangulateKernel::new(ctx)?)),
             Compute::Cpu { .. } => None,
         };
-        Self { compute, gpu }
+        Ok(Self { compute, gpu })
     }
 
     /// The compute path, for reports.

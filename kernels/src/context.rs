@@ -125,6 +125,22 @@ impl GpuContext {
         }))
     }
 
+    /// Runs `f` inside validation and out-of-memory error scopes, so that a wgpu error becomes an
+    /// [`Error::Device`] instead of wgpu's default panic.
+    pub fn checked<T>(&self, what: &str, f: impl FnOnce() -> T) -> Result<T, Error> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let errors = [
+            pollster::block_on(validation.pop()),
+            pollster::block_on(oom.pop()),
+        ];
+        match errors.into_iter().flatten().next() {
+            Some(e) => Err(Error::Device(format!("{what}: {e}"))),
+            None => Ok(out),
+        }
+    }
+
     /// "name (backend)" of the adapter.
     pub fn describe(&self) -> String {
         format!(

@@ -196,7 +196,7 @@ pub fn decode(
     plans: &[AxisPlan],
 ) -> Result<Vec<AxisDecode>, Error> {
     match compute {
-        Compute::Gpu(ctx) => DecodeKernel::new(ctx).run(ctx, view, plans),
+        Compute::Gpu(ctx) => DecodeKernel::new(ctx)?.run(ctx, view, plans),
         Compute::Cpu { threads } => decode_cpu(view, plans, *threads),
     }
 }
@@ -345,12 +345,25 @@ impl<T: Level> Mirror<'_, T> {
         }
         let plane = plan.gray_bits - 1 - (binary_to_gray(cp) ^ binary_to_gray(cq)).trailing_zeros();
         let (a, b) = (self.bit_signal(plane, p), self.bit_signal(plane, q));
-        let t = if (a > 0.0) != (b > 0.0) { (a / (a - b)).clamp(0.0, 1.0) } else { 0.5 };
+        let t = if (a > 0.0) != (b > 0.0) {
+            (a / (a - b)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
         [t, (a - b).abs().max(JUMP_WEIGHT)]
     }
 
     /// See `scan` in the shader.
-    fn scan(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize, along: usize, limit: usize, dir: i32, c: u32) -> Scan {
+    fn scan(
+        &self,
+        codes: &[u32],
+        crossings: &[[f32; 2]],
+        p: usize,
+        along: usize,
+        limit: usize,
+        dir: i32,
+        c: u32,
+    ) -> Scan {
         let plan = &self.plan;
         let mut out = Scan::default();
         let step = if plan.scan_axis == 1 { self.width } else { 1 };
@@ -382,7 +395,11 @@ impl<T: Level> Mirror<'_, T> {
                 }
                 break;
             }
-            let (pos_a, lower) = if dir < 0 { ((along - d) as f32, q) } else { ((along + d - 1) as f32, q - step) };
+            let (pos_a, lower) = if dir < 0 {
+                ((along - d) as f32, q)
+            } else {
+                ((along + d - 1) as f32, q - step)
+            };
             let [t, weight] = crossings[lower];
             let pos = pos_a + t;
             if out.n > 0 && (pos - along as f32).abs() > FIT_SPAN {
@@ -647,7 +664,11 @@ pub struct DecodeKernel {
 
 impl DecodeKernel {
     /// Compiles the kernel for `ctx`.
-    pub fn new(ctx: &GpuContext) -> Self {
+    pub fn new(ctx: &GpuContext) -> Result<Self, Error> {
+        ctx.checked("compiling decode.wgsl", || Self::build(ctx))
+    }
+
+    fn build(ctx: &GpuContext) -> Self {
         use wgpu::BufferBindingType as B;
         let module = ctx
             .device
@@ -697,6 +718,18 @@ impl DecodeKernel {
     /// As [`DecodeKernel::run`], with tiles sized for a binding of at most `budget_bytes`
     /// (tests use a small budget to exercise the tiling).
     pub fn run_with_budget(
+        &self,
+        ctx: &GpuContext,
+        view: &FrameView,
+        plans: &[AxisPlan],
+        budget_bytes: u64,
+    ) -> Result<Vec<AxisDecode>, Error> {
+        ctx.checked("decoding on the GPU", || {
+            self.run_tiles(ctx, view, plans, budget_bytes)
+        })?
+    }
+
+    fn run_tiles(
         &self,
         ctx: &GpuContext,
         view: &FrameView,
@@ -844,7 +877,13 @@ impl DecodeKernel {
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             gpu::dispatch(ctx, &mut encoder, &self.classify, &bind, tile_pixels as u32);
             if plan.kind == AxisKind::Gray as u32 {
-                gpu::dispatch(ctx, &mut encoder, &self.crossings, &bind, tile_pixels as u32);
+                gpu::dispatch(
+                    ctx,
+                    &mut encoder,
+                    &self.crossings,
+                    &bind,
+                    tile_pixels as u32,
+                );
                 gpu::dispatch(ctx, &mut encoder, &self.refine, &bind, out_pixels as u32);
             }
             ctx.queue.submit([encoder.finish()]);

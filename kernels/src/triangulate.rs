@@ -95,7 +95,7 @@ pub fn triangulate(
 ) -> Result<Vec<[f32; 4]>, Error> {
     check_lengths(setup, decoded)?;
     match compute {
-        Compute::Gpu(ctx) => TriangulateKernel::new(ctx).triangulate(ctx, setup, decoded),
+        Compute::Gpu(ctx) => TriangulateKernel::new(ctx)?.triangulate(ctx, setup, decoded),
         Compute::Cpu { threads } => Ok(triangulate_cpu(setup, decoded, *threads)),
     }
 }
@@ -117,7 +117,7 @@ pub fn normals(
     }
     match compute {
         Compute::Gpu(ctx) => {
-            TriangulateKernel::new(ctx).normals(ctx, setup, points, max_step_footprints)
+            TriangulateKernel::new(ctx)?.normals(ctx, setup, points, max_step_footprints)
         }
         Compute::Cpu { threads } => Ok(normals_cpu(setup, points, max_step_footprints, *threads)),
     }
@@ -457,7 +457,11 @@ pub struct TriangulateKernel {
 
 impl TriangulateKernel {
     /// Compiles the kernel for `ctx`.
-    pub fn new(ctx: &GpuContext) -> Self {
+    pub fn new(ctx: &GpuContext) -> Result<Self, Error> {
+        ctx.checked("compiling triangulate.wgsl", || Self::build(ctx))
+    }
+
+    fn build(ctx: &GpuContext) -> Self {
         use wgpu::BufferBindingType as B;
         let module = ctx
             .device
@@ -528,6 +532,17 @@ impl TriangulateKernel {
         decoded: &Decoded,
     ) -> Result<Vec<[f32; 4]>, Error> {
         check_lengths(setup, decoded)?;
+        ctx.checked("triangulating on the GPU", || {
+            self.triangulate_tiles(ctx, setup, decoded)
+        })?
+    }
+
+    fn triangulate_tiles(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        decoded: &Decoded,
+    ) -> Result<Vec<[f32; 4]>, Error> {
         let n = decoded.col.len();
         let per_tile = ((ctx.max_binding_bytes() / 16) as usize)
             .min(u32::MAX as usize / 2)
@@ -553,6 +568,18 @@ impl TriangulateKernel {
 
     /// GPU version of [`normals_cpu`], in row tiles with one row of halo.
     pub fn normals(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        points: &[[f32; 4]],
+        max_step_footprints: f32,
+    ) -> Result<Vec<[f32; 4]>, Error> {
+        ctx.checked("normals on the GPU", || {
+            self.normal_tiles(ctx, setup, points, max_step_footprints)
+        })?
+    }
+
+    fn normal_tiles(
         &self,
         ctx: &GpuContext,
         setup: &TriangulateSetup,

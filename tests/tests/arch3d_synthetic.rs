@@ -177,6 +177,7 @@ fn trueness(surface: &dyn Surface, noise_dn: f64) -> (f64, usize) {
         view_pose: None,
     };
     let (points, _, _) = Reconstructor::new(Compute::cpu())
+        .expect("cpu path")
         .reconstruct_camera(&rig, 0, &stack, &manifest)
         .expect("reconstruct");
     let sq: f64 = points

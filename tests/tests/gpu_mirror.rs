@@ -113,7 +113,7 @@ fn decode_matches_cpu_mirror_on_random_frames() {
     let Some(Compute::Gpu(ctx)) = gpu_or_skip("decode_matches_cpu_mirror_on_random_frames") else {
         return;
     };
-    let kernel = DecodeKernel::new(&ctx);
+    let kernel = DecodeKernel::new(&ctx).expect("decode kernel");
     let proj = (320, 240);
     let codecs = [
         Codec::GrayInverse { axes: Axes::Both },
@@ -154,8 +154,8 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
     else {
         return;
     };
-    let decode = DecodeKernel::new(&ctx);
-    let tri = TriangulateKernel::new(&ctx);
+    let decode = DecodeKernel::new(&ctx).expect("decode kernel");
+    let tri = TriangulateKernel::new(&ctx).expect("triangulate kernel");
     let cases = [
         (
             "skull_gray.capture.json",

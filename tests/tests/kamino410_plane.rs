@@ -32,6 +32,7 @@ fn chessboard_plane_is_flat_with_subpixel_columns_and_rows() {
     .expect("rig");
     let stack = FrameStack::load(&manifest.cameras[0].files, 8, 2).expect("frames");
     let (points, _, _) = Reconstructor::new(Compute::cpu())
+        .expect("cpu path")
         .reconstruct_camera(&rig, 0, &stack, &manifest)
         .expect("reconstruct");
 

@@ -18,7 +18,7 @@ fn reconstruct(manifest_name: &str) -> RangeImage {
     )
     .expect("rig");
     let stack = FrameStack::load(&manifest.cameras[0].files, 8, 2).expect("frames");
-    let rec = Reconstructor::new(Compute::cpu());
+    let rec = Reconstructor::new(Compute::cpu()).expect("cpu path");
     let (points, _, _) = rec
         .reconstruct_camera(&rig, 0, &stack, &manifest)
         .expect("reconstruct");
