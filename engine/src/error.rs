@@ -52,11 +52,6 @@ impl Error {
             source,
         }
     }
-
-    /// True for errors caused by the input data (as opposed to the device or the arguments).
-    pub fn is_input(&self) -> bool {
-        matches!(self, Self::Io { .. } | Self::Invalid { .. })
-    }
 }
 
 /// The engine's result type.

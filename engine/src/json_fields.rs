@@ -115,22 +115,6 @@ impl<'a> Fields<'a> {
             .ok_or_else(|| self.error(key, "expected a non-negative integer"))
     }
 
-    /// An optional non-negative integer.
-    pub fn opt_u32(&self, key: &str) -> Result<Option<u32>> {
-        match self.map.get(key) {
-            None | Some(Value::Null) => Ok(None),
-            Some(_) => self.u32(key).map(Some),
-        }
-    }
-
-    /// An optional finite number.
-    pub fn opt_f64(&self, key: &str) -> Result<Option<f64>> {
-        match self.map.get(key) {
-            None => Ok(None),
-            Some(v) => number(self.path, &self.name(key), v).map(Some),
-        }
-    }
-
     /// A required string.
     pub fn str(&self, key: &str) -> Result<&'a str> {
         self.get(key)?

@@ -20,10 +20,10 @@ pub const WORKGROUP_SIZE: u32 = 64;
 /// Which compute path the user asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ComputeMode {
-    /// The GPU when an adapter exists, else the CPU mirror.
+    /// A hardware GPU when one exists, else the CPU mirror.
     #[default]
     Auto,
-    /// The GPU; an error when no adapter exists.
+    /// Any GPU adapter, software rasterisers included; an error when none exists.
     Gpu,
     /// The CPU mirror, even when a GPU exists.
     Cpu,
@@ -82,8 +82,10 @@ impl fmt::Debug for GpuContext {
 }
 
 impl GpuContext {
-    /// Opens the best adapter there is, or `Ok(None)` when none exists.
-    pub fn new() -> Result<Option<Self>, Error> {
+    /// Opens the best adapter there is, or `Ok(None)` when none exists. A software adapter
+    /// (device type CPU, such as Mesa's lavapipe) counts only when `allow_software` is set: it
+    /// is a correctness target, slower than the CPU mirror.
+    pub fn new(allow_software: bool) -> Result<Option<Self>, Error> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
         let options = wgpu::RequestAdapterOptions {
             power_preference: wgpu::PowerPreference::HighPerformance,
@@ -98,6 +100,10 @@ impl GpuContext {
                 return Ok(None);
             }
         };
+        if !allow_software && adapter.get_info().device_type == wgpu::DeviceType::Cpu {
+            tracing::info!("skipping software adapter {}", adapter.get_info().name);
+            return Ok(None);
+        }
         let offered = adapter.limits();
         // Ask for the largest bindings the adapter allows: tiling adapts to what is granted.
         let mut wanted = wgpu::Limits::downlevel_defaults().using_alignment(offered.clone());
@@ -180,13 +186,17 @@ pub enum Compute {
 }
 
 impl Compute {
-    /// Applies the policy: `Auto` takes a GPU when one exists, `Gpu` fails without one, `Cpu`
-    /// never opens an adapter.
+    /// Applies the policy: `Auto` takes a hardware GPU when one exists, `Gpu` takes any adapter
+    /// (software ones included) and fails without one, `Cpu` never opens an adapter.
     pub fn select(mode: ComputeMode) -> Result<Self, Error> {
         match mode {
             ComputeMode::Cpu => Ok(Self::cpu()),
-            ComputeMode::Gpu => GpuContext::new()?.map(Self::Gpu).ok_or(Error::NoAdapter),
-            ComputeMode::Auto => Ok(GpuContext::new()?.map(Self::Gpu).unwrap_or_else(Self::cpu)),
+            ComputeMode::Gpu => GpuContext::new(true)?
+                .map(Self::Gpu)
+                .ok_or(Error::NoAdapter),
+            ComputeMode::Auto => Ok(GpuContext::new(false)?
+                .map(Self::Gpu)
+                .unwrap_or_else(Self::cpu)),
         }
     }
 

@@ -170,3 +170,23 @@ pub fn quantile(values: &mut [f64], q: f64) -> f64 {
     }
     values[((values.len() - 1) as f64 * q).round() as usize]
 }
+
+/// A small deterministic random generator for synthetic test data (64-bit LCG, Knuth's MMIX
+/// constants); no statistical quality is claimed beyond what noise images need.
+pub struct Lcg(pub u64);
+
+impl Lcg {
+    /// Uniform in (0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn gauss(&mut self) -> f64 {
+        (-2.0 * self.uniform().ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
+    }
+}

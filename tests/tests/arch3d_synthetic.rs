@@ -8,6 +8,7 @@ use arch3d_engine::kernels::Compute;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
 use arch3d_engine::reconstruct::Reconstructor;
 use arch3d_engine::rig::{Rig, RigDevice};
+use arch3d_tests::Lcg;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 const CAM: (u32, u32) = (640, 480);
@@ -92,20 +93,6 @@ impl Surface for Sphere {
     }
     fn distance(&self, p: &Point3<f64>) -> f64 {
         (p - self.centre).norm() - self.radius
-    }
-}
-
-struct Lcg(u64);
-impl Lcg {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        (-2.0 * self.uniform().ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
     }
 }
 

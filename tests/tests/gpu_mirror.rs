@@ -16,34 +16,23 @@ use arch3d_tests::*;
 /// Projector coordinates may differ by float rounding (atan2, division order): the bound.
 const COORD_TOLERANCE_PX: f32 = 1e-3;
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Frames of `codec` as a camera sees them through a random smooth mapping with random albedo,
 /// ambient light and noise.
 fn random_stack(codec: &Codec, proj: (u32, u32), w: u32, h: u32, seed: u64) -> FrameStack {
     let mut rng = Lcg(seed);
     let (a, b, c) = (
-        rng.next() * 0.5 + 0.6,
-        rng.next() * 0.2 - 0.1,
-        rng.next() * 40.0,
+        rng.uniform() * 0.5 + 0.6,
+        rng.uniform() * 0.2 - 0.1,
+        rng.uniform() * 40.0,
     );
     let (d, e, f) = (
-        rng.next() * 0.2 - 0.1,
-        rng.next() * 0.5 + 0.6,
-        rng.next() * 40.0,
+        rng.uniform() * 0.2 - 0.1,
+        rng.uniform() * 0.5 + 0.6,
+        rng.uniform() * 40.0,
     );
     let n = codec.frame_count(proj.0, proj.1);
     let mut samples = Vec::with_capacity((w * h * n) as usize);
-    let albedo: Vec<f64> = (0..w * h).map(|_| 0.3 + 0.7 * rng.next()).collect();
+    let albedo: Vec<f64> = (0..w * h).map(|_| 0.3 + 0.7 * rng.uniform()).collect();
     for i in 0..n {
         let frame = codec.frame(i, proj.0, proj.1).expect("frame");
         for y in 0..h {
@@ -53,7 +42,7 @@ fn random_stack(codec: &Codec, proj: (u32, u32), w: u32, h: u32, seed: u64) -> F
                 let py = d * xf + e * yf + f;
                 let v = 10.0
                     + 230.0 * albedo[(y * w + x) as usize] * frame.intensity(px, py)
-                    + 6.0 * (rng.next() - 0.5);
+                    + 6.0 * (rng.uniform() - 0.5);
                 samples.push(v.clamp(0.0, 255.0).round() as u8);
             }
         }
