@@ -204,7 +204,7 @@ const MAX_JUMP: u32 = 4u;
 const JUMP_WEIGHT: f32 = 0.1;
 
 struct Scan {
-    pos: array<f32, 3>,     // camera position along the scan axis
+    pos: array<f32, 3>,     // camera position along the scan axis, relative to the pixel
     edge: array<f32, 3>,    // projector coordinate of the boundary
     weight: array<f32, 3>,  // |signal slope| across the crossing
     n: u32,
@@ -238,19 +238,20 @@ fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
             break;
         }
         // q holds stripe cq; its neighbour towards p holds cur.
+        // Positions are relative to the scanned pixel, so that they do not depend on the tile.
         var pos_a: f32;
         var lower: u32;
         if (dir < 0) {
-            pos_a = f32(along - d);
+            pos_a = -f32(d);
             lower = q;
         } else {
-            pos_a = f32(along + d - 1u);
+            pos_a = f32(d - 1u);
             lower = q - step;
         }
         let cr = crossing[lower];
         let weight = cr.y;
         let pos = pos_a + cr.x;
-        if (out.n > 0u && abs(pos - f32(along)) > FIT_SPAN) { break; }
+        if (out.n > 0u && abs(pos) > FIT_SPAN) { break; }
         out.pos[out.n] = pos;
         // Between stripes lo and hi (hi > lo): the middle of the edges the step crosses.
         out.edge[out.n] = 0.5 * (f32(min(cq, cur) + 1u + max(cq, cur))) * plan.stripe_width - 0.5;
@@ -299,9 +300,9 @@ fn crossings(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
 
 // Adds the boundaries of one scan to the weighted normal equations of
 // coord = c0 + c1 * (along offset) + c2 * (across offset).
-fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Scan, along: u32, across: f32) {
+fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Scan, across: f32) {
     for (var i = 0u; i < sc.n; i = i + 1u) {
-        let x = vec3<f32>(1.0, sc.pos[i] - f32(along), across);
+        let x = vec3<f32>(1.0, sc.pos[i], across);
         let w = sc.weight[i];
         *m = *m + mat3x3<f32>(x * (w * x.x), x * (w * x.y), x * (w * x.z));
         *r = *r + x * (w * sc.edge[i]);
@@ -341,8 +342,8 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
     if (lo.first == 1u && hi.first == 1u && lo.step_sign == -hi.step_sign) {
         var m = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
         var r = vec3<f32>(0.0);
-        accumulate(&m, &r, lo, along, 0.0);
-        accumulate(&m, &r, hi, along, 0.0);
+        accumulate(&m, &r, lo, 0.0);
+        accumulate(&m, &r, hi, 0.0);
         // Neighbouring scan lines of the same run of stripes (the edges continue across them).
         let half = plan.fit_lines / 2u;
         var lines = 0u;
@@ -364,8 +365,8 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
                 let l = scan(q, along, limit, -1, cq);
                 let h = scan(q, along, limit, 1, cq);
                 if (l.first != 1u || h.first != 1u || l.step_sign != lo.step_sign || h.step_sign != hi.step_sign) { continue; }
-                accumulate(&m, &r, l, along, off);
-                accumulate(&m, &r, h, along, off);
+                accumulate(&m, &r, l, off);
+                accumulate(&m, &r, h, off);
                 lines = lines + 1u;
             }
         }

@@ -220,19 +220,74 @@ impl Level for u16 {
     }
 }
 
+/// The mirror of one tile of the shader: `height` rows starting at global pixel `base`; every
+/// pixel index below is relative to the tile, as `p` is in the shader.
 struct Mirror<'a, T> {
     samples: &'a [T],
     pixels: usize,
+    base: usize,
     width: usize,
     height: usize,
     scale: f32,
     plan: AxisPlan,
+    /// sin and cos of 2πj/steps for the fine and the cue steps (the shader's `phase_of`).
+    fine_trig: &'a [(f32, f32)],
+    cue_trig: &'a [(f32, f32)],
+}
+
+fn step_trig(steps: u32) -> Vec<(f32, f32)> {
+    (0..steps)
+        .map(|j| {
+            let d = TAU * j as f32 / steps as f32;
+            (d.sin(), d.cos())
+        })
+        .collect()
 }
 
 impl<T: Level> Mirror<'_, T> {
     #[inline(always)]
     fn level(&self, f: u32, p: usize) -> f32 {
-        self.samples[f as usize * self.pixels + p].level() * self.scale
+        self.samples[f as usize * self.pixels + self.base + p].level() * self.scale
+    }
+
+    /// Frame `f` over the tile's first `n` pixels.
+    fn frame(&self, f: u32, n: usize) -> &[T] {
+        let start = f as usize * self.pixels + self.base;
+        &self.samples[start..start + n]
+    }
+
+    /// `gray_stripe` for the first `codes.len()` pixels of the tile, plane by plane so that
+    /// the inner loops run over contiguous rows (and vectorise); `g` is scratch space.
+    fn classify(&self, codes: &mut [u32], g: &mut [u32]) {
+        let plan = &self.plan;
+        let n = codes.len();
+        let s = self.scale;
+        let (white, black) = (self.frame(plan.white, n), self.frame(plan.black, n));
+        g.fill(0);
+        for i in 0..plan.gray_bits {
+            if plan.gray_inverse == 1 {
+                let pat = self.frame(plan.gray_first + 2 * i, n);
+                let inv = self.frame(plan.gray_first + 2 * i + 1, n);
+                for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
+                    *g = (*g << 1) | u32::from(p.level() * s - q.level() * s > 0.0);
+                }
+            } else {
+                let pat = self.frame(plan.gray_first + i, n);
+                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                    let mid = 0.5 * (w.level() * s + b.level() * s);
+                    *g = (*g << 1) | u32::from(p.level() * s - mid > 0.0);
+                }
+            }
+        }
+        for (((c, g), w), b) in codes.iter_mut().zip(g.iter()).zip(white).zip(black) {
+            let k = gray_to_binary(*g);
+            let lit = w.level() * s - b.level() * s > plan.shadow_threshold;
+            *c = if lit && k < plan.stripe_count {
+                k
+            } else {
+                INVALID
+            };
+        }
     }
 
     fn bit_signal(&self, i: u32, p: usize) -> f32 {
@@ -272,13 +327,13 @@ impl<T: Level> Mirror<'_, T> {
         }
     }
 
-    fn phase_of(&self, first: u32, steps: u32, p: usize) -> (f32, f32) {
+    fn phase_of(&self, first: u32, trig: &[(f32, f32)], p: usize) -> (f32, f32) {
+        let steps = trig.len();
         let (mut s, mut c) = (0.0f32, 0.0f32);
-        for j in 0..steps {
-            let d = TAU * j as f32 / steps as f32;
-            let v = self.level(first + j, p);
-            s += v * d.sin();
-            c += v * d.cos();
+        for (j, (sin, cos)) in trig.iter().enumerate() {
+            let v = self.level(first + j as u32, p);
+            s += v * sin;
+            c += v * cos;
         }
         let mut phi = s.atan2(c);
         if phi < 0.0 {
@@ -290,7 +345,7 @@ impl<T: Level> Mirror<'_, T> {
     /// (coordinate, quality); quality 0 when invalid.
     fn phase_pixel(&self, p: usize) -> (f32, f32) {
         let plan = &self.plan;
-        let (phi, amp) = self.phase_of(plan.phase_first, plan.phase_steps, p);
+        let (phi, amp) = self.phase_of(plan.phase_first, self.fine_trig, p);
         if !(amp >= plan.min_modulation) {
             return (f32::NAN, 0.0);
         }
@@ -307,7 +362,7 @@ impl<T: Level> Mirror<'_, T> {
             }
             k as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
         } else {
-            let (cue, _) = self.phase_of(plan.cue_first, plan.cue_steps, p);
+            let (cue, _) = self.phase_of(plan.cue_first, self.cue_trig, p);
             cue / TAU * plan.cue_period
         };
         let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
@@ -395,14 +450,15 @@ impl<T: Level> Mirror<'_, T> {
                 }
                 break;
             }
+            // Positions are relative to the scanned pixel, as in the shader.
             let (pos_a, lower) = if dir < 0 {
-                ((along - d) as f32, q)
+                (-(d as f32), q)
             } else {
-                ((along + d - 1) as f32, q - step)
+                ((d - 1) as f32, q - step)
             };
             let [t, weight] = crossings[lower];
             let pos = pos_a + t;
-            if out.n > 0 && (pos - along as f32).abs() > FIT_SPAN {
+            if out.n > 0 && pos.abs() > FIT_SPAN {
                 break;
             }
             out.pos[out.n] = pos;
@@ -445,8 +501,8 @@ impl<T: Level> Mirror<'_, T> {
         if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
             let mut m = [[0.0f32; 3]; 3];
             let mut r = [0.0f32; 3];
-            accumulate(&mut m, &mut r, &lo, along, 0.0);
-            accumulate(&mut m, &mut r, &hi, along, 0.0);
+            accumulate(&mut m, &mut r, &lo, 0.0);
+            accumulate(&mut m, &mut r, &hi, 0.0);
             let mut lines = 0;
             for k in 1..=(plan.fit_lines / 2) as usize {
                 for side in 0..2 {
@@ -474,8 +530,8 @@ impl<T: Level> Mirror<'_, T> {
                     {
                         continue;
                     }
-                    accumulate(&mut m, &mut r, &l, along, off);
-                    accumulate(&mut m, &mut r, &h, along, off);
+                    accumulate(&mut m, &mut r, &l, off);
+                    accumulate(&mut m, &mut r, &h, off);
                     lines += 1;
                 }
             }
@@ -501,9 +557,9 @@ impl<T: Level> Mirror<'_, T> {
 
 /// Adds a scan's boundaries to the normal equations of coord = c0 + c1·along + c2·across
 /// (`m` holds columns, as the shader's mat3x3).
-fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, along: usize, across: f32) {
+fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, across: f32) {
     for i in 0..sc.n {
-        let x = [1.0, sc.pos[i] - along as f32, across];
+        let x = [1.0, sc.pos[i], across];
         let w = sc.weight[i];
         for (col, xc) in m.iter_mut().zip(x) {
             for (e, xr) in col.iter_mut().zip(x) {
@@ -560,23 +616,6 @@ fn unwrap_px(fine_px: f32, coarse_px: f32, period: f32) -> f32 {
     fine_px + n * period
 }
 
-/// Runs `f(first_row, rows_slice...)` over row bands of `out` on `threads` threads.
-fn par_rows<O: Send>(
-    out: &mut [O],
-    width: usize,
-    threads: usize,
-    f: impl Fn(usize, &mut [O]) + Sync,
-) {
-    let rows = out.len() / width.max(1);
-    let band = rows.div_ceil(threads.max(1)).max(1);
-    std::thread::scope(|s| {
-        for (i, chunk) in out.chunks_mut(band * width).enumerate() {
-            let f = &f;
-            s.spawn(move || f(i * band * width, chunk));
-        }
-    });
-}
-
 /// The CPU mirror of [`DecodeKernel::run`].
 pub fn decode_cpu(
     view: &FrameView,
@@ -593,48 +632,81 @@ pub fn decode_cpu(
         .collect()
 }
 
+/// Output rows per band of the CPU mirror: small enough that a band's codes and crossings stay
+/// in cache, large enough that the halo (recomputed by both neighbours) costs little.
+fn band_rows(halo: usize) -> usize {
+    (4 * halo).max(32)
+}
+
+/// One band of output rows for a worker: first row, coordinates, qualities.
+type Band<'a> = (usize, &'a mut [f32], &'a mut [f32]);
+
 fn decode_axis_cpu<T: Level>(
     view: &FrameView,
     samples: &[T],
     plan: AxisPlan,
     threads: usize,
 ) -> AxisDecode {
-    let m = Mirror {
+    let (width, height) = (view.width as usize, view.height as usize);
+    let n = view.pixels();
+    let mut coord = vec![f32::NAN; n];
+    let mut quality = vec![0.0f32; n];
+    let halo = plan.halo_rows() as usize;
+    let band = band_rows(halo);
+    let fine_trig = step_trig(plan.phase_steps);
+    let cue_trig = step_trig(plan.cue_steps);
+    let mirror = |t0: usize, t1: usize| Mirror {
         samples,
-        pixels: view.pixels(),
-        width: view.width as usize,
-        height: view.height as usize,
+        pixels: n,
+        base: t0 * width,
+        width,
+        height: t1 - t0,
         scale: view.level_scale,
         plan,
+        fine_trig: &fine_trig,
+        cue_trig: &cue_trig,
     };
-    let n = m.pixels;
-    let mut pairs = vec![(f32::NAN, 0.0f32); n];
-    if plan.kind == AxisKind::Gray as u32 {
-        let mut codes = vec![INVALID; n];
-        par_rows(&mut codes, m.width, threads, |start, chunk| {
-            for (i, c) in chunk.iter_mut().enumerate() {
-                *c = m.gray_stripe(start + i);
-            }
-        });
-        let mut crossings = vec![[-1.0f32, 0.0]; n];
-        par_rows(&mut crossings, m.width, threads, |start, chunk| {
-            for (i, c) in chunk.iter_mut().enumerate() {
-                *c = m.crossing(&codes, start + i);
-            }
-        });
-        par_rows(&mut pairs, m.width, threads, |start, chunk| {
-            for (i, o) in chunk.iter_mut().enumerate() {
-                *o = m.refine(&codes, &crossings, start + i);
-            }
-        });
-    } else {
-        par_rows(&mut pairs, m.width, threads, |start, chunk| {
-            for (i, o) in chunk.iter_mut().enumerate() {
-                *o = m.phase_pixel(start + i);
-            }
-        });
+    // Bands are dealt round-robin, so that each worker gets rows from all over the image.
+    let workers = threads.max(1);
+    let mut jobs: Vec<Vec<Band>> = (0..workers).map(|_| Vec::new()).collect();
+    let bands = coord
+        .chunks_mut(band * width)
+        .zip(quality.chunks_mut(band * width));
+    for (i, (c, q)) in bands.enumerate() {
+        jobs[i % workers].push((i * band, c, q));
     }
-    let (coord, quality) = pairs.into_iter().unzip();
+    std::thread::scope(|s| {
+        for list in jobs {
+            let mirror = &mirror;
+            s.spawn(move || {
+                let tile = (band + 2 * halo) * width;
+                let mut codes = vec![INVALID; tile];
+                let mut crossings = vec![[-1.0f32, 0.0]; tile];
+                let mut scratch = vec![0u32; tile];
+                for (r0, coord, quality) in list {
+                    let r1 = (r0 + band).min(height);
+                    if plan.kind != AxisKind::Gray as u32 {
+                        let m = mirror(r0, r1);
+                        for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
+                            (*c, *q) = m.phase_pixel(p);
+                        }
+                        continue;
+                    }
+                    let (t0, t1) = (r0.saturating_sub(halo), (r1 + halo).min(height));
+                    let m = mirror(t0, t1);
+                    let len = (t1 - t0) * width;
+                    m.classify(&mut codes[..len], &mut scratch[..len]);
+                    for (p, x) in crossings[..len].iter_mut().enumerate() {
+                        *x = m.crossing(&codes[..len], p);
+                    }
+                    let first = (r0 - t0) * width;
+                    for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
+                        (*c, *q) = m.refine(&codes[..len], &crossings[..len], first + p);
+                    }
+                }
+            });
+        }
+    });
     AxisDecode { coord, quality }
 }
 
