@@ -149,6 +149,9 @@ struct BenchArgs {
     /// Timed runs per path (after one warm-up).
     #[arg(long, default_value_t = 5)]
     repeats: usize,
+    /// Skip the GPU path (for profiling the CPU mirror alone).
+    #[arg(long)]
+    cpu_only: bool,
     /// Also write the figures as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -399,15 +402,19 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         &manifest,
         a.repeats,
     )?];
-    match Compute::select(ComputeMode::Gpu) {
-        Ok(gpu) => rows.push(bench::time_path(
-            &Reconstructor::new(gpu)?,
-            &rig,
-            &stack,
-            &manifest,
-            a.repeats,
-        )?),
-        Err(e) => println!("no GPU path: {e}"),
+    if a.cpu_only {
+        println!("GPU path skipped (--cpu-only)");
+    } else {
+        match Compute::select(ComputeMode::Gpu) {
+            Ok(gpu) => rows.push(bench::time_path(
+                &Reconstructor::new(gpu)?,
+                &rig,
+                &stack,
+                &manifest,
+                a.repeats,
+            )?),
+            Err(e) => println!("no GPU path: {e}"),
+        }
     }
     let mb = stack.byte_len() as f64 / 1e6;
     println!(

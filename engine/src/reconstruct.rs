@@ -3,9 +3,10 @@
 //! compilation once.
 
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
-use arch3d_kernels::decode::{self, AxisDecode, DecodeKernel};
+use arch3d_kernels::decode::{self, AxisDecode, AxisPlan, DecodeKernel, FrameView};
 use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateKernel, TriangulateSetup};
 use arch3d_kernels::Compute;
 use nalgebra::Point3;
@@ -14,7 +15,7 @@ use serde_json::{json, Value};
 use crate::capture::{CaptureManifest, FrameStack};
 use crate::error::{Error, Result};
 use crate::opencv::{self, FileStorage, SizeOverrides};
-use crate::patterns::{Axis, Codec, DecodeParams};
+use crate::patterns::Axis;
 use crate::ply::CloudPoint;
 use crate::rig::Rig;
 
@@ -57,19 +58,25 @@ pub struct CameraCounts {
     pub points: usize,
 }
 
-/// The decoded projector coordinates of one camera, per axis.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DecodedView {
-    /// Projector columns, when coded.
-    pub column: Option<AxisDecode>,
-    /// Projector rows, when coded.
-    pub row: Option<AxisDecode>,
+/// Buffers reused from view to view, so that a scanner reconstructing view after view allocates
+/// (and page-faults) nothing after the first.
+#[derive(Default)]
+struct Scratch {
+    /// Per decoded axis, in codec order.
+    decoded: Vec<AxisDecode>,
+    /// Range image: (x, y, z, valid) per pixel.
+    points: Vec<[f32; 4]>,
+    /// Normals: (nx, ny, nz, valid) per pixel.
+    normals: Vec<[f32; 4]>,
+    /// The CPU path's camera-ray table and the setup it was made for.
+    rays: Option<(TriangulateSetup, Vec<[f32; 2]>)>,
 }
 
-/// Compiled kernels on one compute path.
+/// Compiled kernels on one compute path, with their reusable buffers.
 pub struct Reconstructor {
     compute: Compute,
     gpu: Option<(DecodeKernel, TriangulateKernel)>,
+    scratch: Mutex<Scratch>,
 }
 
 impl Reconstructor {
@@ -79,7 +86,11 @@ impl Reconstructor {
             Compute::Gpu(ctx) => Some((DecodeKernel::new(ctx)?, TriangulateKernel::new(ctx)?)),
             Compute::Cpu { .. } => None,
         };
-        Ok(Self { compute, gpu })
+        Ok(Self {
+            compute,
+            gpu,
+            scratch: Mutex::new(Scratch::default()),
+        })
     }
 
     /// The compute path, for reports.
@@ -87,66 +98,57 @@ impl Reconstructor {
         &self.compute
     }
 
-    /// Decodes the axes of `codec` from one camera's frames.
-    pub fn decode(
+    fn decode_into(
         &self,
-        stack: &FrameStack,
-        codec: &Codec,
-        projector: (u32, u32),
-        params: &DecodeParams,
-    ) -> Result<DecodedView> {
-        let plans = codec.plans(projector.0, projector.1, params);
-        let just_plans: Vec<_> = plans.iter().map(|(_, p)| *p).collect();
-        let view = stack.view();
-        let results = match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((k, _))) => k.run(ctx, &view, &just_plans)?,
-            (Compute::Cpu { threads }, _) => decode::decode_cpu(&view, &just_plans, *threads)?,
-            (c, _) => decode::decode(c, &view, &just_plans)?,
-        };
-        let mut out = DecodedView {
-            column: None,
-            row: None,
-        };
-        for ((axis, _), r) in plans.into_iter().zip(results) {
-            match axis {
-                Axis::Column => out.column = Some(r),
-                Axis::Row => out.row = Some(r),
-            }
+        view: &FrameView,
+        plans: &[AxisPlan],
+        out: &mut Vec<AxisDecode>,
+    ) -> Result<()> {
+        match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((k, _))) => *out = k.run(ctx, view, plans)?,
+            (Compute::Cpu { threads }, _) => decode::decode_cpu_into(view, plans, *threads, out)?,
+            (c, _) => *out = decode::decode(c, view, plans)?,
         }
-        Ok(out)
+        Ok(())
     }
 
-    /// Points of camera `camera` of `rig` in that camera's frame: (x, y, z, valid) per pixel.
-    pub fn triangulate(
+    fn triangulate_into(
         &self,
-        rig: &Rig,
-        camera: usize,
-        decoded: &DecodedView,
-    ) -> Result<(TriangulateSetup, Vec<[f32; 4]>)> {
-        let setup = setup_for(rig, camera);
-        let col = decoded.column.as_ref().ok_or_else(|| {
-            Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
-        })?;
-        let input = Decoded {
-            col: &col.coord,
-            col_quality: &col.quality,
-            row: decoded.row.as_ref().map(|r| (&r.coord[..], &r.quality[..])),
-        };
-        let points = match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((_, k))) => k.triangulate(ctx, &setup, &input)?,
-            (c, _) => tri::triangulate(c, &setup, &input)?,
-        };
-        Ok((setup, points))
+        setup: &TriangulateSetup,
+        input: &Decoded,
+        rays: &mut Option<(TriangulateSetup, Vec<[f32; 2]>)>,
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<()> {
+        match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((_, k))) => *out = k.triangulate(ctx, setup, input)?,
+            (Compute::Cpu { threads }, _) => {
+                if rays.as_ref().is_none_or(|(s, _)| s != setup) {
+                    *rays = Some((*setup, tri::camera_rays(setup, *threads)));
+                }
+                let table = rays.as_ref().map(|(_, r)| &r[..]).unwrap_or_default();
+                tri::triangulate_cpu_into(setup, input, table, *threads, out)
+            }
+            (c, _) => *out = tri::triangulate(c, setup, input)?,
+        }
+        Ok(())
     }
 
-    /// Normals of a range image from [`Reconstructor::triangulate`].
-    pub fn normals(&self, setup: &TriangulateSetup, points: &[[f32; 4]]) -> Result<Vec<[f32; 4]>> {
-        Ok(match (&self.compute, &self.gpu) {
+    fn normals_into(
+        &self,
+        setup: &TriangulateSetup,
+        points: &[[f32; 4]],
+        out: &mut Vec<[f32; 4]>,
+    ) -> Result<()> {
+        match (&self.compute, &self.gpu) {
             (Compute::Gpu(ctx), Some((_, k))) => {
-                k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
+                *out = k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
             }
-            (c, _) => tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
-        })
+            (Compute::Cpu { threads }, _) => {
+                tri::normals_cpu_into(setup, points, NORMAL_MAX_STEP_FOOTPRINTS, *threads, out)
+            }
+            (c, _) => *out = tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
+        }
+        Ok(())
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
@@ -157,36 +159,60 @@ impl Reconstructor {
         stack: &FrameStack,
         manifest: &CaptureManifest,
     ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
+        let mut guard = self
+            .scratch
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let scratch = &mut *guard;
         let mut times = StageTimes::default();
+
         let t = Instant::now();
-        let decoded = self.decode(
-            stack,
-            &manifest.codec,
-            manifest.projector_size,
-            &manifest.decode,
-        )?;
+        let (pw, ph) = manifest.projector_size;
+        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
+        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
+        self.decode_into(&stack.view(), &plans, &mut scratch.decoded)?;
         times.decode_s = t.elapsed().as_secs_f64();
+
+        let axis = |want: Axis| {
+            axes_plans
+                .iter()
+                .position(|(a, _)| *a == want)
+                .map(|i| &scratch.decoded[i])
+        };
+        let (column, row) = (axis(Axis::Column), axis(Axis::Row));
+        let col = column.ok_or_else(|| {
+            Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
+        })?;
+        let input = Decoded {
+            col: &col.coord,
+            col_quality: &col.quality,
+            row: row.map(|r| (&r.coord[..], &r.quality[..])),
+        };
         let t = Instant::now();
-        let (setup, range) = self.triangulate(rig, camera, &decoded)?;
+        let setup = setup_for(rig, camera);
+        self.triangulate_into(&setup, &input, &mut scratch.rays, &mut scratch.points)?;
         times.triangulate_s = t.elapsed().as_secs_f64();
+
         let t = Instant::now();
-        let normals = self.normals(&setup, &range)?;
-        let quality = combined_quality(&decoded);
+        self.normals_into(&setup, &scratch.points, &mut scratch.normals)?;
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
         let identity = t_scanner_cam == nalgebra::Isometry3::identity();
         let width = stack.width as usize;
         let mut points = Vec::new();
-        for (i, (p, n)) in range.iter().zip(&normals).enumerate() {
+        for (i, (p, n)) in scratch.points.iter().zip(&scratch.normals).enumerate() {
             if p[3] <= 0.0 {
                 continue;
             }
+            let quality = match row {
+                Some(r) => col.quality[i].min(r.quality[i]),
+                None => col.quality[i],
+            };
             let (position, normal) = if identity {
                 ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
             } else {
-                let q =
-                    t_scanner_cam * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                let m = t_scanner_cam.rotation
-                    * nalgebra::Vector3::new(f64::from(n[0]), f64::from(n[1]), f64::from(n[2]));
+                let f = |v: f32| f64::from(v);
+                let q = t_scanner_cam * Point3::new(f(p[0]), f(p[1]), f(p[2]));
+                let m = t_scanner_cam.rotation * nalgebra::Vector3::new(f(n[0]), f(n[1]), f(n[2]));
                 (
                     [q.x as f32, q.y as f32, q.z as f32],
                     [m.x as f32, m.y as f32, m.z as f32],
@@ -195,45 +221,29 @@ impl Reconstructor {
             points.push(CloudPoint {
                 position,
                 normal,
-                quality: quality[i],
+                quality,
                 u: (i % width) as u32,
                 v: (i / width) as u32,
                 camera: camera as u8,
             });
         }
         times.normals_s = t.elapsed().as_secs_f64();
-        let count = |d: &Option<AxisDecode>| {
-            d.as_ref()
-                .map(|a| a.quality.iter().filter(|q| **q > 0.0).count())
-        };
-        let mut decoded_counts = Vec::new();
-        if let Some(n) = count(&decoded.column) {
-            decoded_counts.push(("columns".to_string(), n));
+
+        let valid = |d: &AxisDecode| d.quality.iter().filter(|q| **q > 0.0).count();
+        let mut decoded = Vec::new();
+        if let Some(c) = column {
+            decoded.push(("columns".to_string(), valid(c)));
         }
-        if let Some(n) = count(&decoded.row) {
-            decoded_counts.push(("rows".to_string(), n));
+        if let Some(r) = row {
+            decoded.push(("rows".to_string(), valid(r)));
         }
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),
-            pixels: range.len(),
-            decoded: decoded_counts,
+            pixels: scratch.points.len(),
+            decoded,
             points: points.len(),
         };
         Ok((points, counts, times))
-    }
-}
-
-fn combined_quality(d: &DecodedView) -> Vec<f32> {
-    match (&d.column, &d.row) {
-        (Some(c), Some(r)) => c
-            .quality
-            .iter()
-            .zip(&r.quality)
-            .map(|(a, b)| a.min(*b))
-            .collect(),
-        (Some(c), None) => c.quality.clone(),
-        (None, Some(r)) => r.quality.clone(),
-        (None, None) => Vec::new(),
     }
 }
 

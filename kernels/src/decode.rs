@@ -622,14 +622,32 @@ pub fn decode_cpu(
     plans: &[AxisPlan],
     threads: usize,
 ) -> Result<Vec<AxisDecode>, Error> {
+    let mut out = Vec::new();
+    decode_cpu_into(view, plans, threads, &mut out)?;
+    Ok(out)
+}
+
+/// As [`decode_cpu`], reusing the buffers of `out` (a scanner decoding view after view then
+/// allocates, and page-faults, nothing).
+pub fn decode_cpu_into(
+    view: &FrameView,
+    plans: &[AxisPlan],
+    threads: usize,
+    out: &mut Vec<AxisDecode>,
+) -> Result<(), Error> {
     view.check(plans)?;
-    plans
-        .iter()
-        .map(|plan| match view.samples {
-            Samples::U8(s) => Ok(decode_axis_cpu(view, s, *plan, threads)),
-            Samples::U16(s) => Ok(decode_axis_cpu(view, s, *plan, threads)),
-        })
-        .collect()
+    out.truncate(plans.len());
+    out.resize_with(plans.len(), || AxisDecode {
+        coord: Vec::new(),
+        quality: Vec::new(),
+    });
+    for (plan, o) in plans.iter().zip(out.iter_mut()) {
+        match view.samples {
+            Samples::U8(s) => decode_axis_cpu(view, s, *plan, threads, o),
+            Samples::U16(s) => decode_axis_cpu(view, s, *plan, threads, o),
+        }
+    }
+    Ok(())
 }
 
 /// Output rows per band of the CPU mirror: small enough that a band's codes and crossings stay
@@ -646,11 +664,16 @@ fn decode_axis_cpu<T: Level>(
     samples: &[T],
     plan: AxisPlan,
     threads: usize,
-) -> AxisDecode {
+    out: &mut AxisDecode,
+) {
     let (width, height) = (view.width as usize, view.height as usize);
     let n = view.pixels();
-    let mut coord = vec![f32::NAN; n];
-    let mut quality = vec![0.0f32; n];
+    // Every element is written below; the fill only keeps the buffers initialised.
+    out.coord.clear();
+    out.coord.resize(n, f32::NAN);
+    out.quality.clear();
+    out.quality.resize(n, 0.0);
+    let (coord, quality) = (&mut out.coord, &mut out.quality);
     let halo = plan.halo_rows() as usize;
     let band = band_rows(halo);
     let fine_trig = step_trig(plan.phase_steps);
@@ -707,7 +730,6 @@ fn decode_axis_cpu<T: Level>(
             });
         }
     });
-    AxisDecode { coord, quality }
 }
 
 // ---------------------------------------------------------------------------------------------

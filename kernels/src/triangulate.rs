@@ -315,16 +315,20 @@ impl Geometry {
         [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
     }
 
-    fn pixel(&self, index: usize, d: [f32; 4], use_rows: bool) -> [f32; 4] {
+    /// The shader's first step: the undistorted normalised ray of camera pixel `index`.
+    fn ray(&self, index: usize) -> [f32; 2] {
         let w = self.setup.width as usize;
         let (u, v) = ((index % w) as f32, (index / w) as f32);
+        let cam = &self.setup.camera;
+        undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist)
+    }
+
+    fn pixel(&self, n: [f32; 2], d: [f32; 4], use_rows: bool) -> [f32; 4] {
         let have_col = d[1] > 0.0;
         let have_row = d[3] > 0.0;
         if !(have_col && (!use_rows || have_row)) {
             return [0.0; 4];
         }
-        let cam = &self.setup.camera;
-        let n = undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist);
         let ray = [n[0], n[1], 1.0];
         if use_rows {
             self.two_view_point(ray, [d[0], d[2]])
@@ -367,19 +371,53 @@ pub fn triangulate_cpu(
     decoded: &Decoded,
     threads: usize,
 ) -> Vec<[f32; 4]> {
+    let mut out = Vec::new();
+    triangulate_cpu_into(
+        setup,
+        decoded,
+        &camera_rays(setup, threads),
+        threads,
+        &mut out,
+    );
+    out
+}
+
+/// The undistorted normalised ray (x/z, y/z) of every camera pixel, as the shader computes it
+/// first: a rig's table, computed once and reused for every view.
+pub fn camera_rays(setup: &TriangulateSetup, threads: usize) -> Vec<[f32; 2]> {
+    let g = Geometry { setup: *setup };
+    let mut rays = vec![[0.0f32; 2]; setup.width as usize * setup.height as usize];
+    par_chunks(&mut rays, setup.width as usize, threads, |start, chunk| {
+        for (k, r) in chunk.iter_mut().enumerate() {
+            *r = g.ray(start + k);
+        }
+    });
+    rays
+}
+
+/// As [`triangulate_cpu`], with the table from [`camera_rays`] and reusing the buffer `out`.
+pub fn triangulate_cpu_into(
+    setup: &TriangulateSetup,
+    decoded: &Decoded,
+    rays: &[[f32; 2]],
+    threads: usize,
+    out: &mut Vec<[f32; 4]>,
+) {
     let g = Geometry { setup: *setup };
     let use_rows = decoded.row.is_some();
-    let mut out = vec![[0.0f32; 4]; decoded.col.len()];
-    par_chunks(&mut out, 1, threads, |start, chunk| {
+    out.clear();
+    out.resize(decoded.col.len(), [0.0; 4]);
+    par_chunks(out, 1, threads, |start, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
             let i = start + k;
             let d = packed(decoded, i);
-            if d[1] > 0.0 {
-                *o = g.pixel(i, d, use_rows);
-            }
+            *o = if d[1] > 0.0 {
+                g.pixel(rays[i], d, use_rows)
+            } else {
+                [0.0; 4]
+            };
         }
     });
-    out
 }
 
 fn tangent(p: [f32; 4], lo: [f32; 4], hi: [f32; 4], max_step: f32) -> V3 {
@@ -405,11 +443,25 @@ pub fn normals_cpu(
     max_step_footprints: f32,
     threads: usize,
 ) -> Vec<[f32; 4]> {
+    let mut out = Vec::new();
+    normals_cpu_into(setup, points, max_step_footprints, threads, &mut out);
+    out
+}
+
+/// As [`normals_cpu`], reusing the buffer `out`.
+pub fn normals_cpu_into(
+    setup: &TriangulateSetup,
+    points: &[[f32; 4]],
+    max_step_footprints: f32,
+    threads: usize,
+    out: &mut Vec<[f32; 4]>,
+) {
     let w = setup.width as usize;
     let h = setup.height as usize;
     let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
-    let mut out = vec![[0.0f32; 4]; points.len()];
-    par_chunks(&mut out, w, threads, |start, chunk| {
+    out.clear();
+    out.resize(points.len(), [0.0; 4]);
+    par_chunks(out, w, threads, |start, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
             let i = start + k;
             let p = points[i];
@@ -434,7 +486,6 @@ pub fn normals_cpu(
             }
         }
     });
-    out
 }
 
 // ---------------------------------------------------------------------------------------------

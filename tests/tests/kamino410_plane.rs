@@ -1,12 +1,16 @@
 //! kamino410's OpenCV Gray-code capture of a flat chessboard: columns and rows decoded, the
 //! two-view point triangulated, and the flatness of the board measured.
 //!
-//! Known limit of the data: `calibration_result.xml` does not fit this capture's correspondences
-//! (OpenCV-identical integer codes through OpenCV's own `undistortPoints` leave a median epipolar
-//! distance of about 470 projector pixels, and the triangulated board comes out tilted about 60°
-//! although it faces the camera). The residual to a plane is then a smooth ±0.5-unit saddle that
-//! no decoder can remove, so the test asserts the plane residual at the level integer decoding
-//! reaches (0.58) and the decoder's own noise as the residual to a quadratic surface.
+//! Known limit of the data: the extrinsics in `calibration_result.xml` do not fit this capture.
+//! With the file's own intrinsics, the board pose found from the chessboard corners in the
+//! camera (0.15 px RMS) and carried into the projector by the file's `roration`/`translation`
+//! lands 643 projector pixels RMS away from the corners' decoded projector coordinates (the
+//! projector's own pose fits them to 0.66 px), and OpenCV-identical integer codes through
+//! OpenCV's `undistortPoints` leave a median epipolar distance of about 470 projector pixels.
+//! The triangulated board is therefore warped into a smooth ±0.5-unit saddle that no decoder can
+//! remove; the integer-decoding figure of 0.58 is the same warp. The test asserts the plane
+//! residual at the level integer decoding reaches, and the decoder's own noise as the residual
+//! to a quadratic surface.
 
 use arch3d_engine::capture::{CaptureManifest, FrameStack};
 use arch3d_engine::image::{read_png, Pixels};
