@@ -13,6 +13,7 @@ pub mod patterns;
 pub mod ply;
 pub mod reconstruct;
 pub mod rig;
+pub mod solve;
 
 pub use arch3d_kernels as kernels;
 pub use error::{Error, Result};
