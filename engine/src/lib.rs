@@ -2,6 +2,7 @@
 //! Nothing here prints; the CLI reports.
 
 pub mod bench;
+pub mod calib;
 pub mod camera;
 pub mod capture;
 pub mod error;

@@ -739,11 +739,11 @@ pub fn import_procam(
             model: model(layout.camera_matrix, layout.camera_dist, cw, ch)?,
             t_scanner_device: Isometry3::identity(),
         }],
-        projector: RigDevice {
+        projector: Some(RigDevice {
             name: "proj".into(),
             model: model(layout.projector_matrix, layout.projector_dist, pw, ph)?,
             t_scanner_device: t_proj_cam.inverse(),
-        },
+        }),
         length_unit: length_unit.to_string(),
     })
 }

@@ -189,7 +189,7 @@ impl Reconstructor {
             row: row.map(|r| (&r.coord[..], &r.quality[..])),
         };
         let t = Instant::now();
-        let setup = setup_for(rig, camera);
+        let setup = setup_for(rig, camera)?;
         self.triangulate_into(&setup, &input, &mut scratch.rays, &mut scratch.points)?;
         times.triangulate_s = t.elapsed().as_secs_f64();
 
@@ -248,15 +248,19 @@ impl Reconstructor {
 }
 
 /// The kernels' view of camera `camera` of `rig`.
-pub fn setup_for(rig: &Rig, camera: usize) -> TriangulateSetup {
+pub fn setup_for(rig: &Rig, camera: usize) -> Result<TriangulateSetup> {
     let cam = &rig.cameras[camera].model;
-    let t = rig.t_proj_cam(camera);
+    let (Some(projector), Some(t)) = (&rig.projector, rig.t_proj_cam(camera)) else {
+        return Err(Error::Usage(
+            "the rig has no projector: it cannot triangulate".into(),
+        ));
+    };
     let r = t.rotation.to_rotation_matrix();
     let m = r.matrix();
     let v = t.translation.vector;
-    TriangulateSetup {
+    Ok(TriangulateSetup {
         camera: cam.to_lens_f32(),
-        projector: rig.projector.model.to_lens_f32(),
+        projector: projector.model.to_lens_f32(),
         r_proj_cam: [
             [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
             [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
@@ -265,14 +269,21 @@ pub fn setup_for(rig: &Rig, camera: usize) -> TriangulateSetup {
         t_proj_cam: [v.x as f32, v.y as f32, v.z as f32],
         width: cam.width,
         height: cam.height,
-    }
+    })
 }
 
 /// Checks that the rig fits the capture: every capture camera is a rig camera of the frames'
 /// size, and the projectors agree. Returns the rig index of each capture camera.
 pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> Result<Vec<usize>> {
     let (pw, ph) = manifest.projector_size;
-    let pm = &rig.projector.model;
+    let Some(projector) = &rig.projector else {
+        return Err(Error::invalid(
+            rig_path,
+            "projector",
+            "missing: a rig of cameras only cannot reconstruct",
+        ));
+    };
+    let pm = &projector.model;
     if (pm.width, pm.height) != (pw, ph) {
         return Err(Error::invalid(
             rig_path,

@@ -30,16 +30,18 @@ pub struct RigDevice {
 pub struct Rig {
     /// The cameras; the scanner frame is the first camera's unless its pose says otherwise.
     pub cameras: Vec<RigDevice>,
-    /// The projector.
-    pub projector: RigDevice,
+    /// The projector; `None` for a rig of cameras only (a camera calibration).
+    pub projector: Option<RigDevice>,
     /// Length unit of every translation (normally "mm").
     pub length_unit: String,
 }
 
 impl Rig {
-    /// `T_proj_cam` for camera `index`: maps that camera's coordinates into the projector frame.
-    pub fn t_proj_cam(&self, index: usize) -> Isometry3<f64> {
-        self.projector.t_scanner_device.inverse() * self.cameras[index].t_scanner_device
+    /// `T_proj_cam` for camera `index`: maps that camera's coordinates into the projector frame
+    /// (`None` without a projector).
+    pub fn t_proj_cam(&self, index: usize) -> Option<Isometry3<f64>> {
+        let proj = self.projector.as_ref()?;
+        Some(proj.t_scanner_device.inverse() * self.cameras[index].t_scanner_device)
     }
 
     /// Reads and validates an `arch3d-rig/1` file.
@@ -75,7 +77,10 @@ impl Rig {
             };
             cameras.push(read_device(Fields { path, at, map })?);
         }
-        let projector = read_device(root.object("projector", "projector")?)?;
+        let projector = match root.map.get("projector") {
+            None | Some(Value::Null) => None,
+            Some(_) => Some(read_device(root.object("projector", "projector")?)?),
+        };
         Ok(Self {
             cameras,
             projector,
@@ -89,7 +94,7 @@ impl Rig {
             "format": RIG_FORMAT,
             "length_unit": self.length_unit,
             "cameras": self.cameras.iter().map(device_json).collect::<Vec<_>>(),
-            "projector": device_json(&self.projector),
+            "projector": self.projector.as_ref().map(device_json),
         })
     }
 
@@ -210,11 +215,11 @@ mod tests {
                 model,
                 t_scanner_device: Isometry3::identity(),
             }],
-            projector: RigDevice {
+            projector: Some(RigDevice {
                 name: "proj".into(),
                 model,
                 t_scanner_device: proj_pose,
-            },
+            }),
             length_unit: "mm".into(),
         }
     }
@@ -225,7 +230,7 @@ mod tests {
         let text = serde_json::to_string(&rig.to_json()).unwrap();
         let back = Rig::from_json_text(Path::new("rig.json"), &text).unwrap();
         assert_eq!(back.cameras[0].model, rig.cameras[0].model);
-        let d = back.t_proj_cam(0).inverse() * rig.t_proj_cam(0);
+        let d = back.t_proj_cam(0).unwrap().inverse() * rig.t_proj_cam(0).unwrap();
         assert!(d.translation.vector.norm() < 1e-9 && d.rotation.angle() < 1e-12);
     }
 

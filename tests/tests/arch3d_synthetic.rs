@@ -44,11 +44,11 @@ fn rig() -> Rig {
             model: camera,
             t_scanner_device: Isometry3::identity(),
         }],
-        projector: RigDevice {
+        projector: Some(RigDevice {
             name: "proj".into(),
             model: projector,
             t_scanner_device: t_scanner_proj,
-        },
+        }),
         length_unit: "mm".into(),
     }
 }
@@ -100,8 +100,9 @@ impl Surface for Sphere {
 /// standard deviation of Gaussian noise in 8-bit levels.
 fn render(rig: &Rig, codec: &Codec, surface: &dyn Surface, noise_dn: f64, seed: u64) -> FrameStack {
     let cam = &rig.cameras[0].model;
-    let t_proj_cam = rig.t_proj_cam(0);
-    let proj_centre = Point3::from(rig.projector.t_scanner_device.translation.vector);
+    let t_proj_cam = rig.t_proj_cam(0).expect("projector");
+    let projector = rig.projector.as_ref().expect("projector");
+    let proj_centre = Point3::from(projector.t_scanner_device.translation.vector);
     let n = codec.frame_count(PROJ.0, PROJ.1);
     let frames: Vec<_> = (0..n)
         .map(|i| codec.frame(i, PROJ.0, PROJ.1).expect("frame"))
@@ -115,7 +116,7 @@ fn render(rig: &Rig, codec: &Codec, surface: &dyn Surface, noise_dn: f64, seed: 
             let hit = surface.hit(&Vector3::new(ray.x, ray.y, 1.0));
             let proj_px = hit
                 .filter(|p| surface.lit(p, &proj_centre))
-                .and_then(|p| rig.projector.model.project(&(t_proj_cam * p)));
+                .and_then(|p| projector.model.project(&(t_proj_cam * p)));
             for (f, frame) in frames.iter().enumerate() {
                 let light = match proj_px {
                     Some(q)

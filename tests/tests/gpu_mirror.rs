@@ -175,7 +175,7 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
             },
         )
         .expect("rig");
-        let setup = setup_for(&rig, 0);
+        let setup = setup_for(&rig, 0).expect("rig with a projector");
         let input = Decoded {
             col: &cpu[0].coord,
             col_quality: &cpu[0].quality,

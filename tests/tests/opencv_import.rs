@@ -24,10 +24,10 @@ fn slstudio_xml_becomes_a_rig() {
             && close(cam.cx, 843.5)
             && close(cam.dist[0], -5.80352657e-02)
     );
-    let proj = &rig.projector.model;
+    let proj = &rig.projector.as_ref().unwrap().model;
     assert_eq!((proj.width, proj.height), (1824, 1140));
     assert!(close(proj.cy, 1.10911121e+03));
-    let t = rig.t_proj_cam(0).translation.vector;
+    let t = rig.t_proj_cam(0).unwrap().translation.vector;
     // Stored as f32 in the file, converted through a quaternion here.
     assert!(
         (t - nalgebra::Vector3::new(-1.45282562e+02, -3.64983406e+01, 6.79231644e+01)).norm()
@@ -67,9 +67,12 @@ fn procam_xml_needs_the_projector_size_and_keeps_its_pose() {
     );
     assert!(
         close(cam.dist[4], 3.1254596570907323e+00)
-            && close(rig.projector.model.fy, 3.8932555903450616e+03)
+            && close(
+                rig.projector.as_ref().unwrap().model.fy,
+                3.8932555903450616e+03
+            )
     );
-    let t = rig.t_proj_cam(0).translation.vector;
+    let t = rig.t_proj_cam(0).unwrap().translation.vector;
     assert!(
         (t - nalgebra::Vector3::new(
             8.5737214348908466e+01,

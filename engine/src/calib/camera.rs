@@ -1,0 +1,325 @@
+//! Calibration of one camera from chessboard corners: Zhang's closed form, then bundle refinement
+//! of intrinsics, distortion and every view's pose by [`levenberg_marquardt`], with analytic
+//! Jacobians from the camera model.
+
+use nalgebra::{
+    DMatrix, Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
+
+use crate::calib::corners::{Board, CornerSet, CornerView};
+use crate::calib::zhang;
+use crate::camera::PinholeModel;
+use crate::error::{Error, Result};
+use crate::solve::{levenberg_marquardt, LeastSquares, LmOptions, Loss};
+
+/// Which distortion coefficients are estimated (the others stay zero).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistortionModel {
+    /// No distortion.
+    None,
+    /// k1 only (as SLStudio).
+    K1,
+    /// k1 k2.
+    K1K2,
+    /// k1 k2 p1 p2.
+    K1K2P1P2,
+    /// k1 k2 p1 p2 k3 (OpenCV's default).
+    Full,
+}
+
+impl DistortionModel {
+    /// Free flags for k1 k2 p1 p2 k3.
+    fn free(self) -> [bool; 5] {
+        match self {
+            Self::None => [false; 5],
+            Self::K1 => [true, false, false, false, false],
+            Self::K1K2 => [true, true, false, false, false],
+            Self::K1K2P1P2 => [true, true, true, true, false],
+            Self::Full => [true; 5],
+        }
+    }
+}
+
+/// What to estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraOptions {
+    /// Distortion coefficients to estimate.
+    pub distortion: DistortionModel,
+    /// Hold the principal point at the image centre.
+    pub fix_principal_point: bool,
+    /// Hold fy / fx at this ratio.
+    pub fix_aspect_ratio: Option<f64>,
+    /// Loss on each corner's reprojection error (Huber for bad corners).
+    pub loss: Loss,
+}
+
+impl Default for CameraOptions {
+    fn default() -> Self {
+        Self {
+            distortion: DistortionModel::Full,
+            fix_principal_point: false,
+            fix_aspect_ratio: None,
+            loss: Loss::Squared,
+        }
+    }
+}
+
+/// The result of [`calibrate_camera`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraCalibration {
+    /// Intrinsics and distortion.
+    pub model: PinholeModel,
+    /// Per view, `T_cam_board` (board coordinates into the camera frame).
+    pub poses: Vec<(String, Isometry3<f64>)>,
+    /// RMS reprojection error over all corners, sqrt(Σ‖e‖² / corners) as OpenCV reports it.
+    pub rms_px: f64,
+    /// Per view RMS reprojection error.
+    pub view_rms_px: Vec<(String, f64)>,
+    /// Every intrinsic parameter: name, value, standard deviation.
+    pub parameters: Vec<(String, f64, f64)>,
+    /// The ten largest corner errors: view, corner index, error in pixels.
+    pub worst_corners: Vec<(String, usize, f64)>,
+    /// Solver iterations.
+    pub iterations: usize,
+}
+
+const INTRINSICS: usize = 9;
+const PER_VIEW: usize = 6;
+
+struct Bundle<'a> {
+    board: Vec<Point3<f64>>,
+    views: &'a [CornerView],
+    size: (u32, u32),
+    aspect: Option<f64>,
+}
+
+impl Bundle<'_> {
+    fn model(&self, x: &[f64]) -> PinholeModel {
+        PinholeModel {
+            width: self.size.0,
+            height: self.size.1,
+            fx: x[0],
+            fy: self.aspect.map_or(x[1], |a| a * x[0]),
+            cx: x[2],
+            cy: x[3],
+            dist: [x[4], x[5], x[6], x[7], x[8]],
+        }
+    }
+
+    fn pose(x: &[f64], v: usize) -> (Rotation3<f64>, Vector3<f64>) {
+        let o = INTRINSICS + PER_VIEW * v;
+        (
+            Rotation3::new(Vector3::new(x[o], x[o + 1], x[o + 2])),
+            Vector3::new(x[o + 3], x[o + 4], x[o + 5]),
+        )
+    }
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+impl LeastSquares for Bundle<'_> {
+    fn parameter_count(&self) -> usize {
+        INTRINSICS + PER_VIEW * self.views.len()
+    }
+
+    fn residual_count(&self) -> usize {
+        2 * self.board.len() * self.views.len()
+    }
+
+    fn residuals_per_observation(&self) -> usize {
+        2
+    }
+
+    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
+        let model = self.model(x);
+        jac.fill(0.0);
+        let mut row = 0;
+        for (v, view) in self.views.iter().enumerate() {
+            let (rot, t) = Self::pose(x, v);
+            let col = INTRINSICS + PER_VIEW * v;
+            for (p, obs) in self.board.iter().zip(&view.corners) {
+                let rp = rot * p.coords;
+                let pc = Point3::from(rp + t);
+                match model.project(&pc) {
+                    Some(q) => {
+                        r[row] = q.x - obs.x;
+                        r[row + 1] = q.y - obs.y;
+                    }
+                    None => {
+                        // Behind the camera: a residual no step keeps.
+                        r[row] = 1e6;
+                        r[row + 1] = 1e6;
+                        row += 2;
+                        continue;
+                    }
+                }
+                let ji = model.project_jacobian_intrinsics(&pc);
+                let jp = model.project_jacobian_point(&pc);
+                let jw = jp * (-skew(&rp));
+                for k in 0..2 {
+                    for c in 0..INTRINSICS {
+                        jac[(row + k, c)] = ji[(k, c)];
+                    }
+                    if let Some(a) = self.aspect {
+                        jac[(row + k, 0)] += a * ji[(k, 1)];
+                        jac[(row + k, 1)] = 0.0;
+                    }
+                    for c in 0..3 {
+                        jac[(row + k, col + c)] = jw[(k, c)];
+                        jac[(row + k, col + 3 + c)] = jp[(k, c)];
+                    }
+                }
+                row += 2;
+            }
+        }
+    }
+
+    fn retract(&self, x: &[f64], delta: &[f64]) -> Vec<f64> {
+        let mut out: Vec<f64> = x.iter().zip(delta).map(|(a, b)| a + b).collect();
+        for v in 0..self.views.len() {
+            let o = INTRINSICS + PER_VIEW * v;
+            let w = Rotation3::new(Vector3::new(delta[o], delta[o + 1], delta[o + 2]))
+                * Self::pose(x, v).0;
+            let axis = w.scaled_axis();
+            out[o..o + 3].copy_from_slice(axis.as_slice());
+        }
+        out
+    }
+}
+
+/// Calibrates one camera from its corner views of `board`.
+pub fn calibrate_camera(
+    board: &Board,
+    set: &CornerSet,
+    options: &CameraOptions,
+) -> Result<CameraCalibration> {
+    if set.views.len() < 3 {
+        return Err(Error::Usage(format!(
+            "{} views with a board: calibration needs at least 3",
+            set.views.len()
+        )));
+    }
+    let xy = zhang::board_xy(board);
+    let hs = set
+        .views
+        .iter()
+        .map(|v| {
+            zhang::homography(&xy, &v.corners)
+                .ok_or_else(|| Error::Usage(format!("{}: no homography fits its corners", v.name)))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let ((fx, fy, mut cx, mut cy), poses) = zhang::closed_form(&hs)?;
+    let (w, h) = set.image_size;
+    if options.fix_principal_point {
+        cx = (f64::from(w) - 1.0) / 2.0;
+        cy = (f64::from(h) - 1.0) / 2.0;
+    }
+    let fy = options.fix_aspect_ratio.map_or(fy, |a| a * fx);
+    let mut x0 = vec![fx, fy, cx, cy, 0.0, 0.0, 0.0, 0.0, 0.0];
+    for (rot, t) in &poses {
+        x0.extend(rot.scaled_axis().iter());
+        x0.extend(t.iter());
+    }
+    let problem = Bundle {
+        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        views: &set.views,
+        size: set.image_size,
+        aspect: options.fix_aspect_ratio,
+    };
+    let mut lm = LmOptions::new(problem.parameter_count());
+    lm.loss = options.loss;
+    let fixed = |o: &mut LmOptions, i: usize, v: f64| o.bounds[i] = (v, v);
+    if options.fix_aspect_ratio.is_some() {
+        fixed(&mut lm, 1, fy);
+    }
+    if options.fix_principal_point {
+        fixed(&mut lm, 2, cx);
+        fixed(&mut lm, 3, cy);
+    }
+    for (k, free) in options.distortion.free().into_iter().enumerate() {
+        if !free {
+            fixed(&mut lm, 4 + k, 0.0);
+        }
+    }
+    // Focal lengths stay positive and move by at most half their value in one step.
+    lm.bounds[0].0 = 1e-6;
+    lm.step_bound[0] = 0.5 * fx;
+    lm.step_bound[1] = 0.5 * fy;
+    let rep = levenberg_marquardt(&problem, &x0, &lm)?;
+    let model = problem.model(&rep.x);
+    if !model.fx.is_finite() || !model.fy.is_finite() {
+        return Err(Error::Usage("calibration diverged".into()));
+    }
+    let n_corners = board.corner_count();
+    let errors: Vec<f64> = rep
+        .residuals
+        .chunks(2)
+        .map(|e| (e[0] * e[0] + e[1] * e[1]).sqrt())
+        .collect();
+    let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
+    let view_rms_px = set
+        .views
+        .iter()
+        .zip(errors.chunks(n_corners))
+        .map(|(v, e)| (v.name.clone(), rms(e)))
+        .collect();
+    let mut worst: Vec<(String, usize, f64)> = errors
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (set.views[i / n_corners].name.clone(), i % n_corners, *e))
+        .collect();
+    worst.sort_by(|a, b| b.2.total_cmp(&a.2));
+    worst.truncate(10);
+    let mut std = rep.std_dev.clone();
+    if let Some(a) = options.fix_aspect_ratio {
+        std[1] = a * std[0];
+    }
+    let values = [
+        model.fx,
+        model.fy,
+        model.cx,
+        model.cy,
+        model.dist[0],
+        model.dist[1],
+        model.dist[2],
+        model.dist[3],
+        model.dist[4],
+    ];
+    let parameters = PinholeModel::PARAMETER_NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.to_string(), values[i], std[i]))
+        .collect();
+    let poses = (0..set.views.len())
+        .map(|v| {
+            let (r, t) = Bundle::pose(&rep.x, v);
+            (
+                set.views[v].name.clone(),
+                Isometry3::from_parts(
+                    Translation3::from(t),
+                    UnitQuaternion::from_rotation_matrix(&r),
+                ),
+            )
+        })
+        .collect();
+    Ok(CameraCalibration {
+        model,
+        poses,
+        rms_px: rms(&errors),
+        view_rms_px,
+        parameters,
+        worst_corners: worst,
+        iterations: rep.iterations,
+    })
+}
+
+/// Reprojects a board point through a view pose (for reports and tests).
+pub fn reproject(
+    model: &PinholeModel,
+    pose: &Isometry3<f64>,
+    p: &Point3<f64>,
+) -> Option<Point2<f64>> {
+    model.project(&(pose * p))
+}

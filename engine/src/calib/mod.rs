@@ -1,0 +1,9 @@
+//! Calibration: chessboard corner sets, Zhang's closed-form start and the bundle refinement of
+//! one camera through [`crate::solve`].
+
+pub mod camera;
+pub mod corners;
+pub mod zhang;
+
+pub use camera::{calibrate_camera, CameraCalibration, CameraOptions, DistortionModel};
+pub use corners::{Board, CornerSet, CornerView};
