@@ -32,6 +32,61 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Calibrations; each writes an arch3d-rig/1 file.
+    #[command(subcommand)]
+    Calibrate(CalibrateCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum CalibrateCommand {
+    /// One camera from chessboard corners.
+    Camera(CalibrateCameraArgs),
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum DistortionArg {
+    None,
+    K1,
+    K1k2,
+    K1k2p1p2,
+    Full,
+}
+
+#[derive(Args, Debug)]
+struct CalibrateCameraArgs {
+    /// Detected corners in the opencv-corners JSON layout.
+    #[arg(long)]
+    corners: PathBuf,
+    /// Inner corners of the board, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in millimetres.
+    #[arg(long)]
+    square: f64,
+    /// Distortion coefficients to estimate.
+    #[arg(long, value_enum, default_value = "full")]
+    distortion: DistortionArg,
+    /// Hold the principal point at the image centre.
+    #[arg(long)]
+    fix_principal_point: bool,
+    /// Hold fy/fx at this ratio.
+    #[arg(long)]
+    fix_aspect: Option<f64>,
+    /// Huber loss on corner errors beyond this many pixels (robust to bad corners).
+    #[arg(long)]
+    huber: Option<f64>,
+    /// Name of the camera in the rig.
+    #[arg(long, default_value = "cam0")]
+    camera: String,
+    /// Output rig (arch3d-rig/1, camera only).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Optional JSON report.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Also export the camera as OpenCV FileStorage YAML.
+    #[arg(long)]
+    opencv_yaml: Option<PathBuf>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -182,6 +237,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Reconstruct(a) => reconstruct_cmd(a),
         Command::Rig(RigCommand::Import(a)) => rig_import(a),
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
+        Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
     }
 }
 
@@ -456,5 +512,71 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         });
         fsutil::write_json(path, &v)?;
     }
+    Ok(())
+}
+
+fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
+    use arch3d_engine::calib::{self, Board, CameraOptions, CornerSet, DistortionModel};
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {}",
+            a.square
+        )));
+    }
+    if let Some(h) = a.huber.filter(|h| !(*h > 0.0)) {
+        return Err(Error::Usage(format!("--huber must be positive, found {h}")));
+    }
+    let board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    let set = CornerSet::load(&a.corners, &board)?;
+    let options = CameraOptions {
+        distortion: match a.distortion {
+            DistortionArg::None => DistortionModel::None,
+            DistortionArg::K1 => DistortionModel::K1,
+            DistortionArg::K1k2 => DistortionModel::K1K2,
+            DistortionArg::K1k2p1p2 => DistortionModel::K1K2P1P2,
+            DistortionArg::Full => DistortionModel::Full,
+        },
+        fix_principal_point: a.fix_principal_point,
+        fix_aspect_ratio: a.fix_aspect,
+        loss: a
+            .huber
+            .map_or(arch3d_engine::solve::Loss::Squared, |delta| {
+                arch3d_engine::solve::Loss::Huber { delta }
+            }),
+    };
+    let cal = calib::calibrate_camera(&board, &set, &options)?;
+    let rig = arch3d_engine::rig::Rig {
+        cameras: vec![arch3d_engine::rig::RigDevice {
+            name: a.camera.clone(),
+            model: cal.model,
+            t_scanner_device: arch3d_engine::rig::Isometry::identity(),
+        }],
+        projector: None,
+        length_unit: "mm".into(),
+    };
+    rig.save(&a.output)?;
+    if let Some(r) = &a.report {
+        fsutil::write_json(r, &cal.report_json(&board, &set))?;
+    }
+    if let Some(y) = &a.opencv_yaml {
+        let text = opencv::camera_yaml(&cal.model, Some(cal.rms_px));
+        fsutil::write_atomic(y, |w| w.write_all(text.as_bytes()))?;
+    }
+    let m = &cal.model;
+    println!(
+        "{} views, RMS {:.6} px: fx {:.4} fy {:.4} cx {:.4} cy {:.4} dist {:?} -> {}",
+        set.views.len(),
+        cal.rms_px,
+        m.fx,
+        m.fy,
+        m.cx,
+        m.cy,
+        m.dist,
+        a.output.display()
+    );
     Ok(())
 }

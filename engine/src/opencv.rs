@@ -774,6 +774,26 @@ mod tests {
     }
 
     #[test]
+    fn camera_yaml_reads_back() {
+        let m = PinholeModel {
+            width: 640,
+            height: 480,
+            fx: 532.8269,
+            fy: 532.9457,
+            cx: 342.4871,
+            cy: 233.8562,
+            dist: [-0.28, 0.025, 0.0012, -0.00013, 0.163],
+        };
+        let fs = FileStorage::parse(Path::new("c.yml"), &camera_yaml(&m, Some(0.195))).unwrap();
+        assert_eq!(
+            fs.camera_matrix("camera_matrix").unwrap(),
+            (m.fx, m.fy, m.cx, m.cy)
+        );
+        assert_eq!(fs.distortion("distortion_coefficients").unwrap(), m.dist);
+        assert_eq!(fs.numbers("image_width", 1).unwrap(), vec![640.0]);
+    }
+
+    #[test]
     fn a_short_matrix_names_its_key() {
         let bad = YAML.replace("0., 0., 1. ]", "0., 0. ]");
         let err = FileStorage::parse(Path::new("t.yml"), &bad)
@@ -784,4 +804,31 @@ mod tests {
             "{err}"
         );
     }
+}
+
+/// Writes one camera as OpenCV FileStorage YAML (`image_width`, `image_height`,
+/// `camera_matrix`, `distortion_coefficients`), the layout `cv::FileStorage` and OpenCV's
+/// calibration sample read.
+pub fn camera_yaml(model: &PinholeModel, rms_px: Option<f64>) -> String {
+    let mat = |name: &str, rows: usize, cols: usize, data: &[f64]| {
+        let values: Vec<String> = data.iter().map(|v| format!("{v:.17e}")).collect();
+        format!("{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n", values.join(", "))
+    };
+    let mut out = format!(
+        "%YAML:1.0\n---\nimage_width: {}\nimage_height: {}\n",
+        model.width, model.height
+    );
+    if let Some(r) = rms_px {
+        out.push_str(&format!("avg_reprojection_error: {r:.17e}\n"));
+    }
+    out.push_str(&mat(
+        "camera_matrix",
+        3,
+        3,
+        &[
+            model.fx, 0.0, model.cx, 0.0, model.fy, model.cy, 0.0, 0.0, 1.0,
+        ],
+    ));
+    out.push_str(&mat("distortion_coefficients", 5, 1, &model.dist));
+    out
 }

@@ -11,6 +11,9 @@ use crate::error::{Error, Result};
 use crate::fsutil;
 use crate::json_fields::{self, Fields};
 
+/// The pose type of rig devices (`T_scanner_device`).
+pub type Isometry = Isometry3<f64>;
+
 /// The format tag of a rig file.
 pub const RIG_FORMAT: &str = "arch3d-rig/1";
 

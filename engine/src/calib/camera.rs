@@ -252,6 +252,13 @@ pub fn calibrate_camera(
     if !model.fx.is_finite() || !model.fy.is_finite() {
         return Err(Error::Usage("calibration diverged".into()));
     }
+    // A focal length known to no better than 10 % means the views do not determine it.
+    if !(rep.std_dev[0] < 0.1 * model.fx) {
+        return Err(Error::Usage(format!(
+            "the views are degenerate: fx = {:.1} ± {:.1} px is not determined (boards all parallel?)",
+            model.fx, rep.std_dev[0]
+        )));
+    }
     let n_corners = board.corner_count();
     let errors: Vec<f64> = rep
         .residuals
@@ -322,4 +329,23 @@ pub fn reproject(
     p: &Point3<f64>,
 ) -> Option<Point2<f64>> {
     model.project(&(pose * p))
+}
+
+impl CameraCalibration {
+    /// The report: `rms_px`, per-view RMS, every parameter with its standard deviation, the
+    /// worst corners, and the corners used.
+    pub fn report_json(&self, board: &Board, set: &CornerSet) -> serde_json::Value {
+        serde_json::json!({
+            "format": "arch3d-calibration-report/1",
+            "kind": "camera",
+            "board": {"cols": board.cols, "rows": board.rows, "square": board.square},
+            "image_size": [set.image_size.0, set.image_size.1],
+            "rms_px": self.rms_px,
+            "iterations": self.iterations,
+            "views": self.view_rms_px.iter().map(|(n, r)| serde_json::json!({"name": n, "rms_px": r})).collect::<Vec<_>>(),
+            "parameters": self.parameters.iter().map(|(n, v, s)| serde_json::json!({"name": n, "value": v, "std_dev": s})).collect::<Vec<_>>(),
+            "worst_corners": self.worst_corners.iter().map(|(n, k, e)| serde_json::json!({"view": n, "corner": k, "error_px": e})).collect::<Vec<_>>(),
+            "corners": set.to_json(board),
+        })
+    }
 }
