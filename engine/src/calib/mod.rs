@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod corners;
+pub mod handeye;
 pub mod zhang;
 
 pub use camera::{calibrate_camera, CameraCalibration, CameraOptions, DistortionModel};
