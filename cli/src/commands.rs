@@ -41,6 +41,30 @@ enum Command {
 enum CalibrateCommand {
     /// One camera from chessboard corners.
     Camera(CalibrateCameraArgs),
+    /// Robot–world hand–eye, A_i X = Z B_i, from robot and camera poses (Tabb's text layout).
+    Handeye(CalibrateHandEyeArgs),
+}
+
+#[derive(Args, Debug)]
+struct CalibrateHandEyeArgs {
+    /// Robot poses T_gripper_base: a count, then 4x4 row-major matrices.
+    #[arg(long)]
+    robot: PathBuf,
+    /// Camera poses T_cam_world per image with the camera's K and distortion (Tabb's cali.txt).
+    #[arg(long)]
+    camera: PathBuf,
+    /// Inner corners of the board the camera saw, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in millimetres.
+    #[arg(long)]
+    square: f64,
+    /// Camera image size WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    image_size: (u32, u32),
+    /// Output (arch3d-handeye/1 JSON).
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -238,6 +262,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rig(RigCommand::Import(a)) => rig_import(a),
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
+        Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
     }
 }
 
@@ -576,6 +601,60 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
         m.cx,
         m.cy,
         m.dist,
+        a.output.display()
+    );
+    Ok(())
+}
+
+fn pose_json(t: &arch3d_engine::rig::Isometry) -> serde_json::Value {
+    let r = t.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let v = t.translation.vector;
+    json!({
+        "rotation": [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
+        "translation": [v.x, v.y, v.z],
+    })
+}
+
+fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
+    use arch3d_engine::calib::{handeye, Board};
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {}",
+            a.square
+        )));
+    }
+    let b = handeye::read_robot_poses(&a.robot)?;
+    let (cams, model) = handeye::read_camera_poses(&a.camera, a.image_size)?;
+    if b.len() != cams.len() {
+        return Err(Error::Usage(format!(
+            "{} robot poses in {} but {} camera poses in {}",
+            b.len(),
+            a.robot.display(),
+            cams.len(),
+            a.camera.display()
+        )));
+    }
+    let board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    let sol = handeye::calibrate(&cams, &b, &model, &board)?;
+    let out = json!({
+        "format": "arch3d-handeye/1",
+        "model": "A_i X = Z B_i; A_i = T_cam_world, B_i = T_gripper_base",
+        "T_world_base": pose_json(&sol.x),
+        "T_cam_gripper": pose_json(&sol.z),
+        "stations": b.len(),
+        "rms_px": sol.rms_px,
+        "iterations": sol.iterations,
+    });
+    fsutil::write_json(&a.output, &out)?;
+    println!(
+        "{} stations, corner RMS through the chain {:.3} px -> {}",
+        b.len(),
+        sol.rms_px,
         a.output.display()
     );
     Ok(())
