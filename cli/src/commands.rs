@@ -43,6 +43,30 @@ enum CalibrateCommand {
     Camera(CalibrateCameraArgs),
     /// Robot–world hand–eye, A_i X = Z B_i, from robot and camera poses (Tabb's text layout).
     Handeye(CalibrateHandEyeArgs),
+    /// Two cameras and their relative pose from corners of the same board views.
+    Stereo(CalibrateStereoArgs),
+}
+
+#[derive(Args, Debug)]
+struct CalibrateStereoArgs {
+    /// Left camera's corners (opencv-corners JSON); view i pairs with the right file's view i.
+    #[arg(long)]
+    left_corners: PathBuf,
+    /// Right camera's corners.
+    #[arg(long)]
+    right_corners: PathBuf,
+    /// Inner corners of the board, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in millimetres.
+    #[arg(long)]
+    square: f64,
+    /// Hold both cameras' intrinsics at those of this two-camera rig.
+    #[arg(long)]
+    fix_intrinsics: Option<PathBuf>,
+    /// Output rig (arch3d-rig/1: cam0 = left, cam1 = right).
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -263,6 +287,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
         Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
+        Command::Calibrate(CalibrateCommand::Stereo(a)) => calibrate_stereo(a),
     }
 }
 
@@ -655,6 +680,68 @@ fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
         "{} stations, corner RMS through the chain {:.3} px -> {}",
         b.len(),
         sol.rms_px,
+        a.output.display()
+    );
+    Ok(())
+}
+
+fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
+    use arch3d_engine::calib::{stereo, Board, CameraOptions, CornerSet};
+    use arch3d_engine::rig::{Isometry, Rig, RigDevice};
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {}",
+            a.square
+        )));
+    }
+    let board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    let left = CornerSet::load(&a.left_corners, &board)?;
+    let right = CornerSet::load(&a.right_corners, &board)?;
+    let fixed = match &a.fix_intrinsics {
+        None => None,
+        Some(p) => {
+            let rig = Rig::load(p)?;
+            match rig.cameras.as_slice() {
+                [l, r, ..] => Some((l.model, r.model)),
+                _ => {
+                    return Err(Error::invalid(
+                        p,
+                        "cameras",
+                        "a stereo rig needs two cameras",
+                    ))
+                }
+            }
+        }
+    };
+    let cal = stereo::calibrate_stereo(&board, &left, &right, &CameraOptions::default(), fixed)?;
+    let rig = Rig {
+        cameras: vec![
+            RigDevice {
+                name: "cam0".into(),
+                model: cal.left,
+                t_scanner_device: Isometry::identity(),
+            },
+            RigDevice {
+                name: "cam1".into(),
+                model: cal.right,
+                t_scanner_device: cal.t_right_left.inverse(),
+            },
+        ],
+        projector: None,
+        length_unit: "mm".into(),
+    };
+    rig.save(&a.output)?;
+    println!(
+        "{} pairs, RMS {:.4} px, baseline {:.4} mm (± {:.4}) = {:.4} squares -> {}",
+        left.views.len(),
+        cal.rms_px,
+        cal.t_right_left.translation.vector.norm(),
+        cal.baseline_std,
+        cal.t_right_left.translation.vector.norm() / a.square,
         a.output.display()
     );
     Ok(())

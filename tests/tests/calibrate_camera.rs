@@ -205,3 +205,35 @@ fn corners_of_another_board_are_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn stereo_pair_from_opencv_corners_has_the_reference_baseline() {
+    use arch3d_engine::calib::stereo::calibrate_stereo;
+    let (left, right) = (corners("left"), corners("right"));
+    let cal =
+        calibrate_stereo(&BOARD, &left, &right, &CameraOptions::default(), None).expect("stereo");
+    let baseline_squares = cal.t_right_left.translation.vector.norm() / BOARD.square;
+    eprintln!(
+        "stereo: RMS {:.4} px, baseline {baseline_squares:.4} squares (± {:.4}), T_right_left t = {:?}",
+        cal.rms_px,
+        cal.baseline_std / BOARD.square,
+        cal.t_right_left.translation.vector.as_slice()
+    );
+    assert!(
+        (baseline_squares - 3.3273).abs() <= 0.002 * 3.3273,
+        "baseline {baseline_squares}"
+    );
+    assert!(cal.rms_px <= 0.22, "RMS {}", cal.rms_px);
+    let fixed = calibrate_stereo(
+        &BOARD,
+        &left,
+        &right,
+        &CameraOptions::default(),
+        Some((cal.left, cal.right)),
+    )
+    .expect("fixed intrinsics");
+    assert!(
+        (fixed.t_right_left.translation.vector - cal.t_right_left.translation.vector).norm()
+            < 1e-6 * BOARD.square
+    );
+}

@@ -4,6 +4,7 @@
 pub mod camera;
 pub mod corners;
 pub mod handeye;
+pub mod stereo;
 pub mod zhang;
 
 pub use camera::{calibrate_camera, CameraCalibration, CameraOptions, DistortionModel};

@@ -1,0 +1,236 @@
+//! Stereo calibration: two cameras and their relative pose `T_right_left`, refined jointly over
+//! every pair of views of one board, with the intrinsics free or held fixed.
+
+use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use crate::calib::camera::{calibrate_camera, CameraOptions};
+use crate::calib::corners::{Board, CornerSet};
+use crate::camera::PinholeModel;
+use crate::error::{Error, Result};
+use crate::solve::{levenberg_marquardt, LeastSquares, LmOptions};
+
+/// The result of [`calibrate_stereo`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct StereoCalibration {
+    /// Left camera.
+    pub left: PinholeModel,
+    /// Right camera.
+    pub right: PinholeModel,
+    /// `T_right_left`: left-camera coordinates into the right camera's frame.
+    pub t_right_left: Isometry3<f64>,
+    /// RMS reprojection error over the corners of both cameras, sqrt(Σ‖e‖² / corners).
+    pub rms_px: f64,
+    /// Standard deviation of the baseline length, in the board's length unit.
+    pub baseline_std: f64,
+    /// Solver iterations.
+    pub iterations: usize,
+}
+
+const INTR: usize = 9;
+
+struct Pair<'a> {
+    board: Vec<Point3<f64>>,
+    left: &'a CornerSet,
+    right: &'a CornerSet,
+}
+
+fn model_of(x: &[f64], o: usize, size: (u32, u32)) -> PinholeModel {
+    PinholeModel {
+        width: size.0,
+        height: size.1,
+        fx: x[o],
+        fy: x[o + 1],
+        cx: x[o + 2],
+        cy: x[o + 3],
+        dist: [x[o + 4], x[o + 5], x[o + 6], x[o + 7], x[o + 8]],
+    }
+}
+
+fn pose_of(x: &[f64], o: usize) -> Isometry3<f64> {
+    Isometry3::new(
+        Vector3::new(x[o + 3], x[o + 4], x[o + 5]),
+        Vector3::new(x[o], x[o + 1], x[o + 2]),
+    )
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Layout: left intrinsics, right intrinsics, T_right_left, then T_left_board per view.
+impl LeastSquares for Pair<'_> {
+    fn parameter_count(&self) -> usize {
+        2 * INTR + 6 + 6 * self.left.views.len()
+    }
+    fn residual_count(&self) -> usize {
+        4 * self.board.len() * self.left.views.len()
+    }
+    fn residuals_per_observation(&self) -> usize {
+        2
+    }
+    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
+        jac.fill(0.0);
+        let (ml, mr) = (
+            model_of(x, 0, self.left.image_size),
+            model_of(x, INTR, self.right.image_size),
+        );
+        let rel = pose_of(x, 2 * INTR);
+        let rrel = rel.rotation.to_rotation_matrix().into_inner();
+        let mut row = 0;
+        for v in 0..self.left.views.len() {
+            let o = 2 * INTR + 6 + 6 * v;
+            let pose = pose_of(x, o);
+            for (k, p) in self.board.iter().enumerate() {
+                let pl = pose * p;
+                let pr = rel * pl;
+                for (side, (model, q, obs)) in [
+                    (&ml, pl, self.left.views[v].corners[k]),
+                    (&mr, pr, self.right.views[v].corners[k]),
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    let Some(pix) = model.project(&q) else {
+                        r[row] = 1e6;
+                        r[row + 1] = 1e6;
+                        row += 2;
+                        continue;
+                    };
+                    r[row] = pix.x - obs.x;
+                    r[row + 1] = pix.y - obs.y;
+                    let ji = model.project_jacobian_intrinsics(&q);
+                    let jp = model.project_jacobian_point(&q);
+                    // Left perturbation of the view pose moves pl by δω × pl + δt; in the right
+                    // camera that arrives rotated by R_rel.
+                    let (dview_rot, dview_t) = if side == 0 {
+                        (jp * (-skew(&pl.coords)), jp)
+                    } else {
+                        (jp * rrel * (-skew(&pl.coords)), jp * rrel)
+                    };
+                    for kk in 0..2 {
+                        for c in 0..INTR {
+                            jac[(row + kk, side * INTR + c)] = ji[(kk, c)];
+                        }
+                        for c in 0..3 {
+                            jac[(row + kk, o + c)] = dview_rot[(kk, c)];
+                            jac[(row + kk, o + 3 + c)] = dview_t[(kk, c)];
+                        }
+                        if side == 1 {
+                            let drel_rot = jp * (-skew(&pr.coords));
+                            for c in 0..3 {
+                                jac[(row + kk, 2 * INTR + c)] = drel_rot[(kk, c)];
+                                jac[(row + kk, 2 * INTR + 3 + c)] = jp[(kk, c)];
+                            }
+                        }
+                    }
+                    row += 2;
+                }
+            }
+        }
+    }
+    fn retract(&self, x: &[f64], d: &[f64]) -> Vec<f64> {
+        let mut out: Vec<f64> = x.iter().zip(d).map(|(a, b)| a + b).collect();
+        let poses = 1 + self.left.views.len();
+        for i in 0..poses {
+            let o = 2 * INTR + 6 * i;
+            let t = pose_of(x, o);
+            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(d[o], d[o + 1], d[o + 2]));
+            let rot = dr * t.rotation;
+            let tr = dr * t.translation.vector + Vector3::new(d[o + 3], d[o + 4], d[o + 5]);
+            out[o..o + 3].copy_from_slice(rot.scaled_axis().as_slice());
+            out[o + 3..o + 6].copy_from_slice(tr.as_slice());
+        }
+        out
+    }
+}
+
+fn pack(t: &Isometry3<f64>) -> [f64; 6] {
+    let w = t.rotation.scaled_axis();
+    let v = t.translation.vector;
+    [w.x, w.y, w.z, v.x, v.y, v.z]
+}
+
+/// Calibrates a stereo pair from corners of the same board views (view i of `left` pairs with
+/// view i of `right`); `fixed` holds the intrinsics given instead of estimating them.
+pub fn calibrate_stereo(
+    board: &Board,
+    left: &CornerSet,
+    right: &CornerSet,
+    options: &CameraOptions,
+    fixed: Option<(PinholeModel, PinholeModel)>,
+) -> Result<StereoCalibration> {
+    if left.views.len() != right.views.len() {
+        return Err(Error::Usage(format!(
+            "{} left views but {} right views: stereo needs pairs",
+            left.views.len(),
+            right.views.len()
+        )));
+    }
+    let cl = calibrate_camera(board, left, options)?;
+    let cr = calibrate_camera(board, right, options)?;
+    let (ml, mr) = fixed.unwrap_or((cl.model, cr.model));
+    // Start T_right_left from the per-view estimates: the one of median x translation.
+    let rels: Vec<Isometry3<f64>> = cl
+        .poses
+        .iter()
+        .zip(&cr.poses)
+        .map(|((_, l), (_, r))| r * l.inverse())
+        .collect();
+    let mut by_t: Vec<usize> = (0..rels.len()).collect();
+    by_t.sort_by(|&a, &b| {
+        rels[a]
+            .translation
+            .vector
+            .x
+            .total_cmp(&rels[b].translation.vector.x)
+    });
+    let rel0 = rels[by_t[by_t.len() / 2]];
+    let values = |m: &PinholeModel| {
+        [
+            m.fx, m.fy, m.cx, m.cy, m.dist[0], m.dist[1], m.dist[2], m.dist[3], m.dist[4],
+        ]
+    };
+    let mut x0: Vec<f64> = values(&ml).into_iter().chain(values(&mr)).collect();
+    x0.extend(pack(&rel0));
+    for (_, p) in &cl.poses {
+        x0.extend(pack(p));
+    }
+    let problem = Pair {
+        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        left,
+        right,
+    };
+    let mut lm = LmOptions::new(problem.parameter_count());
+    lm.loss = options.loss;
+    if fixed.is_some() {
+        for i in 0..2 * INTR {
+            lm.bounds[i] = (x0[i], x0[i]);
+        }
+    } else {
+        // The same coefficients as the single-camera fits: those fixed there stay fixed.
+        for (side, cal) in [&cl, &cr].into_iter().enumerate() {
+            for (i, (_, v, sd)) in cal.parameters.iter().enumerate() {
+                if *sd == 0.0 {
+                    lm.bounds[side * INTR + i] = (*v, *v);
+                }
+            }
+        }
+    }
+    let rep = levenberg_marquardt(&problem, &x0, &lm)?;
+    let n = (rep.residuals.len() / 2) as f64;
+    let t = pose_of(&rep.x, 2 * INTR);
+    let dir = t.translation.vector.normalize();
+    let sd = &rep.std_dev[2 * INTR + 3..2 * INTR + 6];
+    let baseline_std = (dir.x * dir.x * sd[0] * sd[0]
+        + dir.y * dir.y * sd[1] * sd[1]
+        + dir.z * dir.z * sd[2] * sd[2])
+        .sqrt();
+    Ok(StereoCalibration {
+        left: model_of(&rep.x, 0, left.image_size),
+        right: model_of(&rep.x, INTR, right.image_size),
+        t_right_left: Isometry3::from_parts(Translation3::from(t.translation.vector), t.rotation),
+        rms_px: (rep.sum_squares / n).sqrt(),
+        baseline_std,
+        iterations: rep.iterations,
+    })
+}
