@@ -107,6 +107,56 @@ fn to_gray<T: Copy>(
     }
 }
 
+/// Reads a grey image from a PNG or JPEG file (told by its first bytes); errors name the file.
+pub fn read_image(path: &Path) -> Result<GrayImage> {
+    let mut magic = [0u8; 3];
+    {
+        use std::io::Read;
+        let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        f.read_exact(&mut magic)
+            .map_err(|e| Error::invalid(path, "header", format!("too short for an image: {e}")))?;
+    }
+    if magic == [0xFF, 0xD8, 0xFF] {
+        read_jpeg(path)
+    } else {
+        read_png(path)
+    }
+}
+
+/// Reads a baseline or progressive JPEG as 8-bit grey (colour through Rec. 601 luma).
+pub fn read_jpeg(path: &Path) -> Result<GrayImage> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut decoder = jpeg_decoder::Decoder::new(std::io::BufReader::new(file));
+    let pixels = decoder
+        .decode()
+        .map_err(|e| Error::invalid(path, "image data", format!("cannot decode JPEG: {e}")))?;
+    let info = decoder
+        .info()
+        .ok_or_else(|| Error::invalid(path, "header", "JPEG without frame info"))?;
+    let channels = match info.pixel_format {
+        jpeg_decoder::PixelFormat::L8 => 1,
+        jpeg_decoder::PixelFormat::RGB24 => 3,
+        other => {
+            return Err(Error::invalid(
+                path,
+                "pixel format",
+                format!("unsupported JPEG pixel format {other:?}"),
+            ))
+        }
+    };
+    let gray = to_gray(
+        &pixels,
+        channels,
+        |c| f32::from(c[0]),
+        |v| v.round().clamp(0.0, 255.0) as u8,
+    );
+    Ok(GrayImage {
+        width: u32::from(info.width),
+        height: u32::from(info.height),
+        pixels: Pixels::U8(gray),
+    })
+}
+
 /// Writes an 8-bit grey PNG atomically.
 pub fn write_png_u8(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Result<()> {
     fsutil::write_atomic(path, |w| {

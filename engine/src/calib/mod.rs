@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod corners;
+pub mod detect;
 pub mod handeye;
 pub mod stereo;
 pub mod zhang;

@@ -1,0 +1,376 @@
+//! Chessboard inner-corner detection in pure Rust: saddle points of the smoothed image, refined
+//! to subpixel by OpenCV's `cornerSubPix` iteration, then the board grown as a lattice from a
+//! seed corner. Corners come out row-major (rows along the board's `cols` axis), rows and
+//! columns turning clockwise in the image as OpenCV's do; a board of this kind looks the same
+//! after a half turn, and of the two orders the one starting nearer the image's top-left corner
+//! is taken (OpenCV's own choice between them follows its quad-graph search, not the image).
+
+use std::collections::{HashMap, VecDeque};
+
+use nalgebra::{Point2, Vector2};
+
+use crate::calib::corners::Board;
+
+/// A grey image as f32 samples.
+pub struct Gray<'a> {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Samples, row-major.
+    pub pixels: &'a [u8],
+}
+
+fn gaussian_blur(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as isize;
+    let kernel: Vec<f32> = (-r..=r)
+        .map(|i| (-((i * i) as f32) / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f32 = kernel.iter().sum();
+    let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
+    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    let mut tmp = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            tmp[y * w + x] = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, c)| c * src[y * w + clamp(x as isize + k as isize - r, w)])
+                .sum();
+        }
+    }
+    let mut out = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            out[y * w + x] = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, c)| c * tmp[clamp(y as isize + k as isize - r, h) * w + x])
+                .sum();
+        }
+    }
+    out
+}
+
+/// Saddle-point candidates: local maxima of −det(Hessian) of the smoothed image.
+fn saddle_candidates(img: &Gray, max_count: usize) -> Vec<(Point2<f64>, f32)> {
+    let (w, h) = (img.width, img.height);
+    let src: Vec<f32> = img.pixels.iter().map(|&v| f32::from(v)).collect();
+    let s = gaussian_blur(&src, w, h, 1.5);
+    let d = 2usize;
+    let mut resp = vec![0.0f32; w * h];
+    for y in d..h.saturating_sub(d) {
+        for x in d..w.saturating_sub(d) {
+            let at = |xx: usize, yy: usize| s[yy * w + xx];
+            let ixx = at(x + d, y) - 2.0 * at(x, y) + at(x - d, y);
+            let iyy = at(x, y + d) - 2.0 * at(x, y) + at(x, y - d);
+            let ixy =
+                (at(x + d, y + d) - at(x + d, y - d) - at(x - d, y + d) + at(x - d, y - d)) / 4.0;
+            resp[y * w + x] = (ixy * ixy - ixx * iyy).max(0.0);
+        }
+    }
+    let max = resp.iter().copied().fold(0.0f32, f32::max);
+    let nms = 4isize;
+    let mut out = Vec::new();
+    for y in nms as usize..h.saturating_sub(nms as usize) {
+        for x in nms as usize..w.saturating_sub(nms as usize) {
+            let v = resp[y * w + x];
+            if v <= 0.01 * max {
+                continue;
+            }
+            let is_max = (-nms..=nms).all(|dy| {
+                (-nms..=nms).all(|dx| {
+                    (dx == 0 && dy == 0)
+                        || resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize] < v
+                })
+            });
+            if is_max {
+                out.push((Point2::new(x as f64, y as f64), v));
+            }
+        }
+    }
+    out.sort_by(|a, b| b.1.total_cmp(&a.1));
+    out.truncate(max_count);
+    out
+}
+
+/// True when the ring of radius `r` around `p` crosses its mean exactly four times with at
+/// least `contrast` levels between its extremes: the dark–light–dark–light of a chessboard
+/// corner, which edges, blobs and texture do not have.
+fn is_board_corner(img: &Gray, p: Point2<f64>, r: f64, contrast: f64) -> bool {
+    const N: usize = 32;
+    let ring: Vec<f64> = (0..N)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / N as f64;
+            sample(img, p.x + r * a.cos(), p.y + r * a.sin())
+        })
+        .collect();
+    let mean = ring.iter().sum::<f64>() / N as f64;
+    let (lo, hi) = ring
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let crossings = (0..N)
+        .filter(|&k| (ring[k] > mean) != (ring[(k + 1) % N] > mean))
+        .count();
+    crossings == 4 && hi - lo >= contrast
+}
+
+/// How far the ring around `p` is from point symmetry (a chessboard corner looks the same
+/// rotated by 180°; a corner where a square meets the paper's edge does not): mean
+/// |I(a) − I(a + π)| over the ring's range.
+fn asymmetry(img: &Gray, p: Point2<f64>, r: f64) -> f64 {
+    const N: usize = 32;
+    let ring: Vec<f64> = (0..N)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / N as f64;
+            sample(img, p.x + r * a.cos(), p.y + r * a.sin())
+        })
+        .collect();
+    let (lo, hi) = ring
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    (0..N / 2)
+        .map(|k| (ring[k] - ring[k + N / 2]).abs())
+        .sum::<f64>()
+        / (N / 2) as f64
+        / (hi - lo).max(1.0)
+}
+
+/// Bilinear sample with replicated borders (OpenCV's `getRectSubPix`).
+fn sample(img: &Gray, x: f64, y: f64) -> f64 {
+    let (w, h) = (img.width as isize, img.height as isize);
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let at = |xx: isize, yy: isize| {
+        f64::from(img.pixels[yy.clamp(0, h - 1) as usize * img.width + xx.clamp(0, w - 1) as usize])
+    };
+    let (xi, yi) = (x0 as isize, y0 as isize);
+    (1.0 - fy) * ((1.0 - fx) * at(xi, yi) + fx * at(xi + 1, yi))
+        + fy * ((1.0 - fx) * at(xi, yi + 1) + fx * at(xi + 1, yi + 1))
+}
+
+/// OpenCV's `cornerSubPix`: the point where the Gaussian-weighted image gradients of a
+/// (2·half+1)² window are orthogonal to the offsets, iterated until it moves less than `eps`.
+pub fn corner_subpix(
+    img: &Gray,
+    start: Point2<f64>,
+    half: usize,
+    max_iter: usize,
+    eps: f64,
+) -> Point2<f64> {
+    let win = 2 * half + 1;
+    let mask: Vec<f64> = (0..win * win)
+        .map(|k| {
+            let (i, j) = (k / win, k % win);
+            let y = (i as f64 - half as f64) / half as f64;
+            let x = (j as f64 - half as f64) / half as f64;
+            (-y * y).exp() * (-x * x).exp()
+        })
+        .collect();
+    let mut c = start;
+    let mut patch = vec![0.0f64; (win + 2) * (win + 2)];
+    for _ in 0..max_iter {
+        let off = (win + 1) as f64 / 2.0;
+        for i in 0..win + 2 {
+            for j in 0..win + 2 {
+                patch[i * (win + 2) + j] = sample(img, c.x - off + j as f64, c.y - off + i as f64);
+            }
+        }
+        let (mut a, mut b, mut cc, mut bb1, mut bb2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..win {
+            let py = i as f64 - half as f64;
+            for j in 0..win {
+                let m = mask[i * win + j];
+                let p = |ii: usize, jj: usize| patch[ii * (win + 2) + jj];
+                let tgx = p(i + 1, j + 2) - p(i + 1, j);
+                let tgy = p(i + 2, j + 1) - p(i, j + 1);
+                let (gxx, gxy, gyy) = (tgx * tgx * m, tgx * tgy * m, tgy * tgy * m);
+                let px = j as f64 - half as f64;
+                a += gxx;
+                b += gxy;
+                cc += gyy;
+                bb1 += gxx * px + gxy * py;
+                bb2 += gxy * px + gyy * py;
+            }
+        }
+        let det = a * cc - b * b;
+        if det.abs() <= f64::EPSILON * f64::EPSILON {
+            break;
+        }
+        let next = Point2::new(
+            c.x + (cc * bb1 - b * bb2) / det,
+            c.y + (-b * bb1 + a * bb2) / det,
+        );
+        let moved = (next - c).norm();
+        c = next;
+        if c.x < 0.0
+            || c.y < 0.0
+            || c.x >= img.width as f64
+            || c.y >= img.height as f64
+            || moved <= eps
+        {
+            break;
+        }
+    }
+    if (c - start).norm() > half as f64 {
+        start
+    } else {
+        c
+    }
+}
+
+/// Grows a lattice of candidates from `seed`; returns grid index → candidate index.
+fn grow(points: &[Point2<f64>], seed: usize) -> Option<HashMap<(i32, i32), usize>> {
+    let p0 = points[seed];
+    let mut near: Vec<(f64, usize)> = points
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != seed)
+        .map(|(i, p)| ((p - p0).norm(), i))
+        .collect();
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let u = points[near.first()?.1] - p0;
+    let v = near
+        .iter()
+        .map(|&(_, i)| points[i] - p0)
+        .find(|d| (d.normalize().dot(&u.normalize())).abs() < 0.5)?;
+    let mut grid: HashMap<(i32, i32), usize> = HashMap::new();
+    let mut used = vec![false; points.len()];
+    grid.insert((0, 0), seed);
+    used[seed] = true;
+    let mut queue = VecDeque::from([(0i32, 0i32)]);
+    while let Some((i, j)) = queue.pop_front() {
+        let p = points[grid[&(i, j)]];
+        // Local lattice vectors from known neighbours (perspective changes them across the board).
+        let step = |di: i32, dj: i32, fallback: Vector2<f64>| {
+            if let Some(&n) = grid.get(&(i + di, j + dj)) {
+                return points[n] - p;
+            }
+            if let Some(&n) = grid.get(&(i - di, j - dj)) {
+                return p - points[n];
+            }
+            fallback
+        };
+        let (lu, lv) = (step(1, 0, u), step(0, 1, v));
+        for (di, dj, d) in [(1, 0, lu), (-1, 0, -lu), (0, 1, lv), (0, -1, -lv)] {
+            let key = (i + di, j + dj);
+            if grid.contains_key(&key) {
+                continue;
+            }
+            let guess = p + d;
+            let tol = 0.3 * d.norm();
+            let best = points
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| !used[*k])
+                .map(|(k, q)| ((q - guess).norm(), k))
+                .filter(|(dist, _)| *dist < tol)
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((_, k)) = best {
+                grid.insert(key, k);
+                used[k] = true;
+                queue.push_back(key);
+            }
+        }
+    }
+    Some(grid)
+}
+
+/// The board's inner corners, row-major (see the module doc), or `None` when no complete board
+/// of `board.cols` × `board.rows` is found.
+pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
+    let (cols, rows) = (board.cols as i32, board.rows as i32);
+    let cands = saddle_candidates(img, 8 * board.corner_count() + 50);
+    let mut pts: Vec<Point2<f64>> = Vec::new();
+    for (p, _) in &cands {
+        let q = corner_subpix(img, *p, 3, 20, 0.01);
+        if pts.iter().all(|o| (o - q).norm() > 3.0)
+            && [3.0, 5.0].iter().all(|&r| is_board_corner(img, q, r, 30.0))
+        {
+            pts.push(q);
+        }
+    }
+    for seed in 0..pts.len().min(30) {
+        let Some(grid) = grow(&pts, seed) else {
+            continue;
+        };
+        let (imin, imax) = (
+            grid.keys().map(|k| k.0).min()?,
+            grid.keys().map(|k| k.0).max()?,
+        );
+        let (jmin, jmax) = (
+            grid.keys().map(|k| k.1).min()?,
+            grid.keys().map(|k| k.1).max()?,
+        );
+        let (ni, nj) = (imax - imin + 1, jmax - jmin + 1);
+        // The lattice may run one line past the board where squares meet the paper's edge: of
+        // the complete windows of the board's size, keep the most point-symmetric one.
+        let mut best: Option<(f64, i32, i32, bool)> = None;
+        for transposed in [false, true] {
+            let (wi, wj) = if transposed {
+                (rows, cols)
+            } else {
+                (cols, rows)
+            };
+            for i0 in imin..=imax - wi + 1 {
+                for j0 in jmin..=jmax - wj + 1 {
+                    let keys: Vec<(i32, i32)> = (0..wi)
+                        .flat_map(|a| (0..wj).map(move |b| (i0 + a, j0 + b)))
+                        .collect();
+                    if !keys.iter().all(|k| grid.contains_key(k)) {
+                        continue;
+                    }
+                    let score: f64 = keys.iter().map(|k| asymmetry(img, pts[grid[k]], 5.0)).sum();
+                    if best.is_none_or(|b| score < b.0) {
+                        best = Some((score, i0, j0, transposed));
+                    }
+                }
+            }
+        }
+        let Some((_, imin, jmin, transposed)) = best else {
+            continue;
+        };
+        let _ = (ni, nj);
+        // Index (c, r) on the board: c along the `cols` axis, r along the `rows` axis.
+        let at = |c: i32, r: i32| {
+            let key = if transposed {
+                (imin + r, jmin + c)
+            } else {
+                (imin + c, jmin + r)
+            };
+            pts[grid[&key]]
+        };
+        // Orientation: rows and columns turn clockwise in the image (row direction × column
+        // direction > 0 with y down, as OpenCV's detector has them), and of the two such
+        // orderings, a half turn apart (the board looks the same either way), the one whose
+        // first corner is nearer the image's top-left corner.
+        let row_dir = at(cols - 1, 0) - at(0, 0);
+        let col_dir = at(0, rows - 1) - at(0, 0);
+        let flip_r = row_dir.x * col_dir.y - row_dir.y * col_dir.x < 0.0;
+        let first = |half_turn: bool| {
+            let (c, r) = if half_turn {
+                (cols - 1, if flip_r { 0 } else { rows - 1 })
+            } else {
+                (0, if flip_r { rows - 1 } else { 0 })
+            };
+            at(c, r)
+        };
+        let half_turn = first(true).x + first(true).y < first(false).x + first(false).y;
+        let flip_c = half_turn;
+        let flip_r = flip_r != half_turn;
+        let mut out = Vec::with_capacity(board.corner_count());
+        for r in 0..rows {
+            for c in 0..cols {
+                let cc = if flip_c { cols - 1 - c } else { c };
+                let rr = if flip_r { rows - 1 - r } else { r };
+                out.push(corner_subpix(img, at(cc, rr), 5, 30, 0.001));
+            }
+        }
+        return Some(out);
+    }
+    None
+}
