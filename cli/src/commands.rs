@@ -49,12 +49,18 @@ enum CalibrateCommand {
 
 #[derive(Args, Debug)]
 struct CalibrateStereoArgs {
-    /// Left camera's corners (opencv-corners JSON); view i pairs with the right file's view i.
+    /// Left camera's chessboard images; image i pairs with the right camera's image i.
+    #[arg(long, num_args = 1.., required_unless_present = "left_corners", conflicts_with = "left_corners")]
+    left: Vec<PathBuf>,
+    /// Right camera's chessboard images.
+    #[arg(long, num_args = 1.., required_unless_present = "right_corners", conflicts_with = "right_corners")]
+    right: Vec<PathBuf>,
+    /// Left camera's corners (opencv-corners JSON) instead of images.
     #[arg(long)]
-    left_corners: PathBuf,
+    left_corners: Option<PathBuf>,
     /// Right camera's corners.
     #[arg(long)]
-    right_corners: PathBuf,
+    right_corners: Option<PathBuf>,
     /// Inner corners of the board, COLSxROWS.
     #[arg(long, value_parser = parse_size)]
     board: (u32, u32),
@@ -102,9 +108,12 @@ enum DistortionArg {
 
 #[derive(Args, Debug)]
 struct CalibrateCameraArgs {
-    /// Detected corners in the opencv-corners JSON layout.
+    /// Chessboard images (PNG or JPEG); the board is detected in each.
+    #[arg(long, num_args = 1.., required_unless_present = "corners", conflicts_with = "corners")]
+    images: Vec<PathBuf>,
+    /// Detected corners in the opencv-corners JSON layout, instead of images.
     #[arg(long)]
-    corners: PathBuf,
+    corners: Option<PathBuf>,
     /// Inner corners of the board, COLSxROWS.
     #[arg(long, value_parser = parse_size)]
     board: (u32, u32),
@@ -566,7 +575,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
 }
 
 fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
-    use arch3d_engine::calib::{self, Board, CameraOptions, CornerSet, DistortionModel};
+    use arch3d_engine::calib::{self, Board, CameraOptions, DistortionModel};
     if !(a.square > 0.0 && a.square.is_finite()) {
         return Err(Error::Usage(format!(
             "--square must be a positive length, found {}",
@@ -581,7 +590,7 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
         rows: a.board.1,
         square: a.square,
     };
-    let set = CornerSet::load(&a.corners, &board)?;
+    let set = corner_set(a.corners.as_deref(), &a.images, &board)?;
     let options = CameraOptions {
         distortion: match a.distortion {
             DistortionArg::None => DistortionModel::None,
@@ -686,7 +695,7 @@ fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
 }
 
 fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
-    use arch3d_engine::calib::{stereo, Board, CameraOptions, CornerSet};
+    use arch3d_engine::calib::{stereo, Board, CameraOptions};
     use arch3d_engine::rig::{Isometry, Rig, RigDevice};
     if !(a.square > 0.0 && a.square.is_finite()) {
         return Err(Error::Usage(format!(
@@ -699,8 +708,7 @@ fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
         rows: a.board.1,
         square: a.square,
     };
-    let left = CornerSet::load(&a.left_corners, &board)?;
-    let right = CornerSet::load(&a.right_corners, &board)?;
+    let (left, right) = stereo_corner_sets(&a, &board)?;
     let fixed = match &a.fix_intrinsics {
         None => None,
         Some(p) => {
@@ -745,4 +753,85 @@ fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
         a.output.display()
     );
     Ok(())
+}
+
+/// Corners from a corners file, or detected in images (listing those without a board).
+fn corner_set(
+    corners: Option<&Path>,
+    images: &[PathBuf],
+    board: &arch3d_engine::calib::Board,
+) -> Result<arch3d_engine::calib::CornerSet> {
+    if let Some(c) = corners {
+        return arch3d_engine::calib::CornerSet::load(c, board);
+    }
+    let (set, missing) = arch3d_engine::calib::detect::detect_in_files(images, board)?;
+    for f in &missing {
+        println!("no board found in {}", f.display());
+    }
+    println!(
+        "board found in {} of {} images",
+        set.views.len(),
+        images.len()
+    );
+    Ok(set)
+}
+
+/// The two cameras' corner sets: from corner files, or detected in image pairs, keeping the
+/// pairs where both cameras found the board.
+fn stereo_corner_sets(
+    a: &CalibrateStereoArgs,
+    board: &arch3d_engine::calib::Board,
+) -> Result<(
+    arch3d_engine::calib::CornerSet,
+    arch3d_engine::calib::CornerSet,
+)> {
+    use arch3d_engine::calib::{detect, CornerSet};
+    if a.left_corners.is_some() || a.right_corners.is_some() {
+        let (Some(l), Some(r)) = (&a.left_corners, &a.right_corners) else {
+            return Err(Error::Usage(
+                "give both --left-corners and --right-corners".into(),
+            ));
+        };
+        return Ok((CornerSet::load(l, board)?, CornerSet::load(r, board)?));
+    }
+    if a.left.len() != a.right.len() {
+        return Err(Error::Usage(format!(
+            "{} left images but {} right images",
+            a.left.len(),
+            a.right.len()
+        )));
+    }
+    let (l, missing_l) = detect::detect_in_files(&a.left, board)?;
+    let (r, missing_r) = detect::detect_in_files(&a.right, board)?;
+    for f in missing_l.iter().chain(&missing_r) {
+        println!("no board found in {}", f.display());
+    }
+    let view = |set: &CornerSet, f: &PathBuf| {
+        let name = f
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        set.views.iter().find(|v| v.name == name).cloned()
+    };
+    let (lv, rv): (Vec<_>, Vec<_>) = a
+        .left
+        .iter()
+        .zip(&a.right)
+        .filter_map(|(lf, rf)| Some((view(&l, lf)?, view(&r, rf)?)))
+        .unzip();
+    println!(
+        "board found by both cameras in {} of {} pairs",
+        lv.len(),
+        a.left.len()
+    );
+    Ok((
+        CornerSet {
+            image_size: l.image_size,
+            views: lv,
+        },
+        CornerSet {
+            image_size: r.image_size,
+            views: rv,
+        },
+    ))
 }

@@ -82,3 +82,68 @@ fn detects_every_left_board_at_opencv_precision() {
     assert!(median <= 0.05, "median {median}");
     assert!(cal.rms_px <= 0.20, "RMS {}", cal.rms_px);
 }
+
+fn images(side: &str) -> Vec<std::path::PathBuf> {
+    [1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14]
+        .iter()
+        .map(|i| {
+            shared(&format!(
+                "data/calibration/opencv-samples-stereo/{side}{i:02}.jpg"
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn stereo_from_the_13_image_pairs_has_the_reference_baseline() {
+    use arch3d_engine::calib::detect::detect_in_files;
+    use arch3d_engine::calib::stereo::calibrate_stereo;
+    let (left, lm) = detect_in_files(&images("left"), &BOARD).unwrap();
+    let (right, rm) = detect_in_files(&images("right"), &BOARD).unwrap();
+    assert!(
+        lm.is_empty() && rm.is_empty(),
+        "boards missing in {lm:?} {rm:?}"
+    );
+    let cal = calibrate_stereo(&BOARD, &left, &right, &CameraOptions::default(), None).unwrap();
+    let squares = cal.t_right_left.translation.vector.norm() / BOARD.square;
+    eprintln!(
+        "stereo from images: RMS {:.4} px, baseline {squares:.4} squares",
+        cal.rms_px
+    );
+    assert!(
+        (squares - 3.3273).abs() <= 0.002 * 3.3273,
+        "baseline {squares}"
+    );
+    assert!(cal.rms_px <= 0.22, "RMS {}", cal.rms_px);
+}
+
+#[test]
+fn a_board_size_that_matches_nothing_finds_no_board() {
+    use arch3d_engine::calib::detect::detect_in_files;
+    let other = Board {
+        cols: 7,
+        rows: 5,
+        square: 25.0,
+    };
+    let (set, missing) = detect_in_files(&images("left")[..3], &other).unwrap();
+    assert!(
+        set.views.is_empty() && missing.len() == 3,
+        "{} views found",
+        set.views.len()
+    );
+    let err = calibrate_camera(&other, &set, &CameraOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("at least 3"), "{err}");
+}
+
+#[test]
+fn an_unreadable_image_is_named() {
+    use arch3d_engine::calib::detect::detect_in_files;
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("left99.jpg");
+    let bytes = std::fs::read(&images("left")[0]).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 3]).unwrap();
+    let err = detect_in_files(&[bad], &BOARD).unwrap_err().to_string();
+    assert!(err.contains("left99.jpg") && err.contains("JPEG"), "{err}");
+}

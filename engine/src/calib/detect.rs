@@ -334,6 +334,30 @@ pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
         let Some((_, imin, jmin, transposed)) = best else {
             continue;
         };
+        // Corners outside the window that look as point-symmetric as those inside are inner
+        // corners too: the board is larger than the one asked for, which is no match.
+        let (wi, wj) = if transposed {
+            (rows, cols)
+        } else {
+            (cols, rows)
+        };
+        let in_window =
+            |k: &(i32, i32)| k.0 >= imin && k.0 < imin + wi && k.1 >= jmin && k.1 < jmin + wj;
+        let mut inner: Vec<f64> = grid
+            .iter()
+            .filter(|(k, _)| in_window(k))
+            .map(|(_, &i)| asymmetry(img, pts[i], 5.0))
+            .collect();
+        inner.sort_by(f64::total_cmp);
+        let typical = inner[inner.len() / 2];
+        let look_inner = grid
+            .iter()
+            .filter(|(k, _)| !in_window(k))
+            .filter(|(_, &i)| asymmetry(img, pts[i], 5.0) <= 2.0 * typical)
+            .count();
+        if look_inner > (cols.min(rows) / 2) as usize {
+            return None;
+        }
         let _ = (ni, nj);
         // Index (c, r) on the board: c along the `cols` axis, r along the `rows` axis.
         let at = |c: i32, r: i32| {
@@ -373,4 +397,57 @@ pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
         return Some(out);
     }
     None
+}
+
+/// Detects the board in every image file: the corner set of the images where it was found, and
+/// the images where it was not. Unreadable files and images of different sizes are errors.
+pub fn detect_in_files(
+    files: &[std::path::PathBuf],
+    board: &Board,
+) -> crate::Result<(crate::calib::CornerSet, Vec<std::path::PathBuf>)> {
+    use crate::image::{read_image, Pixels};
+    let mut views = Vec::new();
+    let mut missing = Vec::new();
+    let mut size = None;
+    for file in files {
+        let img = read_image(file)?;
+        let Pixels::U8(px) = &img.pixels else {
+            return Err(crate::Error::invalid(
+                file,
+                "bit depth",
+                "chessboard images must be 8-bit",
+            ));
+        };
+        let first = *size.get_or_insert((img.width, img.height));
+        if first != (img.width, img.height) {
+            return Err(crate::Error::invalid(
+                file,
+                "size",
+                format!(
+                    "{}x{}, but the first image is {}x{}",
+                    img.width, img.height, first.0, first.1
+                ),
+            ));
+        }
+        let gray = Gray {
+            width: img.width as usize,
+            height: img.height as usize,
+            pixels: px,
+        };
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        match find_chessboard(&gray, board) {
+            Some(corners) => views.push(crate::calib::CornerView { name, corners }),
+            None => missing.push(file.clone()),
+        }
+    }
+    Ok((
+        crate::calib::CornerSet {
+            image_size: size.unwrap_or((0, 0)),
+            views,
+        },
+        missing,
+    ))
 }

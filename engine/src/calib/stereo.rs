@@ -150,6 +150,70 @@ fn pack(t: &Isometry3<f64>) -> [f64; 6] {
     [w.x, w.y, w.z, v.x, v.y, v.z]
 }
 
+/// A board of this kind looks the same after a half turn, so a detector may number a view's
+/// corners from either end, and the two cameras need not agree. Per pair, keeps the right
+/// view's numbering or turns it (and its pose) so that the relative pose agrees with the
+/// consensus of all pairs.
+fn align_half_turns(
+    board: &Board,
+    left: &[(String, Isometry3<f64>)],
+    right: &mut [(String, Isometry3<f64>)],
+    set: &CornerSet,
+) -> CornerSet {
+    let (w, h) = (
+        f64::from(board.cols - 1) * board.square,
+        f64::from(board.rows - 1) * board.square,
+    );
+    let half_turn = Isometry3::new(
+        Vector3::new(w, h, 0.0),
+        Vector3::new(0.0, 0.0, std::f64::consts::PI),
+    );
+    let rel = |i: usize, turned: bool| {
+        let r = if turned {
+            right[i].1 * half_turn
+        } else {
+            right[i].1
+        };
+        r * left[i].1.inverse()
+    };
+    let close = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+        (a.rotation.inverse() * b.rotation).angle() < 5f64.to_radians()
+            && (a.translation.vector - b.translation.vector).norm()
+                < 0.2 * a.translation.vector.norm().max(board.square)
+    };
+    let n = left.len();
+    let candidates: Vec<(usize, bool)> = (0..n).flat_map(|i| [(i, false), (i, true)]).collect();
+    let support = |c: &(usize, bool)| {
+        let r = rel(c.0, c.1);
+        (0..n)
+            .filter(|&j| close(&r, &rel(j, false)) || close(&r, &rel(j, true)))
+            .count()
+    };
+    let best = candidates
+        .iter()
+        .max_by_key(|c| support(c))
+        .copied()
+        .unwrap_or((0, false));
+    let reference = rel(best.0, best.1);
+    let turn: Vec<bool> = (0..n)
+        .map(|i| {
+            let d = |r: &Isometry3<f64>| {
+                (r.translation.vector - reference.translation.vector).norm()
+                    + board.square * (reference.rotation.inverse() * r.rotation).angle()
+            };
+            d(&rel(i, true)) < d(&rel(i, false))
+        })
+        .collect();
+    let mut out = set.clone();
+    for (i, t) in turn.into_iter().enumerate() {
+        if t {
+            right[i].1 *= half_turn;
+            out.views[i].corners.reverse();
+        }
+    }
+    out
+}
+
 /// Calibrates a stereo pair from corners of the same board views (view i of `left` pairs with
 /// view i of `right`); `fixed` holds the intrinsics given instead of estimating them.
 pub fn calibrate_stereo(
@@ -167,7 +231,8 @@ pub fn calibrate_stereo(
         )));
     }
     let cl = calibrate_camera(board, left, options)?;
-    let cr = calibrate_camera(board, right, options)?;
+    let mut cr = calibrate_camera(board, right, options)?;
+    let right = &align_half_turns(board, &cl.poses, &mut cr.poses, right);
     let (ml, mr) = fixed.unwrap_or((cl.model, cr.model));
     // Start T_right_left from the per-view estimates: the one of median x translation.
     let rels: Vec<Isometry3<f64>> = cl
