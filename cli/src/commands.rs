@@ -246,6 +246,24 @@ enum BenchCommand {
     /// Decode + triangulate one view with the frames in memory, on the CPU mirror and the GPU,
     /// beside a plain pass over every frame byte.
     Reconstruct(BenchArgs),
+    /// Chessboard detection + camera calibration of a set of images.
+    Calibrate(BenchCalibrateArgs),
+}
+
+#[derive(Args, Debug)]
+struct BenchCalibrateArgs {
+    /// Chessboard images.
+    #[arg(long, num_args = 1.., required = true)]
+    images: Vec<PathBuf>,
+    /// Inner corners of the board, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in millimetres.
+    #[arg(long, default_value_t = 25.0)]
+    square: f64,
+    /// Timed runs (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
 }
 
 #[derive(Args, Debug)]
@@ -294,6 +312,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Reconstruct(a) => reconstruct_cmd(a),
         Command::Rig(RigCommand::Import(a)) => rig_import(a),
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
+        Command::Bench(BenchCommand::Calibrate(a)) => bench_calibrate(a),
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
         Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
         Command::Calibrate(CalibrateCommand::Stereo(a)) => calibrate_stereo(a),
@@ -834,4 +853,35 @@ fn stereo_corner_sets(
             views: rv,
         },
     ))
+}
+
+fn bench_calibrate(a: BenchCalibrateArgs) -> Result<()> {
+    use arch3d_engine::calib::{calibrate_camera, detect, Board, CameraOptions};
+    let board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    // Decoding the files is part of the job, as it is for OpenCV's imread.
+    let mut times = Vec::new();
+    let mut rms = 0.0;
+    for i in 0..=a.repeats.max(1) {
+        let t = Instant::now();
+        let (set, _) = detect::detect_in_files(&a.images, &board)?;
+        let cal = calibrate_camera(&board, &set, &CameraOptions::default())?;
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+        rms = cal.rms_px;
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    println!(
+        "arch3d detect + calibrate, {} images: {:.1} ms (median of {}), RMS {rms:.6} px",
+        a.images.len(),
+        median * 1e3,
+        times.len()
+    );
+    println!("arch3d_seconds {median:.6}");
+    Ok(())
 }

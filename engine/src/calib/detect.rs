@@ -22,31 +22,35 @@ pub struct Gray<'a> {
 }
 
 fn gaussian_blur(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
-    let r = (3.0 * sigma).ceil() as isize;
-    let kernel: Vec<f32> = (-r..=r)
-        .map(|i| (-((i * i) as f32) / (2.0 * sigma * sigma)).exp())
+    let r = (3.0 * sigma).ceil() as usize;
+    let kernel: Vec<f32> = (0..=2 * r)
+        .map(|i| (-((i as f32 - r as f32).powi(2)) / (2.0 * sigma * sigma)).exp())
         .collect();
     let sum: f32 = kernel.iter().sum();
     let kernel: Vec<f32> = kernel.iter().map(|k| k / sum).collect();
-    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
+    // Rows padded by replicating their ends, so that the inner loops need no bounds logic.
     let mut tmp = vec![0.0f32; w * h];
+    let mut padded = vec![0.0f32; w + 2 * r];
     for y in 0..h {
-        for x in 0..w {
-            tmp[y * w + x] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, c)| c * src[y * w + clamp(x as isize + k as isize - r, w)])
-                .sum();
+        let row = &src[y * w..(y + 1) * w];
+        padded[..r].fill(row[0]);
+        padded[r..r + w].copy_from_slice(row);
+        padded[r + w..].fill(row[w - 1]);
+        let out = &mut tmp[y * w..(y + 1) * w];
+        for (k, c) in kernel.iter().enumerate() {
+            for (o, v) in out.iter_mut().zip(&padded[k..k + w]) {
+                *o += c * v;
+            }
         }
     }
     let mut out = vec![0.0f32; w * h];
     for y in 0..h {
-        for x in 0..w {
-            out[y * w + x] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, c)| c * tmp[clamp(y as isize + k as isize - r, h) * w + x])
-                .sum();
+        let dst = &mut out[y * w..(y + 1) * w];
+        for (k, c) in kernel.iter().enumerate() {
+            let yy = (y + k).saturating_sub(r).min(h - 1);
+            for (o, v) in dst.iter_mut().zip(&tmp[yy * w..(yy + 1) * w]) {
+                *o += c * v;
+            }
         }
     }
     out
@@ -76,6 +80,22 @@ fn saddle_candidates(img: &Gray, max_count: usize) -> Vec<(Point2<f64>, f32)> {
         for x in nms as usize..w.saturating_sub(nms as usize) {
             let v = resp[y * w + x];
             if v <= 0.01 * max {
+                continue;
+            }
+            // Cheap 3x3 test first: most pixels fail it.
+            let local = [
+                (-1isize, -1isize),
+                (0, -1),
+                (1, -1),
+                (-1, 0),
+                (1, 0),
+                (-1, 1),
+                (0, 1),
+                (1, 1),
+            ];
+            if local.iter().any(|(dx, dy)| {
+                resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize] >= v
+            }) {
                 continue;
             }
             let is_max = (-nms..=nms).all(|dy| {
@@ -174,10 +194,33 @@ pub fn corner_subpix(
     let mut c = start;
     let mut patch = vec![0.0f64; (win + 2) * (win + 2)];
     for _ in 0..max_iter {
+        // Every patch sample shares one fractional offset: weights once, then integer reads
+        // (bounds-checked only when the patch touches the image border).
         let off = (win + 1) as f64 / 2.0;
+        let (x0, y0) = ((c.x - off).floor(), (c.y - off).floor());
+        let (fx, fy) = (c.x - off - x0, c.y - off - y0);
+        let (w00, w01, w10, w11) = (
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        );
+        let (xi, yi) = (x0 as isize, y0 as isize);
+        let n = (win + 2) as isize;
+        let inside =
+            xi >= 0 && yi >= 0 && xi + n < img.width as isize && yi + n < img.height as isize;
         for i in 0..win + 2 {
             for j in 0..win + 2 {
-                patch[i * (win + 2) + j] = sample(img, c.x - off + j as f64, c.y - off + i as f64);
+                patch[i * (win + 2) + j] = if inside {
+                    let at = |dx: usize, dy: usize| {
+                        f64::from(
+                            img.pixels[(yi as usize + i + dy) * img.width + xi as usize + j + dx],
+                        )
+                    };
+                    w00 * at(0, 0) + w01 * at(1, 0) + w10 * at(0, 1) + w11 * at(1, 1)
+                } else {
+                    sample(img, c.x - off + j as f64, c.y - off + i as f64)
+                };
             }
         }
         let (mut a, mut b, mut cc, mut bb1, mut bb2) = (0.0, 0.0, 0.0, 0.0, 0.0);
@@ -399,17 +442,16 @@ pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
     None
 }
 
-/// Detects the board in every image file: the corner set of the images where it was found, and
-/// the images where it was not. Unreadable files and images of different sizes are errors.
+/// Detects the board in every image file (in parallel over the available cores): the corner
+/// set of the images where it was found, and the images where it was not. Unreadable files and
+/// images of different sizes are errors.
 pub fn detect_in_files(
     files: &[std::path::PathBuf],
     board: &Board,
 ) -> crate::Result<(crate::calib::CornerSet, Vec<std::path::PathBuf>)> {
     use crate::image::{read_image, Pixels};
-    let mut views = Vec::new();
-    let mut missing = Vec::new();
-    let mut size = None;
-    for file in files {
+    type Found = crate::Result<((u32, u32), Option<Vec<Point2<f64>>>)>;
+    let one = |file: &std::path::PathBuf| -> Found {
         let img = read_image(file)?;
         let Pixels::U8(px) = &img.pixels else {
             return Err(crate::Error::invalid(
@@ -418,27 +460,53 @@ pub fn detect_in_files(
                 "chessboard images must be 8-bit",
             ));
         };
-        let first = *size.get_or_insert((img.width, img.height));
-        if first != (img.width, img.height) {
-            return Err(crate::Error::invalid(
-                file,
-                "size",
-                format!(
-                    "{}x{}, but the first image is {}x{}",
-                    img.width, img.height, first.0, first.1
-                ),
-            ));
-        }
         let gray = Gray {
             width: img.width as usize,
             height: img.height as usize,
             pixels: px,
         };
+        Ok(((img.width, img.height), find_chessboard(&gray, board)))
+    };
+    let threads = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        .max(1);
+    let mut results: Vec<Option<Found>> = files.iter().map(|_| None).collect();
+    std::thread::scope(|s| {
+        for (chunk, out) in files
+            .chunks(files.len().div_ceil(threads).max(1))
+            .zip(results.chunks_mut(files.len().div_ceil(threads).max(1)))
+        {
+            let one = &one;
+            s.spawn(move || {
+                for (f, o) in chunk.iter().zip(out.iter_mut()) {
+                    *o = Some(one(f));
+                }
+            });
+        }
+    });
+    let mut views = Vec::new();
+    let mut missing = Vec::new();
+    let mut size = None;
+    for (file, r) in files.iter().zip(results) {
+        let (dims, corners) =
+            r.ok_or_else(|| crate::Error::Usage("detection thread failed".into()))??;
+        let first = *size.get_or_insert(dims);
+        if first != dims {
+            return Err(crate::Error::invalid(
+                file,
+                "size",
+                format!(
+                    "{}x{}, but the first image is {}x{}",
+                    dims.0, dims.1, first.0, first.1
+                ),
+            ));
+        }
         let name = file
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        match find_chessboard(&gray, board) {
+        match corners {
             Some(corners) => views.push(crate::calib::CornerView { name, corners }),
             None => missing.push(file.clone()),
         }
