@@ -349,3 +349,75 @@ impl CameraCalibration {
         })
     }
 }
+
+/// The pose `T_cam_board` of one view for a known camera (intrinsics held fixed), and the RMS
+/// reprojection error: homography start, then the same bundle refinement over the pose alone.
+pub fn board_pose(
+    model: &PinholeModel,
+    board: &Board,
+    corners: &[Point2<f64>],
+) -> Result<(Isometry3<f64>, f64)> {
+    if corners.len() != board.corner_count() {
+        return Err(Error::Usage(format!(
+            "{} corners for a board of {}",
+            corners.len(),
+            board.corner_count()
+        )));
+    }
+    // Undistorted normalised corners make the board→image map a homography with K = I.
+    let normalised: Vec<Point2<f64>> = corners
+        .iter()
+        .map(|c| Point2::from(model.undistort_pixel(*c)))
+        .collect();
+    let h = zhang::homography(&zhang::board_xy(board), &normalised)
+        .ok_or_else(|| Error::Usage("no homography fits the corners".into()))?;
+    let mut r1 = h.column(0).into_owned();
+    let s = 1.0 / r1.norm();
+    r1 *= s;
+    let mut r2 = h.column(1) * s;
+    let mut t = h.column(2) * s;
+    if t.z < 0.0 {
+        r1 = -r1;
+        r2 = -r2;
+        t = -t;
+    }
+    let r = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
+    let svd = r.svd(true, true);
+    let rot = Rotation3::from_matrix_unchecked(
+        svd.u.unwrap_or_else(Matrix3::identity) * svd.v_t.unwrap_or_else(Matrix3::identity),
+    );
+    let views = [CornerView {
+        name: "view".into(),
+        corners: corners.to_vec(),
+    }];
+    let problem = Bundle {
+        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        views: &views,
+        size: (model.width, model.height),
+        aspect: None,
+    };
+    let mut x0 = vec![
+        model.fx,
+        model.fy,
+        model.cx,
+        model.cy,
+        model.dist[0],
+        model.dist[1],
+        model.dist[2],
+        model.dist[3],
+        model.dist[4],
+    ];
+    x0.extend(rot.scaled_axis().iter());
+    x0.extend(t.iter());
+    let mut lm = LmOptions::new(problem.parameter_count());
+    for i in 0..INTRINSICS {
+        lm.bounds[i] = (x0[i], x0[i]);
+    }
+    let rep = levenberg_marquardt(&problem, &x0, &lm)?;
+    let (r, t) = Bundle::pose(&rep.x, 0);
+    let pose = Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_rotation_matrix(&r),
+    );
+    Ok((pose, (rep.sum_squares / corners.len() as f64).sqrt()))
+}

@@ -5,6 +5,7 @@ pub mod camera;
 pub mod corners;
 pub mod detect;
 pub mod handeye;
+pub mod projector;
 pub mod stereo;
 pub mod zhang;
 

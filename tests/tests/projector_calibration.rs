@@ -1,0 +1,323 @@
+//! Projector calibration the Moreno–Taubin way on Gray-code captures rendered for a known
+//! camera, projector and board poses, and on kamino410's real capture.
+
+use arch3d_engine::calib::projector::{calibrate_projector, local_homography_corners, DecodedPose};
+use arch3d_engine::calib::{Board, CameraOptions, CornerSet, CornerView};
+use arch3d_engine::camera::PinholeModel;
+use arch3d_engine::capture::FrameStack;
+use arch3d_engine::image::Pixels;
+use arch3d_engine::kernels::decode::{decode_cpu, AxisDecode};
+use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
+use arch3d_tests::Lcg;
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+
+const BOARD: Board = Board {
+    cols: 9,
+    rows: 6,
+    square: 20.0,
+};
+const SIZE: (u32, u32) = (800, 600);
+
+fn camera() -> PinholeModel {
+    PinholeModel {
+        width: SIZE.0,
+        height: SIZE.1,
+        fx: 900.0,
+        fy: 902.0,
+        cx: 401.5,
+        cy: 297.0,
+        dist: [-0.05, 0.02, 0.0, 0.0, 0.0],
+    }
+}
+
+fn projector() -> PinholeModel {
+    PinholeModel {
+        width: SIZE.0,
+        height: SIZE.1,
+        fx: 1100.0,
+        fy: 1098.0,
+        cx: 402.0,
+        cy: 305.0,
+        dist: [-0.03, 0.0, 0.0, 0.0, 0.0],
+    }
+}
+
+/// `T_proj_cam`: the projector 90 mm to the camera's right, turned 12° towards it.
+fn t_proj_cam() -> Isometry3<f64> {
+    Isometry3::new(
+        Vector3::new(90.0, 5.0, 0.0),
+        Vector3::new(0.01, -12f64.to_radians(), 0.0),
+    )
+    .inverse()
+}
+
+fn poses() -> Vec<Isometry3<f64>> {
+    (0..5)
+        .map(|i| {
+            let a = i as f64;
+            Isometry3::new(
+                Vector3::new(-75.0 + 4.0 * a, -40.0 + 3.0 * a, 340.0 + 12.0 * a),
+                Vector3::new(
+                    0.35 * (a * 1.1).sin(),
+                    0.4 * (a * 0.7 + 0.5).cos(),
+                    0.1 * a - 0.2,
+                ),
+            )
+        })
+        .collect()
+}
+
+/// The Gray-code frames the camera sees of white paper on the board plane at `pose`
+/// (`T_cam_board`), 16-bit, with `noise` levels of Gaussian noise. Each camera pixel integrates
+/// the pattern over its area (3×3 samples, the projector coordinates interpolated between the
+/// pixel's corners), as a real sensor does; point sampling would alias the 1-pixel stripes.
+fn render(codec: &Codec, pose: &Isometry3<f64>, noise: f64, seed: u64) -> FrameStack {
+    let (cam, proj, tpc) = (camera(), projector(), t_proj_cam());
+    let n = codec.frame_count(SIZE.0, SIZE.1);
+    let frames: Vec<_> = (0..n)
+        .map(|i| codec.frame(i, SIZE.0, SIZE.1).unwrap())
+        .collect();
+    let normal = pose.rotation * Vector3::z();
+    let origin = pose.translation.vector;
+    // Projector coordinates of every pixel corner (u ± 0.5, v ± 0.5).
+    let (cw, ch) = (SIZE.0 as usize + 1, SIZE.1 as usize + 1);
+    let corners: Vec<Option<Point2<f64>>> = (0..cw * ch)
+        .map(|k| {
+            let (x, y) = ((k % cw) as f64 - 0.5, (k / cw) as f64 - 0.5);
+            let ray = cam.undistort_pixel(Point2::new(x, y));
+            let d = Vector3::new(ray.x, ray.y, 1.0);
+            let t = normal.dot(&origin) / normal.dot(&d);
+            proj.project(&(tpc * Point3::from(d * t)))
+        })
+        .collect();
+    let mut rng = Lcg(seed);
+    let pixels = (SIZE.0 * SIZE.1) as usize;
+    let mut samples = vec![0u16; pixels * n as usize];
+    for v in 0..SIZE.1 as usize {
+        for u in 0..SIZE.0 as usize {
+            let quad = [
+                corners[v * cw + u],
+                corners[v * cw + u + 1],
+                corners[(v + 1) * cw + u],
+                corners[(v + 1) * cw + u + 1],
+            ];
+            let sub: Option<Vec<Point2<f64>>> =
+                quad.iter().copied().collect::<Option<Vec<_>>>().map(|q| {
+                    let mut pts = Vec::with_capacity(9);
+                    for sy in [1.0 / 6.0, 0.5, 5.0 / 6.0] {
+                        for sx in [1.0 / 6.0, 0.5, 5.0 / 6.0] {
+                            let top = q[0].coords * (1.0 - sx) + q[1].coords * sx;
+                            let bottom = q[2].coords * (1.0 - sx) + q[3].coords * sx;
+                            pts.push(Point2::from(top * (1.0 - sy) + bottom * sy));
+                        }
+                    }
+                    pts
+                });
+            for (f, frame) in frames.iter().enumerate() {
+                // The projector lights only what its image covers.
+                let lit = |p: &Point2<f64>| {
+                    p.x > -0.5
+                        && p.y > -0.5
+                        && p.x < f64::from(SIZE.0) - 0.5
+                        && p.y < f64::from(SIZE.1) - 0.5
+                };
+                let light = sub.as_ref().map_or(0.0, |pts| {
+                    pts.iter()
+                        .map(|p| {
+                            if lit(p) {
+                                frame.intensity(p.x, p.y)
+                            } else {
+                                0.0
+                            }
+                        })
+                        .sum::<f64>()
+                        / 9.0
+                });
+                let level = 15.0 + 200.0 * light + noise * rng.gauss();
+                samples[f * pixels + v * SIZE.0 as usize + u] =
+                    (level / 255.0 * 65535.0).clamp(0.0, 65535.0).round() as u16;
+            }
+        }
+    }
+    FrameStack {
+        width: SIZE.0,
+        height: SIZE.1,
+        frames: n,
+        bit_depth: 16,
+        samples: Pixels::U16(samples),
+    }
+}
+
+fn decode(stack: &FrameStack, codec: &Codec) -> Vec<AxisDecode> {
+    let plans: Vec<_> = codec
+        .plans(SIZE.0, SIZE.1, &DecodeParams::default())
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    decode_cpu(&stack.view(), &plans, 2).unwrap()
+}
+
+fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
+    let codec = Codec::GrayInverse { axes: Axes::Both };
+    let cam = camera();
+    let mut views = Vec::new();
+    let mut decoded = Vec::new();
+    for (i, pose) in poses().iter().enumerate() {
+        let corners = (0..BOARD.corner_count())
+            .map(|k| cam.project(&(pose * BOARD.point(k))).unwrap())
+            .collect();
+        views.push(CornerView {
+            name: format!("pose{i}"),
+            corners,
+        });
+        decoded.push(decode(&render(&codec, pose, noise, 3 + i as u64), &codec));
+    }
+    let poses: Vec<DecodedPose> = decoded
+        .iter()
+        .map(|d| DecodedPose {
+            width: SIZE.0 as usize,
+            column: &d[0],
+            row: &d[1],
+        })
+        .collect();
+    let set = CornerSet {
+        image_size: SIZE,
+        views,
+    };
+    let cal =
+        calibrate_projector(&BOARD, &set, &poses, SIZE, 7, &CameraOptions::default()).unwrap();
+    assert!(
+        cal.dropped_views.is_empty(),
+        "dropped {:?}",
+        cal.dropped_views
+    );
+    // Reprojection against the true projector corners (board corners through the true chain).
+    let truth = projector();
+    let mut sq = 0.0;
+    let mut n = 0.0;
+    for (view, pose) in cal.projector_corners.views.iter().zip(crate::poses()) {
+        for (k, c) in view.corners.iter().enumerate() {
+            let t = truth
+                .project(&(t_proj_cam() * (pose * BOARD.point(k))))
+                .unwrap();
+            sq += (c - t).norm_squared();
+            n += 1.0;
+        }
+    }
+    (cal.pair.right, (sq / n).sqrt(), cal.pair.rms_px)
+}
+
+#[test]
+fn moreno_taubin_recovers_the_projector_without_noise() {
+    let (p, corner_rms, pair_rms) = calibrate(0.0);
+    let t = projector();
+    eprintln!(
+        "Moreno–Taubin, no noise: projector fx {:.3} fy {:.3} cx {:.3} cy {:.3} (truth {} {} {} {}); corners {corner_rms:.4} px from the truth; pair RMS {pair_rms:.4} px",
+        p.fx, p.fy, p.cx, p.cy, t.fx, t.fy, t.cx, t.cy
+    );
+    for (a, b) in [(p.fx, t.fx), (p.fy, t.fy), (p.cx, t.cx), (p.cy, t.cy)] {
+        assert!((a - b).abs() <= 1e-3 * b.abs(), "{a} vs {b}");
+    }
+    assert!(
+        corner_rms <= 0.05,
+        "projector corners {corner_rms} px from the truth"
+    );
+}
+
+#[test]
+fn moreno_taubin_error_with_noise_is_as_stated() {
+    let (p, corner_rms, _) = calibrate(8.0);
+    let t = projector();
+    let rel = (p.fx - t.fx).abs() / t.fx;
+    eprintln!(
+        "Moreno–Taubin, σ = 8 levels: fx off by {:.3} %, corners {corner_rms:.4} px from the truth",
+        100.0 * rel
+    );
+    assert!(
+        rel <= 5e-3 && corner_rms <= 0.1,
+        "fx {} corners {corner_rms}",
+        p.fx
+    );
+}
+
+#[test]
+fn kamino410_moreno_taubin_corners_fit_its_projector() {
+    use arch3d_engine::calib::camera::board_pose;
+    use arch3d_engine::calib::detect::find_chessboard;
+    use arch3d_engine::calib::detect::Gray;
+    use arch3d_engine::capture::CaptureManifest;
+    use arch3d_engine::kernels::Compute;
+    use arch3d_engine::opencv::SizeOverrides;
+    use arch3d_engine::reconstruct::load_rig;
+    use arch3d_tests::{manifest, shared, shared_root};
+    // kamino410's board: 9x7 inner corners of 75 units, the calibration's length unit
+    // (its README's `calibrate.py 768 1024 9 7 75 ...`).
+    let board = Board {
+        cols: 9,
+        rows: 7,
+        square: 75.0,
+    };
+    let m = CaptureManifest::load(&manifest("kamino410_capture0.capture.json"), &shared_root())
+        .unwrap();
+    let stack = FrameStack::load(&m.cameras[0].files, 8, 2).unwrap();
+    let white = arch3d_engine::image::read_image(&m.cameras[0].files[40]).unwrap();
+    let Pixels::U8(px) = &white.pixels else {
+        panic!("8-bit")
+    };
+    let corners = find_chessboard(
+        &Gray {
+            width: 1280,
+            height: 1024,
+            pixels: px,
+        },
+        &board,
+    )
+    .expect("board in graycode_40");
+    let plans: Vec<_> = m
+        .codec
+        .plans(1024, 768, &m.decode)
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    let d = arch3d_engine::kernels::decode::decode(&Compute::cpu(), &stack.view(), &plans).unwrap();
+    // kamino410's own window: half size ceil(width / 180).
+    let mapped: Vec<Point2<f64>> = local_homography_corners(
+        &corners,
+        &DecodedPose {
+            width: 1280,
+            column: &d[0],
+            row: &d[1],
+        },
+        8,
+    )
+    .into_iter()
+    .collect::<Option<Vec<_>>>()
+    .expect("every corner's window decodes");
+    let rig = load_rig(
+        &shared("data/structured-light/kamino410-procam-capture0/calibration_result.xml"),
+        SizeOverrides {
+            camera: None,
+            projector: Some((1024, 768)),
+        },
+    )
+    .unwrap();
+    let proj = rig.projector.as_ref().unwrap().model;
+    let (_, rms) = board_pose(&proj, &board, &mapped).unwrap();
+    // Through the file's full chain (camera pose, then its roration/translation) the corners
+    // land hundreds of pixels off: see kamino410_plane.rs for that inconsistency of the file.
+    let (cam_pose, cam_rms) = board_pose(&rig.cameras[0].model, &board, &corners).unwrap();
+    let chain: Vec<f64> = (0..board.corner_count())
+        .filter_map(|k| {
+            proj.project(&(rig.t_proj_cam(0).unwrap() * (cam_pose * board.point(k))))
+                .map(|p| (p - mapped[k]).norm_squared())
+        })
+        .collect();
+    eprintln!(
+        "kamino410: Moreno–Taubin corners fit the file's projector at {rms:.3} px RMS (camera corners {cam_rms:.3} px); \
+         through the file's camera–projector transform {} of {} corners land in front of the projector, {:.0} px RMS",
+        chain.len(),
+        board.corner_count(),
+        (chain.iter().sum::<f64>() / chain.len().max(1) as f64).sqrt()
+    );
+    assert!(rms <= 1.0, "RMS {rms}");
+}
