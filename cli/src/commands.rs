@@ -45,6 +45,31 @@ enum CalibrateCommand {
     Handeye(CalibrateHandEyeArgs),
     /// Two cameras and their relative pose from corners of the same board views.
     Stereo(CalibrateStereoArgs),
+    /// Camera and projector from Gray-code captures of a chessboard in several poses
+    /// (Moreno–Taubin local homographies).
+    Projector(CalibrateProjectorArgs),
+}
+
+#[derive(Args, Debug)]
+struct CalibrateProjectorArgs {
+    /// One arch3d-capture/1 manifest per board pose (a Gray code with a white frame).
+    #[arg(long, num_args = 3.., required = true)]
+    captures: Vec<PathBuf>,
+    /// Inner corners of the board, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in millimetres.
+    #[arg(long)]
+    square: f64,
+    /// Half size of the homography window in camera pixels (default: image width / 180).
+    #[arg(long)]
+    window: Option<usize>,
+    /// Compute path for decoding.
+    #[arg(long)]
+    compute: Option<String>,
+    /// Output rig (arch3d-rig/1: cam0 and the projector).
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -316,6 +341,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
         Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
         Command::Calibrate(CalibrateCommand::Stereo(a)) => calibrate_stereo(a),
+        Command::Calibrate(CalibrateCommand::Projector(a)) => calibrate_projector(a),
     }
 }
 
@@ -883,5 +909,143 @@ fn bench_calibrate(a: BenchCalibrateArgs) -> Result<()> {
         times.len()
     );
     println!("arch3d_seconds {median:.6}");
+    Ok(())
+}
+
+fn calibrate_projector(a: CalibrateProjectorArgs) -> Result<()> {
+    use arch3d_engine::calib::detect::{find_chessboard, Gray};
+    use arch3d_engine::calib::projector::{self, DecodedPose};
+    use arch3d_engine::calib::{Board, CameraOptions, CornerSet, CornerView};
+    use arch3d_engine::rig::{Isometry, Rig, RigDevice};
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {}",
+            a.square
+        )));
+    }
+    let board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    let compute = compute_from(a.compute.as_deref())?;
+    let mut views = Vec::new();
+    let mut decoded = Vec::new();
+    let mut size = None;
+    let mut projector_size = None;
+    for path in &a.captures {
+        let m = CaptureManifest::load(path, &shared_root())?;
+        let (pw, ph) = m.projector_size;
+        if *projector_size.get_or_insert((pw, ph)) != (pw, ph) {
+            return Err(Error::invalid(
+                path,
+                "projector",
+                "all captures must share one projector size",
+            ));
+        }
+        let white = m.codec.white_frame(pw, ph).ok_or_else(|| {
+            Error::invalid(path, "codec", "needs a white frame to find the board in")
+        })?;
+        let cam = m
+            .cameras
+            .first()
+            .ok_or_else(|| Error::invalid(path, "cameras", "no camera"))?;
+        let stack = FrameStack::load(&cam.files, m.bit_depth, threads())?;
+        if stack.bit_depth != 8 {
+            return Err(Error::invalid(
+                path,
+                "bit_depth",
+                "projector calibration reads 8-bit captures",
+            ));
+        }
+        let arch3d_engine::image::Pixels::U8(px) = &stack.samples else {
+            return Err(Error::invalid(
+                path,
+                "bit_depth",
+                "projector calibration reads 8-bit captures",
+            ));
+        };
+        let n = stack.width as usize * stack.height as usize;
+        let white_px = &px[white as usize * n..(white as usize + 1) * n];
+        let gray = Gray {
+            width: stack.width as usize,
+            height: stack.height as usize,
+            pixels: white_px,
+        };
+        let Some(corners) = find_chessboard(&gray, &board) else {
+            println!("no board found in the white frame of {}", path.display());
+            continue;
+        };
+        size.get_or_insert((stack.width, stack.height));
+        let plans: Vec<_> = m
+            .codec
+            .plans(pw, ph, &m.decode)
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect();
+        let d = arch3d_engine::kernels::decode::decode(&compute, &stack.view(), &plans)?;
+        if d.len() != 2 {
+            return Err(Error::invalid(
+                path,
+                "codec",
+                "needs both columns and rows (axes: both)",
+            ));
+        }
+        views.push(CornerView {
+            name: path.display().to_string(),
+            corners,
+        });
+        decoded.push((stack.width as usize, d));
+    }
+    let (size, projector_size) = (size.unwrap_or((0, 0)), projector_size.unwrap_or((0, 0)));
+    let poses: Vec<DecodedPose> = decoded
+        .iter()
+        .map(|(w, d)| DecodedPose {
+            width: *w,
+            column: &d[0],
+            row: &d[1],
+        })
+        .collect();
+    let half = a.window.unwrap_or((size.0 as usize).div_ceil(180).max(2));
+    let cal = projector::calibrate_projector(
+        &board,
+        &CornerSet {
+            image_size: size,
+            views,
+        },
+        &poses,
+        projector_size,
+        half,
+        &CameraOptions::default(),
+    )?;
+    for v in &cal.dropped_views {
+        println!("left out {v}: a corner's window did not decode");
+    }
+    let rig = Rig {
+        cameras: vec![RigDevice {
+            name: "cam0".into(),
+            model: cal.pair.left,
+            t_scanner_device: Isometry::identity(),
+        }],
+        projector: Some(RigDevice {
+            name: "proj".into(),
+            model: cal.pair.right,
+            t_scanner_device: cal.pair.t_right_left.inverse(),
+        }),
+        length_unit: "mm".into(),
+    };
+    rig.save(&a.output)?;
+    let p = &cal.pair.right;
+    println!(
+        "{} poses, camera–projector RMS {:.4} px: projector fx {:.3} fy {:.3} cx {:.3} cy {:.3}, baseline {:.3} mm -> {}",
+        poses.len(),
+        cal.pair.rms_px,
+        p.fx,
+        p.fy,
+        p.cx,
+        p.cy,
+        cal.pair.t_right_left.translation.vector.norm(),
+        a.output.display()
+    );
     Ok(())
 }

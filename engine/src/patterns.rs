@@ -242,6 +242,12 @@ impl Codec {
         }
     }
 
+    /// Index of the full-white frame, when the codec has one (chessboards are found in it).
+    pub fn white_frame(&self, width: u32, height: u32) -> Option<u32> {
+        let (white, _, _) = self.layout(width, height);
+        (white != NO_FRAME).then_some(white)
+    }
+
     /// Decoding plans, one per axis in frame order.
     pub fn plans(&self, width: u32, height: u32, params: &DecodeParams) -> Vec<(Axis, AxisPlan)> {
         let (white, black, starts) = self.layout(width, height);
