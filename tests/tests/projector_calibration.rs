@@ -321,3 +321,166 @@ fn kamino410_moreno_taubin_corners_fit_its_projector() {
     );
     assert!(rms <= 1.0, "RMS {rms}");
 }
+
+/// One 8-bit camera image of the plane at `pose`, each pixel the mean of 6×6 samples of
+/// `shade(board-frame point, projector pixel)` (the projector pixel is `None` outside its
+/// image): the sensor's integration over the pixel, so that corners come out unaliased. The
+/// sample rays are interpolated between the exact rays of the pixel's corners.
+fn render_plane(
+    pose: &Isometry3<f64>,
+    shade: &dyn Fn(Point3<f64>, Option<Point2<f64>>) -> f64,
+) -> Vec<u8> {
+    const S: usize = 6;
+    let (cam, proj, tpc) = (camera(), projector(), t_proj_cam());
+    let normal = pose.rotation * Vector3::z();
+    let d = normal.dot(&pose.translation.vector);
+    let inv = pose.inverse();
+    let cw = SIZE.0 as usize + 1;
+    let rays: Vec<Vector3<f64>> = (0..cw * (SIZE.1 as usize + 1))
+        .map(|k| {
+            let n = cam.undistort_pixel(Point2::new((k % cw) as f64 - 0.5, (k / cw) as f64 - 0.5));
+            Vector3::new(n.x, n.y, 1.0)
+        })
+        .collect();
+    let mut out = vec![0u8; (SIZE.0 * SIZE.1) as usize];
+    for v in 0..SIZE.1 as usize {
+        for u in 0..SIZE.0 as usize {
+            let (r00, r01, r10, r11) = (
+                rays[v * cw + u],
+                rays[v * cw + u + 1],
+                rays[(v + 1) * cw + u],
+                rays[(v + 1) * cw + u + 1],
+            );
+            let mut acc = 0.0;
+            for sy in 0..S {
+                for sx in 0..S {
+                    let (fx, fy) = ((sx as f64 + 0.5) / S as f64, (sy as f64 + 0.5) / S as f64);
+                    let ray = (r00 * (1.0 - fx) + r01 * fx) * (1.0 - fy)
+                        + (r10 * (1.0 - fx) + r11 * fx) * fy;
+                    let x = Point3::from(ray * (d / normal.dot(&ray)));
+                    let q = proj.project(&(tpc * x)).filter(|q| {
+                        q.x > -0.5
+                            && q.y > -0.5
+                            && q.x < f64::from(SIZE.0) - 0.5
+                            && q.y < f64::from(SIZE.1) - 0.5
+                    });
+                    acc += shade(inv * x, q);
+                }
+            }
+            out[v * SIZE.0 as usize + u] = (15.0 + 200.0 * acc / (S * S) as f64).round() as u8;
+        }
+    }
+    out
+}
+
+#[test]
+fn arch3d_way_recovers_the_projector() {
+    use arch3d_engine::calib::detect::{find_chessboard, Gray};
+    use arch3d_engine::calib::projector::{Arch3dView, ProjectedBoard};
+    let pattern = ProjectedBoard {
+        cols: 11,
+        rows: 7,
+        square_px: 55.0,
+        origin_px: Point2::new(125.0, 135.0),
+    };
+    let printed = |b: Point3<f64>, _: Option<Point2<f64>>| {
+        let (i, j) = ((b.x / BOARD.square).floor(), (b.y / BOARD.square).floor());
+        let inside = i >= -1.0
+            && j >= -1.0
+            && i <= f64::from(BOARD.cols) - 1.0
+            && j <= f64::from(BOARD.rows) - 1.0;
+        if inside && (i + j).rem_euclid(2.0) == 0.0 {
+            0.0
+        } else {
+            1.0
+        }
+    };
+    let projected =
+        |_: Point3<f64>, q: Option<Point2<f64>>| q.map_or(0.0, |q| pattern.intensity(q.x, q.y));
+    let images: Vec<(Vec<u8>, Vec<u8>)> = poses()
+        .iter()
+        .map(|pose| (render_plane(pose, &printed), render_plane(pose, &projected)))
+        .collect();
+    let detect = |px: &[u8], board: &Board| {
+        find_chessboard(
+            &Gray {
+                width: SIZE.0 as usize,
+                height: SIZE.1 as usize,
+                pixels: px,
+            },
+            board,
+        )
+    };
+    let noisy = |px: &[u8], sigma: f64, seed: u64| {
+        let mut rng = Lcg(seed);
+        px.iter()
+            .map(|&v| {
+                (f64::from(v) + sigma * rng.gauss())
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            })
+            .collect::<Vec<u8>>()
+    };
+    for sigma in [0.0, 2.0] {
+        let views: Vec<Arch3dView> = images
+            .iter()
+            .enumerate()
+            .map(|(i, (a, b))| Arch3dView {
+                printed: detect(&noisy(a, sigma, 2 * i as u64), &BOARD).expect("printed board"),
+                projected: detect(&noisy(b, sigma, 2 * i as u64 + 1), &pattern.board())
+                    .expect("projected board"),
+            })
+            .collect();
+        let (p, t, reproj, fit) = arch3d_calibrate(&pattern, &views);
+        eprintln!(
+            "Arch3D way, σ = {sigma} levels: projector fx {:.3} fy {:.3} cx {:.3} cy {:.3} (truth {} {} {} {}); true points reproject {reproj:.4} px; fit RMS {fit:.4} px",
+            p.fx, p.fy, p.cx, p.cy, t.fx, t.fy, t.cx, t.cy
+        );
+        // Without noise, the bounds; with 2 levels of image noise, twice them.
+        let (rel, px) = if sigma == 0.0 {
+            (1e-3, 0.05)
+        } else {
+            (2e-3, 0.1)
+        };
+        for (a, b) in [(p.fx, t.fx), (p.fy, t.fy), (p.cx, t.cx), (p.cy, t.cy)] {
+            assert!((a - b).abs() <= rel * b.abs(), "σ {sigma}: {a} vs {b}");
+        }
+        assert!(reproj <= px, "σ {sigma}: reprojection {reproj} px");
+    }
+}
+
+/// Calibrates the projector from Arch3D views: (estimate, truth, RMS reprojection of the true
+/// plane points of the projected corners through the estimate, fit RMS).
+fn arch3d_calibrate(
+    pattern: &arch3d_engine::calib::projector::ProjectedBoard,
+    views: &[arch3d_engine::calib::projector::Arch3dView],
+) -> (PinholeModel, PinholeModel, f64, f64) {
+    use arch3d_engine::calib::projector::calibrate_projector_arch3d;
+    let cal = calibrate_projector_arch3d(
+        &camera(),
+        &BOARD,
+        pattern,
+        views,
+        SIZE,
+        &CameraOptions::default(),
+    )
+    .expect("calibration");
+    let (p, t) = (cal.projector.model, projector());
+    let (tcp, tpc_est) = (t_proj_cam().inverse(), cal.t_proj_cam);
+    let mut sq = 0.0;
+    let mut n = 0.0;
+    for pose in poses() {
+        let normal = pose.rotation * Vector3::z();
+        let d = normal.dot(&pose.translation.vector);
+        for k in 0..pattern.corner_count() {
+            let c = pattern.corner(k);
+            let r = t.undistort_pixel(c);
+            let dir = tcp.rotation * Vector3::new(r.x, r.y, 1.0);
+            let o = tcp.translation.vector;
+            let x = Point3::from(o + dir * ((d - normal.dot(&o)) / normal.dot(&dir)));
+            sq += (p.project(&(tpc_est * x)).expect("in front") - c).norm_squared();
+            n += 1.0;
+        }
+    }
+    (p, t, (sq / n).sqrt(), cal.rms_px)
+}

@@ -87,7 +87,8 @@ const INTRINSICS: usize = 9;
 const PER_VIEW: usize = 6;
 
 struct Bundle<'a> {
-    board: Vec<Point3<f64>>,
+    /// Per view, the board points its corners see (planar, z = 0, in the view's board frame).
+    objects: Vec<Vec<Point3<f64>>>,
     views: &'a [CornerView],
     size: (u32, u32),
     aspect: Option<f64>,
@@ -125,7 +126,7 @@ impl LeastSquares for Bundle<'_> {
     }
 
     fn residual_count(&self) -> usize {
-        2 * self.board.len() * self.views.len()
+        2 * self.objects.iter().map(Vec::len).sum::<usize>()
     }
 
     fn residuals_per_observation(&self) -> usize {
@@ -139,7 +140,7 @@ impl LeastSquares for Bundle<'_> {
         for (v, view) in self.views.iter().enumerate() {
             let (rot, t) = Self::pose(x, v);
             let col = INTRINSICS + PER_VIEW * v;
-            for (p, obs) in self.board.iter().zip(&view.corners) {
+            for (p, obs) in self.objects[v].iter().zip(&view.corners) {
                 let rp = rot * p.coords;
                 let pc = Point3::from(rp + t);
                 match model.project(&pc) {
@@ -195,17 +196,41 @@ pub fn calibrate_camera(
     set: &CornerSet,
     options: &CameraOptions,
 ) -> Result<CameraCalibration> {
+    let points: Vec<Point3<f64>> = (0..board.corner_count()).map(|k| board.point(k)).collect();
+    calibrate_planar(&vec![points; set.views.len()], set, options)
+}
+
+/// Calibrates one camera from views of planar targets: per view, the target points (z = 0 in
+/// that view's target frame) and the pixels where the camera saw them. A printed board gives
+/// the same points in every view; a projected board back-projected onto the printed one gives
+/// other points in each.
+pub fn calibrate_planar(
+    objects: &[Vec<Point3<f64>>],
+    set: &CornerSet,
+    options: &CameraOptions,
+) -> Result<CameraCalibration> {
     if set.views.len() < 3 {
         return Err(Error::Usage(format!(
             "{} views with a board: calibration needs at least 3",
             set.views.len()
         )));
     }
-    let xy = zhang::board_xy(board);
+    if objects.len() != set.views.len()
+        || objects
+            .iter()
+            .zip(&set.views)
+            .any(|(o, v)| o.len() != v.corners.len())
+    {
+        return Err(Error::Usage(
+            "every view needs one target point per corner".into(),
+        ));
+    }
     let hs = set
         .views
         .iter()
-        .map(|v| {
+        .zip(objects)
+        .map(|(v, o)| {
+            let xy: Vec<Point2<f64>> = o.iter().map(|p| p.xy()).collect();
             zhang::homography(&xy, &v.corners)
                 .ok_or_else(|| Error::Usage(format!("{}: no homography fits its corners", v.name)))
         })
@@ -223,7 +248,7 @@ pub fn calibrate_camera(
         x0.extend(t.iter());
     }
     let problem = Bundle {
-        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        objects: objects.to_vec(),
         views: &set.views,
         size: set.image_size,
         aspect: options.fix_aspect_ratio,
@@ -259,24 +284,22 @@ pub fn calibrate_camera(
             model.fx, rep.std_dev[0]
         )));
     }
-    let n_corners = board.corner_count();
     let errors: Vec<f64> = rep
         .residuals
         .chunks(2)
         .map(|e| (e[0] * e[0] + e[1] * e[1]).sqrt())
         .collect();
-    let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len() as f64).sqrt();
-    let view_rms_px = set
-        .views
-        .iter()
-        .zip(errors.chunks(n_corners))
-        .map(|(v, e)| (v.name.clone(), rms(e)))
-        .collect();
-    let mut worst: Vec<(String, usize, f64)> = errors
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (set.views[i / n_corners].name.clone(), i % n_corners, *e))
-        .collect();
+    let rms = |e: &[f64]| (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    // Per view, the slice of corner errors it owns (views may have different corner counts).
+    let mut start = 0;
+    let mut view_rms_px = Vec::new();
+    let mut worst: Vec<(String, usize, f64)> = Vec::new();
+    for v in &set.views {
+        let e = &errors[start..start + v.corners.len()];
+        view_rms_px.push((v.name.clone(), rms(e)));
+        worst.extend(e.iter().enumerate().map(|(k, e)| (v.name.clone(), k, *e)));
+        start += v.corners.len();
+    }
     worst.sort_by(|a, b| b.2.total_cmp(&a.2));
     worst.truncate(10);
     let mut std = rep.std_dev.clone();
@@ -386,12 +409,35 @@ pub fn board_pose(
     let rot = Rotation3::from_matrix_unchecked(
         svd.u.unwrap_or_else(Matrix3::identity) * svd.v_t.unwrap_or_else(Matrix3::identity),
     );
+    let start = Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    );
+    let points: Vec<Point3<f64>> = (0..board.corner_count()).map(|k| board.point(k)).collect();
+    refine_pose(model, &points, corners, &start)
+}
+
+/// Refines a pose `T_cam_object` from `start` so that `objects` (any shape) project onto
+/// `pixels` through `model` (held fixed); returns the pose and the RMS reprojection error.
+pub fn refine_pose(
+    model: &PinholeModel,
+    objects: &[Point3<f64>],
+    pixels: &[Point2<f64>],
+    start: &Isometry3<f64>,
+) -> Result<(Isometry3<f64>, f64)> {
+    if objects.len() != pixels.len() || objects.len() < 3 {
+        return Err(Error::Usage(format!(
+            "{} points for {} pixels: a pose needs at least 3 pairs",
+            objects.len(),
+            pixels.len()
+        )));
+    }
     let views = [CornerView {
         name: "view".into(),
-        corners: corners.to_vec(),
+        corners: pixels.to_vec(),
     }];
     let problem = Bundle {
-        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        objects: vec![objects.to_vec()],
         views: &views,
         size: (model.width, model.height),
         aspect: None,
@@ -407,8 +453,8 @@ pub fn board_pose(
         model.dist[3],
         model.dist[4],
     ];
-    x0.extend(rot.scaled_axis().iter());
-    x0.extend(t.iter());
+    x0.extend(start.rotation.scaled_axis().iter());
+    x0.extend(start.translation.vector.iter());
     let mut lm = LmOptions::new(problem.parameter_count());
     for i in 0..INTRINSICS {
         lm.bounds[i] = (x0[i], x0[i]);
@@ -419,5 +465,5 @@ pub fn board_pose(
         Translation3::from(t),
         UnitQuaternion::from_rotation_matrix(&r),
     );
-    Ok((pose, (rep.sum_squares / corners.len() as f64).sqrt()))
+    Ok((pose, (rep.sum_squares / pixels.len() as f64).sqrt()))
 }

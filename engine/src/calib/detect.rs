@@ -93,17 +93,16 @@ fn saddle_candidates(img: &Gray, max_count: usize) -> Vec<(Point2<f64>, f32)> {
                 (0, 1),
                 (1, 1),
             ];
-            if local.iter().any(|(dx, dy)| {
-                resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize] >= v
-            }) {
+            // Ties go to the pixel first in raster order, so that a flat maximum keeps one.
+            let beats = |dx: isize, dy: isize| {
+                let q = resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
+                q > v || (q == v && (dy < 0 || (dy == 0 && dx < 0)))
+            };
+            if local.iter().any(|&(dx, dy)| beats(dx, dy)) {
                 continue;
             }
-            let is_max = (-nms..=nms).all(|dy| {
-                (-nms..=nms).all(|dx| {
-                    (dx == 0 && dy == 0)
-                        || resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize] < v
-                })
-            });
+            let is_max = (-nms..=nms)
+                .all(|dy| (-nms..=nms).all(|dx| (dx == 0 && dy == 0) || !beats(dx, dy)));
             if is_max {
                 out.push((Point2::new(x as f64, y as f64), v));
             }
