@@ -24,6 +24,8 @@ pub struct Cli {
 enum Command {
     /// Write the projector images of a pattern codec as PNG files.
     Patterns(PatternsArgs),
+    /// Write the chessboard a projector shows for the Arch3D projector calibration, as PNG.
+    ChessboardPattern(ChessboardPatternArgs),
     /// Reconstruct a point cloud from a capture set and a rig.
     Reconstruct(ReconstructArgs),
     /// Rig files: import an OpenCV calibration.
@@ -52,9 +54,33 @@ enum CalibrateCommand {
 
 #[derive(Args, Debug)]
 struct CalibrateProjectorArgs {
-    /// One arch3d-capture/1 manifest per board pose (a Gray code with a white frame).
-    #[arg(long, num_args = 3.., required = true)]
+    /// moreno-taubin: Gray-code captures of the board; arch3d: printed + projected chessboards.
+    #[arg(long, value_enum, default_value = "moreno-taubin")]
+    method: ProjectorMethod,
+    /// moreno-taubin: one arch3d-capture/1 manifest per board pose (Gray code with a white frame).
+    #[arg(long, num_args = 1..)]
     captures: Vec<PathBuf>,
+    /// arch3d: camera images of the printed board, one per pose.
+    #[arg(long, num_args = 1..)]
+    printed: Vec<PathBuf>,
+    /// arch3d: camera images of the projected board on paper over the printed one, same poses.
+    #[arg(long, num_args = 1..)]
+    projected: Vec<PathBuf>,
+    /// arch3d: the calibrated camera (its first camera is used).
+    #[arg(long)]
+    camera_rig: Option<PathBuf>,
+    /// arch3d: inner corners of the projected board, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    pattern: Option<(u32, u32)>,
+    /// arch3d: square side of the projected board in projector pixels.
+    #[arg(long)]
+    pattern_square: Option<f64>,
+    /// arch3d: projector pixel X,Y of the projected board's first inner corner.
+    #[arg(long, value_parser = parse_point)]
+    pattern_origin: Option<(f64, f64)>,
+    /// arch3d: projector size WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
     /// Inner corners of the board, COLSxROWS.
     #[arg(long, value_parser = parse_size)]
     board: (u32, u32),
@@ -70,6 +96,12 @@ struct CalibrateProjectorArgs {
     /// Output rig (arch3d-rig/1: cam0 and the projector).
     #[arg(short, long)]
     output: PathBuf,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq)]
+enum ProjectorMethod {
+    MorenoTaubin,
+    Arch3d,
 }
 
 #[derive(Args, Debug)]
@@ -218,6 +250,25 @@ struct PatternsArgs {
 }
 
 #[derive(Args, Debug)]
+struct ChessboardPatternArgs {
+    /// Projector size, WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    projector: (u32, u32),
+    /// Inner corners, COLSxROWS.
+    #[arg(long, value_parser = parse_size)]
+    board: (u32, u32),
+    /// Square side in projector pixels.
+    #[arg(long)]
+    square: f64,
+    /// Projector pixel X,Y of the first inner corner.
+    #[arg(long, value_parser = parse_point)]
+    origin: (f64, f64),
+    /// Output PNG.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(Args, Debug)]
 struct ReconstructArgs {
     /// The capture manifest (arch3d-capture/1).
     capture: PathBuf,
@@ -334,6 +385,7 @@ fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Patterns(a) => patterns(a),
+        Command::ChessboardPattern(a) => chessboard_pattern(a),
         Command::Reconstruct(a) => reconstruct_cmd(a),
         Command::Rig(RigCommand::Import(a)) => rig_import(a),
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
@@ -912,7 +964,30 @@ fn bench_calibrate(a: BenchCalibrateArgs) -> Result<()> {
     Ok(())
 }
 
+fn parse_point(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y, found '{s}'"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("bad number in '{s}'"))
+    };
+    Ok((p(x)?, p(y)?))
+}
+
 fn calibrate_projector(a: CalibrateProjectorArgs) -> Result<()> {
+    if a.method == ProjectorMethod::Arch3d {
+        return calibrate_projector_arch3d(a);
+    }
+    if a.captures.len() < 3 {
+        return Err(Error::Usage(format!(
+            "--captures: {} given, the Moreno–Taubin way needs at least 3 poses",
+            a.captures.len()
+        )));
+    }
     use arch3d_engine::calib::detect::{find_chessboard, Gray};
     use arch3d_engine::calib::projector::{self, DecodedPose};
     use arch3d_engine::calib::{Board, CameraOptions, CornerSet, CornerView};
@@ -1045,6 +1120,146 @@ fn calibrate_projector(a: CalibrateProjectorArgs) -> Result<()> {
         p.cx,
         p.cy,
         cal.pair.t_right_left.translation.vector.norm(),
+        a.output.display()
+    );
+    Ok(())
+}
+
+fn calibrate_projector_arch3d(a: CalibrateProjectorArgs) -> Result<()> {
+    use arch3d_engine::calib::detect::detect_in_files;
+    use arch3d_engine::calib::projector::{calibrate_projector_arch3d, Arch3dView, ProjectedBoard};
+    use arch3d_engine::calib::{Board, CameraOptions};
+    use arch3d_engine::rig::{Rig, RigDevice};
+    let need = |what: &str| Error::Usage(format!("--method arch3d needs {what}"));
+    let camera_rig = a.camera_rig.as_ref().ok_or_else(|| need("--camera-rig"))?;
+    let (cols, rows) = a.pattern.ok_or_else(|| need("--pattern"))?;
+    let square_px = a
+        .pattern_square
+        .filter(|s| *s > 0.0)
+        .ok_or_else(|| need("a positive --pattern-square"))?;
+    let (ox, oy) = a.pattern_origin.ok_or_else(|| need("--pattern-origin"))?;
+    let projector_size = a.projector_size.ok_or_else(|| need("--projector-size"))?;
+    if a.printed.len() != a.projected.len() || a.printed.len() < 3 {
+        return Err(Error::Usage(format!(
+            "--printed and --projected: {} and {} images; give one of each for at least 3 poses",
+            a.printed.len(),
+            a.projected.len()
+        )));
+    }
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {}",
+            a.square
+        )));
+    }
+    let rig = Rig::load(camera_rig)?;
+    let camera = rig
+        .cameras
+        .first()
+        .ok_or_else(|| Error::invalid(camera_rig, "cameras", "no camera"))?
+        .clone();
+    let printed_board = Board {
+        cols: a.board.0,
+        rows: a.board.1,
+        square: a.square,
+    };
+    let pattern = ProjectedBoard {
+        cols,
+        rows,
+        square_px,
+        origin_px: nalgebra::Point2::new(ox, oy),
+    };
+    let (printed, missing_p) = detect_in_files(&a.printed, &printed_board)?;
+    let (projected, missing_q) = detect_in_files(&a.projected, &pattern.board())?;
+    for f in missing_p.iter().chain(&missing_q) {
+        println!("no board found in {}", f.display());
+    }
+    let name = |f: &PathBuf| {
+        f.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    let views: Vec<Arch3dView> = a
+        .printed
+        .iter()
+        .zip(&a.projected)
+        .filter_map(|(pf, qf)| {
+            let p = printed.views.iter().find(|v| v.name == name(pf))?;
+            let q = projected.views.iter().find(|v| v.name == name(qf))?;
+            Some(Arch3dView {
+                printed: p.corners.clone(),
+                projected: q.corners.clone(),
+            })
+        })
+        .collect();
+    let cal = calibrate_projector_arch3d(
+        &camera.model,
+        &printed_board,
+        &pattern,
+        &views,
+        projector_size,
+        &CameraOptions::default(),
+    )?;
+    let out = Rig {
+        cameras: vec![camera.clone()],
+        projector: Some(RigDevice {
+            name: "proj".into(),
+            model: cal.projector.model,
+            t_scanner_device: camera.t_scanner_device * cal.t_proj_cam.inverse(),
+        }),
+        length_unit: rig.length_unit.clone(),
+    };
+    out.save(&a.output)?;
+    let p = &cal.projector.model;
+    println!(
+        "{} poses, projector RMS {:.4} px: fx {:.3} fy {:.3} cx {:.3} cy {:.3} -> {}",
+        views.len(),
+        cal.rms_px,
+        p.fx,
+        p.fy,
+        p.cx,
+        p.cy,
+        a.output.display()
+    );
+    Ok(())
+}
+
+fn chessboard_pattern(a: ChessboardPatternArgs) -> Result<()> {
+    use arch3d_engine::calib::projector::ProjectedBoard;
+    if !(a.square > 0.0 && a.square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be positive, found {}",
+            a.square
+        )));
+    }
+    let b = ProjectedBoard {
+        cols: a.board.0,
+        rows: a.board.1,
+        square_px: a.square,
+        origin_px: nalgebra::Point2::new(a.origin.0, a.origin.1),
+    };
+    let (w, h) = a.projector;
+    let last = b.corner(b.corner_count() - 1);
+    if b.origin_px.x - a.square < 0.0
+        || b.origin_px.y - a.square < 0.0
+        || last.x + a.square > f64::from(w)
+        || last.y + a.square > f64::from(h)
+    {
+        return Err(Error::Usage(
+            "the board does not fit the projector image".into(),
+        ));
+    }
+    let pixels: Vec<u8> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (y, x)))
+        .map(|(y, x)| (b.intensity(f64::from(x), f64::from(y)) * 255.0) as u8)
+        .collect();
+    image::write_png_u8(&a.output, w, h, &pixels)?;
+    println!(
+        "{}x{} chessboard with {}x{} inner corners -> {}",
+        w,
+        h,
+        a.board.0,
+        a.board.1,
         a.output.display()
     );
     Ok(())
