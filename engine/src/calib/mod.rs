@@ -4,6 +4,7 @@
 pub mod camera;
 pub mod corners;
 pub mod detect;
+pub mod dlt;
 pub mod handeye;
 pub mod projector;
 pub mod stereo;
