@@ -345,15 +345,6 @@ pub fn calibrate_planar(
     })
 }
 
-/// Reprojects a board point through a view pose (for reports and tests).
-pub fn reproject(
-    model: &PinholeModel,
-    pose: &Isometry3<f64>,
-    p: &Point3<f64>,
-) -> Option<Point2<f64>> {
-    model.project(&(pose * p))
-}
-
 impl CameraCalibration {
     /// The report: `rms_px`, per-view RMS, every parameter with its standard deviation, the
     /// worst corners, and the corners used.
