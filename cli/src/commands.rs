@@ -37,6 +37,33 @@ enum Command {
     /// Calibrations; each writes an arch3d-rig/1 file.
     #[command(subcommand)]
     Calibrate(CalibrateCommand),
+    /// Reports on reconstructions.
+    #[command(subcommand)]
+    Report(ReportCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum ReportCommand {
+    /// Signed distances of a cloud or mesh to a reference mesh (ISO 12836-style trueness).
+    Trueness(TruenessArgs),
+}
+
+#[derive(Args, Debug)]
+struct TruenessArgs {
+    /// The reconstruction: a PLY cloud, or an STL/PLY mesh (its vertices are compared).
+    input: PathBuf,
+    /// The reference mesh (STL or binary PLY with faces), same frame and unit.
+    #[arg(long)]
+    reference: PathBuf,
+    /// Align the input to the reference first (point-to-plane ICP).
+    #[arg(long)]
+    best_fit: bool,
+    /// A reference point counts as covered within this distance, mm.
+    #[arg(long, default_value_t = 0.1)]
+    coverage_radius: f64,
+    /// Output JSON report.
+    #[arg(short, long)]
+    output: PathBuf,
 }
 
 #[derive(Subcommand, Debug)]
@@ -390,6 +417,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rig(RigCommand::Import(a)) => rig_import(a),
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
         Command::Bench(BenchCommand::Calibrate(a)) => bench_calibrate(a),
+        Command::Report(ReportCommand::Trueness(a)) => report_trueness(a),
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
         Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
         Command::Calibrate(CalibrateCommand::Stereo(a)) => calibrate_stereo(a),
@@ -1262,5 +1290,51 @@ fn chessboard_pattern(a: ChessboardPatternArgs) -> Result<()> {
         a.board.1,
         a.output.display()
     );
+    Ok(())
+}
+
+fn report_trueness(a: TruenessArgs) -> Result<()> {
+    use arch3d_engine::mesh::TriangleMesh;
+    use arch3d_engine::report::{trueness, TruenessOptions};
+    if !(a.coverage_radius > 0.0 && a.coverage_radius.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--coverage-radius must be positive, found {}",
+            a.coverage_radius
+        )));
+    }
+    let reference = TriangleMesh::load(&a.reference)?;
+    if reference.triangles.is_empty() {
+        return Err(Error::invalid(
+            &a.reference,
+            "faces",
+            "the reference has no triangles",
+        ));
+    }
+    let head = std::fs::read(&a.input).map_err(|e| Error::io(&a.input, e))?;
+    let points: Vec<nalgebra::Point3<f64>> = if head.starts_with(b"ply") {
+        let v = ply::read_vertices(&a.input)?;
+        let col = |n: &str| {
+            v.column(n)
+                .ok_or_else(|| Error::invalid(&a.input, format!("property {n}"), "missing"))
+        };
+        let (x, y, z) = (col("x")?, col("y")?, col("z")?);
+        v.rows
+            .iter()
+            .map(|r| nalgebra::Point3::new(r[x], r[y], r[z]))
+            .collect()
+    } else {
+        TriangleMesh::load(&a.input)?.vertices
+    };
+    if points.is_empty() {
+        return Err(Error::invalid(&a.input, "vertex", "no points"));
+    }
+    let options = TruenessOptions {
+        best_fit: a.best_fit,
+        coverage_radius_mm: a.coverage_radius,
+        ..Default::default()
+    };
+    let rep = trueness(&points, &reference, &options);
+    fsutil::write_json(&a.output, &rep.to_json())?;
+    println!("{}", rep.summary());
     Ok(())
 }

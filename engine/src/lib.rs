@@ -9,10 +9,12 @@ pub mod error;
 pub mod fsutil;
 pub mod image;
 pub mod json_fields;
+pub mod mesh;
 pub mod opencv;
 pub mod patterns;
 pub mod ply;
 pub mod reconstruct;
+pub mod report;
 pub mod rig;
 pub mod solve;
 

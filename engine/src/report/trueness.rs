@@ -1,0 +1,383 @@
+//! Trueness of a reconstruction against a reference mesh, as ISO 12836 / ISO 20896 studies
+//! report it: the signed distance of every measured point to the reference surface (positive
+//! outside, along the surface normal), its RMS, mean absolute value, percentiles and the shares
+//! within ±25, 50 and 100 µm; the share of the reference surface that the points cover; and,
+//! optionally, all of it after a best-fit (point-to-plane ICP) alignment.
+
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use serde_json::{json, Value};
+
+use crate::mesh::TriangleMesh;
+
+/// Closest point of triangle (a, b, c) to p (Ericson, Real-Time Collision Detection 5.1.5).
+pub fn closest_on_triangle(
+    p: &Point3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    c: &Point3<f64>,
+) -> Point3<f64> {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// A uniform grid of items (triangles or points) by their bounding boxes.
+struct Grid {
+    origin: Point3<f64>,
+    cell: f64,
+    dims: [usize; 3],
+    cells: Vec<Vec<u32>>,
+}
+
+impl Grid {
+    fn new(boxes: &[(Point3<f64>, Point3<f64>)], cell: f64) -> Self {
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        for (a, b) in boxes {
+            lo = lo.inf(a);
+            hi = hi.sup(b);
+        }
+        let ext = hi - lo;
+        let cell = cell.max(ext.max() / 256.0).max(1e-9);
+        let dims = [0, 1, 2].map(|k| ((ext[k] / cell).floor() as usize + 1).max(1));
+        let mut g = Self {
+            origin: lo,
+            cell,
+            dims,
+            cells: vec![Vec::new(); dims[0] * dims[1] * dims[2]],
+        };
+        for (i, (a, b)) in boxes.iter().enumerate() {
+            let (ia, ib) = (g.index(a), g.index(b));
+            for z in ia[2]..=ib[2] {
+                for y in ia[1]..=ib[1] {
+                    for x in ia[0]..=ib[0] {
+                        let k = g.flat([x, y, z]);
+                        g.cells[k].push(i as u32);
+                    }
+                }
+            }
+        }
+        g
+    }
+    fn index(&self, p: &Point3<f64>) -> [usize; 3] {
+        [0, 1, 2].map(|k| {
+            (((p[k] - self.origin[k]) / self.cell).floor().max(0.0) as usize).min(self.dims[k] - 1)
+        })
+    }
+    fn flat(&self, i: [usize; 3]) -> usize {
+        (i[2] * self.dims[1] + i[1]) * self.dims[0] + i[0]
+    }
+    /// Visits the items of the cells within `ring` cells of p's cell (Chebyshev shell `ring`).
+    fn shell(&self, p: &Point3<f64>, ring: usize, mut f: impl FnMut(u32)) {
+        let c = self.index(p);
+        let r = ring as isize;
+        for dz in -r..=r {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                        continue;
+                    }
+                    let q = [c[0] as isize + dx, c[1] as isize + dy, c[2] as isize + dz];
+                    if (0..3).any(|k| q[k] < 0 || q[k] >= self.dims[k] as isize) {
+                        continue;
+                    }
+                    for &i in &self.cells[self.flat([q[0] as usize, q[1] as usize, q[2] as usize])]
+                    {
+                        f(i);
+                    }
+                }
+            }
+        }
+    }
+    fn max_ring(&self) -> usize {
+        self.dims.iter().copied().max().unwrap_or(1)
+    }
+}
+
+/// The reference surface with its search grid.
+pub struct Reference<'a> {
+    mesh: &'a TriangleMesh,
+    grid: Grid,
+}
+
+impl<'a> Reference<'a> {
+    /// Indexes `mesh` for closest-point queries.
+    pub fn new(mesh: &'a TriangleMesh) -> Self {
+        let boxes: Vec<_> = (0..mesh.triangles.len())
+            .map(|t| {
+                let [a, b, c] = mesh.corners(t);
+                (a.inf(&b).inf(&c), a.sup(&b).sup(&c))
+            })
+            .collect();
+        let mean_edge = (0..mesh.triangles.len())
+            .map(|t| mesh.area(t).sqrt())
+            .sum::<f64>()
+            / mesh.triangles.len().max(1) as f64;
+        Self {
+            mesh,
+            grid: Grid::new(&boxes, 2.0 * mean_edge),
+        }
+    }
+
+    /// Signed distance of p to the surface (positive on the side the normals face), the closest
+    /// point and its triangle.
+    pub fn closest(&self, p: &Point3<f64>) -> Option<(f64, Point3<f64>, usize)> {
+        let mut best: Option<(f64, Point3<f64>, usize)> = None;
+        for ring in 0..=self.grid.max_ring() {
+            self.grid.shell(p, ring, |t| {
+                let [a, b, c] = self.mesh.corners(t as usize);
+                let q = closest_on_triangle(p, &a, &b, &c);
+                let d = (p - q).norm();
+                if best.is_none_or(|(bd, _, _)| d < bd) {
+                    best = Some((d, q, t as usize));
+                }
+            });
+            // Everything beyond this shell is at least `ring` cells away.
+            if best.is_some_and(|(d, _, _)| d <= ring as f64 * self.grid.cell) {
+                break;
+            }
+        }
+        let (d, q, t) = best?;
+        let sign = if (p - q).dot(&self.mesh.normal(t)) < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        Some((sign * d, q, t))
+    }
+}
+
+/// Settings of [`trueness`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruenessOptions {
+    /// Align the points to the reference first (point-to-plane ICP).
+    pub best_fit: bool,
+    /// A reference sample counts as covered when a point lies within this distance, mm.
+    pub coverage_radius_mm: f64,
+    /// Reference samples per mm² for the coverage estimate.
+    pub coverage_density_per_mm2: f64,
+}
+
+impl Default for TruenessOptions {
+    fn default() -> Self {
+        Self {
+            best_fit: false,
+            coverage_radius_mm: 0.1,
+            coverage_density_per_mm2: 25.0,
+        }
+    }
+}
+
+/// The figures of a trueness comparison (distances in mm).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruenessReport {
+    /// Points compared.
+    pub points: usize,
+    /// RMS of the signed distances.
+    pub rms_mm: f64,
+    /// Mean of the absolute distances.
+    pub mean_abs_mm: f64,
+    /// Mean of the signed distances (a bias).
+    pub mean_signed_mm: f64,
+    /// Percentiles 50, 90, 95, 99 of the absolute distances.
+    pub abs_percentiles_mm: [f64; 4],
+    /// Shares of points within ±25, ±50 and ±100 µm.
+    pub within: [f64; 3],
+    /// Share of the reference surface area with a point within the coverage radius.
+    pub coverage: f64,
+    /// The alignment applied (identity without best fit): `T_reference_points`.
+    pub alignment: Isometry3<f64>,
+}
+
+impl TruenessReport {
+    /// The report as JSON.
+    pub fn to_json(&self) -> Value {
+        let r = self.alignment.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let t = self.alignment.translation.vector;
+        json!({
+            "format": "arch3d-trueness/1",
+            "points": self.points,
+            "rms_mm": self.rms_mm,
+            "mean_abs_mm": self.mean_abs_mm,
+            "mean_signed_mm": self.mean_signed_mm,
+            "abs_percentiles_mm": {"p50": self.abs_percentiles_mm[0], "p90": self.abs_percentiles_mm[1], "p95": self.abs_percentiles_mm[2], "p99": self.abs_percentiles_mm[3]},
+            "within": {"25um": self.within[0], "50um": self.within[1], "100um": self.within[2]},
+            "coverage": self.coverage,
+            "alignment": {
+                "rotation": [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
+                "translation": [t.x, t.y, t.z],
+            },
+        })
+    }
+
+    /// A short human summary.
+    pub fn summary(&self) -> String {
+        format!(
+            "{} points: RMS {:.1} µm, mean |d| {:.1} µm, bias {:+.1} µm, p90 {:.1} µm; within ±25/50/100 µm: {:.1} / {:.1} / {:.1} %; reference covered {:.1} %",
+            self.points,
+            1e3 * self.rms_mm,
+            1e3 * self.mean_abs_mm,
+            1e3 * self.mean_signed_mm,
+            1e3 * self.abs_percentiles_mm[1],
+            100.0 * self.within[0],
+            100.0 * self.within[1],
+            100.0 * self.within[2],
+            100.0 * self.coverage
+        )
+    }
+}
+
+/// Point-to-plane ICP of `points` onto the reference: `T_reference_points`.
+fn best_fit(reference: &Reference, points: &[Point3<f64>]) -> Isometry3<f64> {
+    let mut t = Isometry3::identity();
+    for _ in 0..50 {
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        let matches: Vec<_> = points
+            .iter()
+            .filter_map(|p| {
+                let q = t * p;
+                reference
+                    .closest(&q)
+                    .map(|(d, c, tri)| (q, c, reference.mesh.normal(tri), d.abs()))
+            })
+            .collect();
+        // Trim the worst tenth: outliers and points beyond the reference's border.
+        let mut ds: Vec<f64> = matches.iter().map(|m| m.3).collect();
+        ds.sort_by(f64::total_cmp);
+        let cut = ds.get(ds.len() * 9 / 10).copied().unwrap_or(f64::INFINITY);
+        for (q, c, n, d) in matches {
+            if d > cut {
+                continue;
+            }
+            let j = Vector6::new(
+                q.coords.cross(&n).x,
+                q.coords.cross(&n).y,
+                q.coords.cross(&n).z,
+                n.x,
+                n.y,
+                n.z,
+            );
+            let r = (q - c).dot(&n);
+            h += j * j.transpose();
+            g += j * r;
+        }
+        let Some(step) = h.cholesky().map(|ch| ch.solve(&(-g))) else {
+            break;
+        };
+        let dt = Isometry3::from_parts(
+            Translation3::new(step[3], step[4], step[5]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(step[0], step[1], step[2])),
+        );
+        t = dt * t;
+        if step.norm() < 1e-10 {
+            break;
+        }
+    }
+    t
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Compares `points` with the reference `mesh`.
+pub fn trueness(
+    points: &[Point3<f64>],
+    mesh: &TriangleMesh,
+    options: &TruenessOptions,
+) -> TruenessReport {
+    let reference = Reference::new(mesh);
+    let alignment = if options.best_fit {
+        best_fit(&reference, points)
+    } else {
+        Isometry3::identity()
+    };
+    let aligned: Vec<Point3<f64>> = points.iter().map(|p| alignment * p).collect();
+    let d: Vec<f64> = aligned
+        .iter()
+        .filter_map(|p| reference.closest(p).map(|c| c.0))
+        .collect();
+    let n = d.len().max(1) as f64;
+    let mut abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
+    abs.sort_by(f64::total_cmp);
+    let share = |lim: f64| abs.iter().filter(|v| **v <= lim).count() as f64 / n;
+    // Coverage: area-weighted samples of the reference, each covered when a point is near.
+    let boxes: Vec<_> = aligned.iter().map(|p| (*p, *p)).collect();
+    let cloud = Grid::new(&boxes, options.coverage_radius_mm.max(1e-6));
+    let (mut covered, mut total) = (0.0, 0.0);
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let area = mesh.area(t);
+        let k = ((area * options.coverage_density_per_mm2).sqrt().ceil() as usize).max(1);
+        // A k×k barycentric lattice of sample points, each standing for area / k².
+        for i in 0..k {
+            for j in 0..k - i {
+                let (u, v) = (
+                    (i as f64 + 1.0 / 3.0) / k as f64,
+                    (j as f64 + 1.0 / 3.0) / k as f64,
+                );
+                let s = a + (b - a) * u + (c - a) * v;
+                let mut hit = false;
+                cloud.shell(&s, 0, |i| {
+                    hit |= (aligned[i as usize] - s).norm() <= options.coverage_radius_mm
+                });
+                if !hit {
+                    cloud.shell(&s, 1, |i| {
+                        hit |= (aligned[i as usize] - s).norm() <= options.coverage_radius_mm
+                    });
+                }
+                let w = area / (k * (k + 1) / 2) as f64;
+                total += w;
+                if hit {
+                    covered += w;
+                }
+            }
+        }
+    }
+    TruenessReport {
+        points: d.len(),
+        rms_mm: (d.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
+        mean_abs_mm: abs.iter().sum::<f64>() / n,
+        mean_signed_mm: d.iter().sum::<f64>() / n,
+        abs_percentiles_mm: [
+            percentile(&abs, 0.5),
+            percentile(&abs, 0.9),
+            percentile(&abs, 0.95),
+            percentile(&abs, 0.99),
+        ],
+        within: [share(0.025), share(0.05), share(0.1)],
+        coverage: if total > 0.0 { covered / total } else { 0.0 },
+        alignment,
+    }
+}
