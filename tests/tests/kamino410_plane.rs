@@ -12,12 +12,14 @@
 //! residual at the level integer decoding reaches, and the decoder's own noise as the residual
 //! to a quadratic surface.
 
+use arch3d_engine::calib::detect::{find_chessboard, Gray};
+use arch3d_engine::calib::Board;
 use arch3d_engine::capture::{CaptureManifest, FrameStack};
 use arch3d_engine::image::{read_png, Pixels};
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::reconstruct::{load_rig, Reconstructor};
-use arch3d_tests::board::{convex_hull, inside, saddle_points};
+use arch3d_tests::board::{convex_hull, inside};
 use arch3d_tests::*;
 use nalgebra::Vector3;
 
@@ -44,7 +46,21 @@ fn chessboard_plane_is_flat_with_subpixel_columns_and_rows() {
     let Pixels::U8(gray) = &white.pixels else {
         panic!("8-bit frame expected")
     };
-    let corners = saddle_points(gray, white.width as usize, white.height as usize, 63, 25.0);
+    let board = Board {
+        cols: 9,
+        rows: 7,
+        square: 75.0,
+    };
+    let corners = find_chessboard(
+        &Gray {
+            width: white.width as usize,
+            height: white.height as usize,
+            pixels: gray,
+        },
+        &board,
+    )
+    .expect("the 9x7 board in graycode_40");
+    let corners: Vec<(f64, f64)> = corners.iter().map(|p| (p.x, p.y)).collect();
     assert_eq!(corners.len(), 63, "the 9x7 inner corners");
     let hull = convex_hull(corners);
 

@@ -385,21 +385,7 @@ pub fn board_pose(
         .collect();
     let h = zhang::homography(&zhang::board_xy(board), &normalised)
         .ok_or_else(|| Error::Usage("no homography fits the corners".into()))?;
-    let mut r1 = h.column(0).into_owned();
-    let s = 1.0 / r1.norm();
-    r1 *= s;
-    let mut r2 = h.column(1) * s;
-    let mut t = h.column(2) * s;
-    if t.z < 0.0 {
-        r1 = -r1;
-        r2 = -r2;
-        t = -t;
-    }
-    let r = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
-    let svd = r.svd(true, true);
-    let rot = Rotation3::from_matrix_unchecked(
-        svd.u.unwrap_or_else(Matrix3::identity) * svd.v_t.unwrap_or_else(Matrix3::identity),
-    );
+    let (rot, t) = zhang::pose_from_homography(&Matrix3::identity(), &h);
     let start = Isometry3::from_parts(
         Translation3::from(t),
         UnitQuaternion::from_rotation_matrix(&rot),

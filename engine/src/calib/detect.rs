@@ -113,25 +113,32 @@ fn saddle_candidates(img: &Gray, max_count: usize) -> Vec<(Point2<f64>, f32)> {
     out
 }
 
-/// True when the ring of radius `r` around `p` crosses its mean exactly four times with at
-/// least `contrast` levels between its extremes: the dark–light–dark–light of a chessboard
-/// corner, which edges, blobs and texture do not have.
-fn is_board_corner(img: &Gray, p: Point2<f64>, r: f64, contrast: f64) -> bool {
-    const N: usize = 32;
-    let ring: Vec<f64> = (0..N)
-        .map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / N as f64;
-            sample(img, p.x + r * a.cos(), p.y + r * a.sin())
-        })
-        .collect();
-    let mean = ring.iter().sum::<f64>() / N as f64;
+/// Samples on the ring of radius `r` around `p`.
+const RING: usize = 32;
+
+/// The ring of [`RING`] samples around `p`, with its least and greatest value.
+fn ring(img: &Gray, p: Point2<f64>, r: f64) -> ([f64; RING], f64, f64) {
+    let mut ring = [0.0; RING];
+    for (k, v) in ring.iter_mut().enumerate() {
+        let a = std::f64::consts::TAU * k as f64 / RING as f64;
+        *v = sample(img, p.x + r * a.cos(), p.y + r * a.sin());
+    }
     let (lo, hi) = ring
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))
         });
-    let crossings = (0..N)
-        .filter(|&k| (ring[k] > mean) != (ring[(k + 1) % N] > mean))
+    (ring, lo, hi)
+}
+
+/// True when the ring of radius `r` around `p` crosses its mean exactly four times with at
+/// least `contrast` levels between its extremes: the dark–light–dark–light of a chessboard
+/// corner, which edges, blobs and texture do not have.
+fn is_board_corner(img: &Gray, p: Point2<f64>, r: f64, contrast: f64) -> bool {
+    let (ring, lo, hi) = ring(img, p, r);
+    let mean = ring.iter().sum::<f64>() / RING as f64;
+    let crossings = (0..RING)
+        .filter(|&k| (ring[k] > mean) != (ring[(k + 1) % RING] > mean))
         .count();
     crossings == 4 && hi - lo >= contrast
 }
@@ -140,22 +147,11 @@ fn is_board_corner(img: &Gray, p: Point2<f64>, r: f64, contrast: f64) -> bool {
 /// rotated by 180°; a corner where a square meets the paper's edge does not): mean
 /// |I(a) − I(a + π)| over the ring's range.
 fn asymmetry(img: &Gray, p: Point2<f64>, r: f64) -> f64 {
-    const N: usize = 32;
-    let ring: Vec<f64> = (0..N)
-        .map(|k| {
-            let a = std::f64::consts::TAU * k as f64 / N as f64;
-            sample(img, p.x + r * a.cos(), p.y + r * a.sin())
-        })
-        .collect();
-    let (lo, hi) = ring
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    (0..N / 2)
-        .map(|k| (ring[k] - ring[k + N / 2]).abs())
+    let (ring, lo, hi) = ring(img, p, r);
+    (0..RING / 2)
+        .map(|k| (ring[k] - ring[k + RING / 2]).abs())
         .sum::<f64>()
-        / (N / 2) as f64
+        / (RING / 2) as f64
         / (hi - lo).max(1.0)
 }
 

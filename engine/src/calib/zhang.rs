@@ -110,32 +110,7 @@ pub fn closed_form(
     let u0 = gamma * v0 / fy - b13 * fx * fx / lambda;
     let k = Matrix3::new(fx, 0.0, u0, 0.0, fy, v0, 0.0, 0.0, 1.0);
     let kinv = k.try_inverse().ok_or_else(degenerate)?;
-    let poses = hs
-        .iter()
-        .map(|h| {
-            let mut r1 = kinv * h.column(0);
-            let s = 1.0 / r1.norm();
-            r1 *= s;
-            let mut r2 = kinv * h.column(1) * s;
-            let mut t = kinv * h.column(2) * s;
-            if t.z < 0.0 {
-                r1 = -r1;
-                r2 = -r2;
-                t = -t;
-            }
-            let r = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]);
-            let svd = r.svd(true, true);
-            let (u, vt) = (
-                svd.u.unwrap_or_else(Matrix3::identity),
-                svd.v_t.unwrap_or_else(Matrix3::identity),
-            );
-            let mut rot = u * vt;
-            if rot.determinant() < 0.0 {
-                rot = -rot;
-            }
-            (Rotation3::from_matrix_unchecked(rot), t)
-        })
-        .collect();
+    let poses = hs.iter().map(|h| pose_from_homography(&kinv, h)).collect();
     Ok(((fx, fy, u0, v0), poses))
 }
 
@@ -144,4 +119,32 @@ pub fn board_xy(board: &Board) -> Vec<Point2<f64>> {
     (0..board.corner_count())
         .map(|k| board.point(k).xy())
         .collect()
+}
+
+/// The pose (R, t: board → camera) of a board homography, given K⁻¹: the columns of K⁻¹H scaled
+/// to unit length, turned to put the board in front, and made a rotation by SVD.
+pub fn pose_from_homography(
+    kinv: &Matrix3<f64>,
+    h: &Matrix3<f64>,
+) -> (Rotation3<f64>, Vector3<f64>) {
+    let mut r1 = kinv * h.column(0);
+    let s = 1.0 / r1.norm();
+    r1 *= s;
+    let mut r2 = kinv * h.column(1) * s;
+    let mut t = kinv * h.column(2) * s;
+    if t.z < 0.0 {
+        r1 = -r1;
+        r2 = -r2;
+        t = -t;
+    }
+    let svd = Matrix3::from_columns(&[r1, r2, r1.cross(&r2)]).svd(true, true);
+    let (u, vt) = (
+        svd.u.unwrap_or_else(Matrix3::identity),
+        svd.v_t.unwrap_or_else(Matrix3::identity),
+    );
+    let mut rot = u * vt;
+    if rot.determinant() < 0.0 {
+        rot = -rot;
+    }
+    (Rotation3::from_matrix_unchecked(rot), t)
 }
