@@ -416,9 +416,14 @@ mod tests {
     fn box_qp_step_is_exact_on_its_active_set() {
         let h = DMatrix::from_row_slice(2, 2, &[101.0, -100.0, -100.0, 100.0]);
         let g = DVector::from_vec(vec![-0.248, -0.252]);
+        // The Rosenbrock model at (0.5, 0.2475) with x held at its bound 0.5: Clarabel alone
+        // reaches the interior-point tolerance; the step is exact on the active set, also with
+        // the far bounds (±1e6) that once spoiled the interior-point scaling.
         let x = clarabel_qp(&h, &g, &[-2.5, -10.0], &[0.0, 10.0]).unwrap();
-
         assert!(x[0].abs() < 1e-6 && (x[1] - 0.00252).abs() < 1e-6, "{x:?}");
+        let step = qp_step(&h, &g, &[-2.5, -1e6], &[0.0, 1e6]).unwrap();
+        assert_eq!(step[0], 0.0, "{step:?}");
+        assert!((step[1] - 0.00252).abs() < 1e-12, "{step:?}");
     }
 
     #[test]
