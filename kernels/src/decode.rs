@@ -478,25 +478,36 @@ impl<T: Level> Mirror<'_, T> {
         out
     }
 
-    fn refine(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize) -> (f32, f32) {
+    /// A pixel's scans of its own line in both directions (see `scan` in the shader).
+    fn line_scans(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize) -> (Scan, Scan) {
+        let (along, limit) = if self.plan.scan_axis == 1 {
+            (p / self.width, self.height)
+        } else {
+            (p % self.width, self.width)
+        };
+        let c = codes[p];
+        (
+            self.scan(codes, crossings, p, along, limit, -1, c),
+            self.scan(codes, crossings, p, along, limit, 1, c),
+        )
+    }
+
+    /// See `refine` in the shader. `scans` gives any pixel's [`Mirror::line_scans`]: the
+    /// neighbouring lines' scans at the same position are those pixels' own, so a caller may
+    /// compute each once.
+    fn refine(&self, codes: &[u32], scans: &dyn Fn(usize) -> (Scan, Scan), p: usize) -> (f32, f32) {
         let plan = &self.plan;
         let c = codes[p];
         if c == INVALID {
             return (f32::NAN, 0.0);
         }
-        let (along, limit, across, across_limit, across_step) = if plan.scan_axis == 1 {
-            (p / self.width, self.height, p % self.width, self.width, 1)
+        // Lines beside this one: the next rows (column codes) or columns (row codes).
+        let (across, across_limit, across_step) = if plan.scan_axis == 1 {
+            (p % self.width, self.width, 1)
         } else {
-            (
-                p % self.width,
-                self.width,
-                p / self.width,
-                self.height,
-                self.width,
-            )
+            (p / self.width, self.height, self.width)
         };
-        let lo = self.scan(codes, crossings, p, along, limit, -1, c);
-        let hi = self.scan(codes, crossings, p, along, limit, 1, c);
+        let (lo, hi) = scans(p);
         let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
         if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
             let mut m = [[0.0f32; 3]; 3];
@@ -521,8 +532,7 @@ impl<T: Level> Mirror<'_, T> {
                     if cq == INVALID || cq.max(c) - cq.min(c) > MAX_JUMP {
                         continue;
                     }
-                    let l = self.scan(codes, crossings, q, along, limit, -1, cq);
-                    let h = self.scan(codes, crossings, q, along, limit, 1, cq);
+                    let (l, h) = scans(q);
                     if l.first != 1
                         || h.first != 1
                         || l.step_sign != lo.step_sign
@@ -582,7 +592,7 @@ const MAX_JUMP: u32 = 4;
 /// Fit weight of a multi-stripe step.
 const JUMP_WEIGHT: f32 = 0.1;
 
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct Scan {
     pos: [f32; FIT_EDGES],
     edge: [f32; FIT_EDGES],
@@ -706,6 +716,7 @@ fn decode_axis_cpu<T: Level>(
                 let mut codes = vec![INVALID; tile];
                 let mut crossings = vec![[-1.0f32, 0.0]; tile];
                 let mut scratch = vec![0u32; tile];
+                let mut scans: Vec<(Scan, Scan)> = vec![(Scan::default(), Scan::default()); tile];
                 for (r0, coord, quality) in list {
                     let r1 = (r0 + band).min(height);
                     if plan.kind != AxisKind::Gray as u32 {
@@ -722,9 +733,19 @@ fn decode_axis_cpu<T: Level>(
                     for (p, x) in crossings[..len].iter_mut().enumerate() {
                         *x = m.crossing(&codes[..len], p);
                     }
+                    // Every valid pixel's own-line scans, once: each is used by its own fit and
+                    // by the fits of the lines beside it.
+                    for (p, sc) in scans[..len].iter_mut().enumerate() {
+                        *sc = if codes[p] == INVALID {
+                            (Scan::default(), Scan::default())
+                        } else {
+                            m.line_scans(&codes[..len], &crossings[..len], p)
+                        };
+                    }
+                    let cached = |p: usize| scans[p].clone();
                     let first = (r0 - t0) * width;
                     for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                        (*c, *q) = m.refine(&codes[..len], &crossings[..len], first + p);
+                        (*c, *q) = m.refine(&codes[..len], &cached, first + p);
                     }
                 }
             });
