@@ -700,21 +700,12 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
 }
 
 fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
-    use arch3d_engine::calib::{self, Board, CameraOptions, DistortionModel};
-    if !(a.square > 0.0 && a.square.is_finite()) {
-        return Err(Error::Usage(format!(
-            "--square must be a positive length, found {}",
-            a.square
-        )));
-    }
+    use arch3d_engine::calib::{self, CameraOptions, DistortionModel};
+    let board = board_arg(a.board, a.square)?;
     if let Some(h) = a.huber.filter(|h| !(*h > 0.0)) {
         return Err(Error::Usage(format!("--huber must be positive, found {h}")));
     }
-    let board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
+
     let set = corner_set(a.corners.as_deref(), &a.images, &board)?;
     let options = CameraOptions {
         distortion: match a.distortion {
@@ -776,13 +767,8 @@ fn pose_json(t: &arch3d_engine::rig::Isometry) -> serde_json::Value {
 }
 
 fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
-    use arch3d_engine::calib::{handeye, Board};
-    if !(a.square > 0.0 && a.square.is_finite()) {
-        return Err(Error::Usage(format!(
-            "--square must be a positive length, found {}",
-            a.square
-        )));
-    }
+    use arch3d_engine::calib::handeye;
+    let board = board_arg(a.board, a.square)?;
     let b = handeye::read_robot_poses(&a.robot)?;
     let (cams, model) = handeye::read_camera_poses(&a.camera, a.image_size)?;
     if b.len() != cams.len() {
@@ -794,11 +780,6 @@ fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
             a.camera.display()
         )));
     }
-    let board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
     let sol = handeye::calibrate(&cams, &b, &model, &board)?;
     let out = json!({
         "format": "arch3d-handeye/1",
@@ -820,19 +801,9 @@ fn calibrate_handeye(a: CalibrateHandEyeArgs) -> Result<()> {
 }
 
 fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
-    use arch3d_engine::calib::{stereo, Board, CameraOptions};
+    use arch3d_engine::calib::{stereo, CameraOptions};
     use arch3d_engine::rig::{Isometry, Rig, RigDevice};
-    if !(a.square > 0.0 && a.square.is_finite()) {
-        return Err(Error::Usage(format!(
-            "--square must be a positive length, found {}",
-            a.square
-        )));
-    }
-    let board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
+    let board = board_arg(a.board, a.square)?;
     let (left, right) = stereo_corner_sets(&a, &board)?;
     let fixed = match &a.fix_intrinsics {
         None => None,
@@ -962,12 +933,8 @@ fn stereo_corner_sets(
 }
 
 fn bench_calibrate(a: BenchCalibrateArgs) -> Result<()> {
-    use arch3d_engine::calib::{calibrate_camera, detect, Board, CameraOptions};
-    let board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
+    use arch3d_engine::calib::{calibrate_camera, detect, CameraOptions};
+    let board = board_arg(a.board, a.square)?;
     // Decoding the files is part of the job, as it is for OpenCV's imread.
     let mut times = Vec::new();
     let mut rms = 0.0;
@@ -1018,19 +985,9 @@ fn calibrate_projector(a: CalibrateProjectorArgs) -> Result<()> {
     }
     use arch3d_engine::calib::detect::{find_chessboard, Gray};
     use arch3d_engine::calib::projector::{self, DecodedPose};
-    use arch3d_engine::calib::{Board, CameraOptions, CornerSet, CornerView};
+    use arch3d_engine::calib::{CameraOptions, CornerSet, CornerView};
     use arch3d_engine::rig::{Isometry, Rig, RigDevice};
-    if !(a.square > 0.0 && a.square.is_finite()) {
-        return Err(Error::Usage(format!(
-            "--square must be a positive length, found {}",
-            a.square
-        )));
-    }
-    let board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
+    let board = board_arg(a.board, a.square)?;
     let compute = compute_from(a.compute.as_deref())?;
     let mut views = Vec::new();
     let mut decoded = Vec::new();
@@ -1156,7 +1113,7 @@ fn calibrate_projector(a: CalibrateProjectorArgs) -> Result<()> {
 fn calibrate_projector_arch3d(a: CalibrateProjectorArgs) -> Result<()> {
     use arch3d_engine::calib::detect::detect_in_files;
     use arch3d_engine::calib::projector::{calibrate_projector_arch3d, Arch3dView, ProjectedBoard};
-    use arch3d_engine::calib::{Board, CameraOptions};
+    use arch3d_engine::calib::CameraOptions;
     use arch3d_engine::rig::{Rig, RigDevice};
     let need = |what: &str| Error::Usage(format!("--method arch3d needs {what}"));
     let camera_rig = a.camera_rig.as_ref().ok_or_else(|| need("--camera-rig"))?;
@@ -1174,23 +1131,13 @@ fn calibrate_projector_arch3d(a: CalibrateProjectorArgs) -> Result<()> {
             a.projected.len()
         )));
     }
-    if !(a.square > 0.0 && a.square.is_finite()) {
-        return Err(Error::Usage(format!(
-            "--square must be a positive length, found {}",
-            a.square
-        )));
-    }
+    let printed_board = board_arg(a.board, a.square)?;
     let rig = Rig::load(camera_rig)?;
     let camera = rig
         .cameras
         .first()
         .ok_or_else(|| Error::invalid(camera_rig, "cameras", "no camera"))?
         .clone();
-    let printed_board = Board {
-        cols: a.board.0,
-        rows: a.board.1,
-        square: a.square,
-    };
     let pattern = ProjectedBoard {
         cols,
         rows,
@@ -1337,4 +1284,18 @@ fn report_trueness(a: TruenessArgs) -> Result<()> {
     fsutil::write_json(&a.output, &rep.to_json())?;
     println!("{}", rep.summary());
     Ok(())
+}
+
+/// The board of `--board COLSxROWS --square MM`, refusing a square that is not a positive length.
+fn board_arg(board: (u32, u32), square: f64) -> Result<arch3d_engine::calib::Board> {
+    if !(square > 0.0 && square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {square}"
+        )));
+    }
+    Ok(arch3d_engine::calib::Board {
+        cols: board.0,
+        rows: board.1,
+        square,
+    })
 }

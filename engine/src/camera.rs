@@ -32,6 +32,25 @@ impl PinholeModel {
     pub const PARAMETER_NAMES: [&'static str; 9] =
         ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"];
 
+    /// The nine parameters in [`Self::PARAMETER_NAMES`] order.
+    pub fn parameters(&self) -> [f64; 9] {
+        let [k1, k2, p1, p2, k3] = self.dist;
+        [self.fx, self.fy, self.cx, self.cy, k1, k2, p1, p2, k3]
+    }
+
+    /// A model of `width` × `height` from nine parameters in [`Self::PARAMETER_NAMES`] order.
+    pub fn from_parameters(width: u32, height: u32, p: &[f64]) -> Self {
+        Self {
+            width,
+            height,
+            fx: p[0],
+            fy: p[1],
+            cx: p[2],
+            cy: p[3],
+            dist: [p[4], p[5], p[6], p[7], p[8]],
+        }
+    }
+
     /// Applies the distortion to a normalised point `(x/z, y/z)`.
     pub fn distort(&self, n: Vector2<f64>) -> Vector2<f64> {
         let [k1, k2, p1, p2, k3] = self.dist;

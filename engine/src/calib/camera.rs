@@ -7,6 +7,7 @@ use nalgebra::{
 };
 
 use crate::calib::corners::{Board, CornerSet, CornerView};
+use crate::calib::params::skew;
 use crate::calib::zhang;
 use crate::camera::PinholeModel;
 use crate::error::{Error, Result};
@@ -96,15 +97,11 @@ struct Bundle<'a> {
 
 impl Bundle<'_> {
     fn model(&self, x: &[f64]) -> PinholeModel {
-        PinholeModel {
-            width: self.size.0,
-            height: self.size.1,
-            fx: x[0],
-            fy: self.aspect.map_or(x[1], |a| a * x[0]),
-            cx: x[2],
-            cy: x[3],
-            dist: [x[4], x[5], x[6], x[7], x[8]],
+        let mut m = PinholeModel::from_parameters(self.size.0, self.size.1, &x[..INTRINSICS]);
+        if let Some(a) = self.aspect {
+            m.fy = a * m.fx;
         }
+        m
     }
 
     fn pose(x: &[f64], v: usize) -> (Rotation3<f64>, Vector3<f64>) {
@@ -114,10 +111,6 @@ impl Bundle<'_> {
             Vector3::new(x[o + 3], x[o + 4], x[o + 5]),
         )
     }
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 impl LeastSquares for Bundle<'_> {
@@ -306,17 +299,7 @@ pub fn calibrate_planar(
     if let Some(a) = options.fix_aspect_ratio {
         std[1] = a * std[0];
     }
-    let values = [
-        model.fx,
-        model.fy,
-        model.cx,
-        model.cy,
-        model.dist[0],
-        model.dist[1],
-        model.dist[2],
-        model.dist[3],
-        model.dist[4],
-    ];
+    let values = model.parameters();
     let parameters = PinholeModel::PARAMETER_NAMES
         .iter()
         .enumerate()
@@ -419,17 +402,7 @@ pub fn refine_pose(
         size: (model.width, model.height),
         aspect: None,
     };
-    let mut x0 = vec![
-        model.fx,
-        model.fy,
-        model.cx,
-        model.cy,
-        model.dist[0],
-        model.dist[1],
-        model.dist[2],
-        model.dist[3],
-        model.dist[4],
-    ];
+    let mut x0 = model.parameters().to_vec();
     x0.extend(start.rotation.scaled_axis().iter());
     x0.extend(start.translation.vector.iter());
     let mut lm = LmOptions::new(problem.parameter_count());

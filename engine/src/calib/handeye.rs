@@ -15,6 +15,7 @@ use nalgebra::{
 };
 
 use crate::calib::corners::Board;
+use crate::calib::params::{pack_pose, skew, step_pose, unpack_pose};
 use crate::camera::PinholeModel;
 use crate::error::{Error, Result};
 use crate::solve::{levenberg_marquardt, LeastSquares, LmOptions};
@@ -139,23 +140,6 @@ struct Chain<'a> {
     board: Vec<Point3<f64>>,
 }
 
-fn unpack(x: &[f64], o: usize) -> Isometry3<f64> {
-    Isometry3::new(
-        Vector3::new(x[o + 3], x[o + 4], x[o + 5]),
-        Vector3::new(x[o], x[o + 1], x[o + 2]),
-    )
-}
-
-fn pack(t: &Isometry3<f64>) -> [f64; 6] {
-    let w = t.rotation.scaled_axis();
-    let v = t.translation.vector;
-    [w.x, w.y, w.z, v.x, v.y, v.z]
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
-}
-
 impl LeastSquares for Chain<'_> {
     fn parameter_count(&self) -> usize {
         12
@@ -167,7 +151,7 @@ impl LeastSquares for Chain<'_> {
         2
     }
     fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
-        let (w, z) = (unpack(x, 0), unpack(x, 6));
+        let (w, z) = (unpack_pose(x, 0), unpack_pose(x, 6));
         let mut row = 0;
         for (a, b) in self.a.iter().zip(self.b) {
             let zb = z * b;
@@ -201,14 +185,7 @@ impl LeastSquares for Chain<'_> {
         }
     }
     fn retract(&self, x: &[f64], d: &[f64]) -> Vec<f64> {
-        let step = |o: usize| {
-            let t = unpack(x, o);
-            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(d[o], d[o + 1], d[o + 2]));
-            let rot = dr * t.rotation;
-            let tr = dr * t.translation.vector + Vector3::new(d[o + 3], d[o + 4], d[o + 5]);
-            pack(&Isometry3::from_parts(Translation3::from(tr), rot))
-        };
-        [step(0), step(6)].concat()
+        [step_pose(x, d, 0), step_pose(x, d, 6)].concat()
     }
 }
 
@@ -227,12 +204,12 @@ pub fn calibrate(
         model,
         board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
     };
-    let start = [pack(&x0.inverse()), pack(&z0)].concat();
+    let start = [pack_pose(&x0.inverse()), pack_pose(&z0)].concat();
     let rep = levenberg_marquardt(&chain, &start, &LmOptions::new(12))?;
     let n = (rep.residuals.len() / 2) as f64;
     Ok(HandEye {
-        x: unpack(&rep.x, 0).inverse(),
-        z: unpack(&rep.x, 6),
+        x: unpack_pose(&rep.x, 0).inverse(),
+        z: unpack_pose(&rep.x, 6),
         rms_px: (rep.sum_squares / n).sqrt(),
         iterations: rep.iterations,
     })

@@ -6,6 +6,7 @@ pub mod corners;
 pub mod detect;
 pub mod dlt;
 pub mod handeye;
+mod params;
 pub mod projector;
 pub mod stereo;
 pub mod zhang;

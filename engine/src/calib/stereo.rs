@@ -1,10 +1,11 @@
 //! Stereo calibration: two cameras and their relative pose `T_right_left`, refined jointly over
 //! every pair of views of one board, with the intrinsics free or held fixed.
 
-use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Isometry3, Point3, Translation3, Vector3};
 
 use crate::calib::camera::{calibrate_camera, CameraOptions};
 use crate::calib::corners::{Board, CornerSet};
+use crate::calib::params::{pack_pose, skew, step_pose, unpack_pose};
 use crate::camera::PinholeModel;
 use crate::error::{Error, Result};
 use crate::solve::{levenberg_marquardt, LeastSquares, LmOptions};
@@ -35,26 +36,7 @@ struct Pair<'a> {
 }
 
 fn model_of(x: &[f64], o: usize, size: (u32, u32)) -> PinholeModel {
-    PinholeModel {
-        width: size.0,
-        height: size.1,
-        fx: x[o],
-        fy: x[o + 1],
-        cx: x[o + 2],
-        cy: x[o + 3],
-        dist: [x[o + 4], x[o + 5], x[o + 6], x[o + 7], x[o + 8]],
-    }
-}
-
-fn pose_of(x: &[f64], o: usize) -> Isometry3<f64> {
-    Isometry3::new(
-        Vector3::new(x[o + 3], x[o + 4], x[o + 5]),
-        Vector3::new(x[o], x[o + 1], x[o + 2]),
-    )
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+    PinholeModel::from_parameters(size.0, size.1, &x[o..o + INTR])
 }
 
 /// Layout: left intrinsics, right intrinsics, T_right_left, then T_left_board per view.
@@ -74,12 +56,12 @@ impl LeastSquares for Pair<'_> {
             model_of(x, 0, self.left.image_size),
             model_of(x, INTR, self.right.image_size),
         );
-        let rel = pose_of(x, 2 * INTR);
+        let rel = unpack_pose(x, 2 * INTR);
         let rrel = rel.rotation.to_rotation_matrix().into_inner();
         let mut row = 0;
         for v in 0..self.left.views.len() {
             let o = 2 * INTR + 6 + 6 * v;
-            let pose = pose_of(x, o);
+            let pose = unpack_pose(x, o);
             for (k, p) in self.board.iter().enumerate() {
                 let pl = pose * p;
                 let pr = rel * pl;
@@ -130,24 +112,12 @@ impl LeastSquares for Pair<'_> {
     }
     fn retract(&self, x: &[f64], d: &[f64]) -> Vec<f64> {
         let mut out: Vec<f64> = x.iter().zip(d).map(|(a, b)| a + b).collect();
-        let poses = 1 + self.left.views.len();
-        for i in 0..poses {
+        for i in 0..1 + self.left.views.len() {
             let o = 2 * INTR + 6 * i;
-            let t = pose_of(x, o);
-            let dr = UnitQuaternion::from_scaled_axis(Vector3::new(d[o], d[o + 1], d[o + 2]));
-            let rot = dr * t.rotation;
-            let tr = dr * t.translation.vector + Vector3::new(d[o + 3], d[o + 4], d[o + 5]);
-            out[o..o + 3].copy_from_slice(rot.scaled_axis().as_slice());
-            out[o + 3..o + 6].copy_from_slice(tr.as_slice());
+            out[o..o + 6].copy_from_slice(&step_pose(x, d, o));
         }
         out
     }
-}
-
-fn pack(t: &Isometry3<f64>) -> [f64; 6] {
-    let w = t.rotation.scaled_axis();
-    let v = t.translation.vector;
-    [w.x, w.y, w.z, v.x, v.y, v.z]
 }
 
 /// A board of this kind looks the same after a half turn, so a detector may number a view's
@@ -250,15 +220,10 @@ pub fn calibrate_stereo(
             .total_cmp(&rels[b].translation.vector.x)
     });
     let rel0 = rels[by_t[by_t.len() / 2]];
-    let values = |m: &PinholeModel| {
-        [
-            m.fx, m.fy, m.cx, m.cy, m.dist[0], m.dist[1], m.dist[2], m.dist[3], m.dist[4],
-        ]
-    };
-    let mut x0: Vec<f64> = values(&ml).into_iter().chain(values(&mr)).collect();
-    x0.extend(pack(&rel0));
+    let mut x0: Vec<f64> = ml.parameters().into_iter().chain(mr.parameters()).collect();
+    x0.extend(pack_pose(&rel0));
     for (_, p) in &cl.poses {
-        x0.extend(pack(p));
+        x0.extend(pack_pose(p));
     }
     let problem = Pair {
         board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
@@ -283,7 +248,7 @@ pub fn calibrate_stereo(
     }
     let rep = levenberg_marquardt(&problem, &x0, &lm)?;
     let n = (rep.residuals.len() / 2) as f64;
-    let t = pose_of(&rep.x, 2 * INTR);
+    let t = unpack_pose(&rep.x, 2 * INTR);
     let dir = t.translation.vector.normalize();
     let sd = &rep.std_dev[2 * INTR + 3..2 * INTR + 6];
     let baseline_std = (dir.x * dir.x * sd[0] * sd[0]
