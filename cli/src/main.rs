@@ -28,6 +28,6 @@ fn exit_code(e: &arch3d_engine::Error) -> u8 {
     match e {
         arch3d_engine::Error::Io { .. } | arch3d_engine::Error::Invalid { .. } => 3,
         arch3d_engine::Error::Kernel(_) => 4,
-        arch3d_engine::Error::Usage(_) => 5,
+        arch3d_engine::Error::Usage(_) | arch3d_engine::Error::Device(_) => 5,
     }
 }

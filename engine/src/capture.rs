@@ -176,24 +176,46 @@ fn read_view_pose(f: Fields) -> Result<ViewPose> {
     };
     let t_arch_scanner = match f.map.get("T_arch_scanner") {
         None => None,
-        Some(_) => {
-            let at = f.name("T_arch_scanner");
-            let p = f.object("T_arch_scanner", &at)?;
-            let r = p.f64_array::<9>("rotation_row_major")?;
-            let t = p.f64_array::<3>("translation")?;
-            Some(
-                crate::rig::isometry_from(
-                    nalgebra::Matrix3::from_row_slice(&r),
-                    nalgebra::Vector3::from(t),
-                )
-                .map_err(|m| p.error("rotation_row_major", m))?,
-            )
-        }
+        Some(_) => Some(crate::stage::read_pose(&f, "T_arch_scanner")?),
     };
     Ok(ViewPose {
         stage_steps,
         t_arch_scanner,
     })
+}
+
+/// An `arch3d-capture/1` manifest for frames that lie beside it: `cameras` pairs each rig
+/// camera's name with its frame files (relative to the manifest) in pattern order.
+pub fn manifest_json(
+    codec: &Codec,
+    projector_size: (u32, u32),
+    bit_depth: u32,
+    cameras: &[(String, Vec<String>)],
+    decode: &DecodeParams,
+    view_pose: Option<&ViewPose>,
+) -> Value {
+    let mut doc = serde_json::json!({
+        "format": CAPTURE_FORMAT,
+        "codec": serde_json::to_value(codec).unwrap_or(Value::Null),
+        "projector": {"width": projector_size.0, "height": projector_size.1},
+        "bit_depth": bit_depth,
+        "decode": serde_json::to_value(decode).unwrap_or(Value::Null),
+        "cameras": cameras
+            .iter()
+            .map(|(name, frames)| serde_json::json!({"name": name, "frames": frames}))
+            .collect::<Vec<_>>(),
+    });
+    if let Some(pose) = view_pose {
+        let mut p = serde_json::Map::new();
+        if let Some(steps) = &pose.stage_steps {
+            p.insert("stage_steps".into(), serde_json::json!(steps));
+        }
+        if let Some(t) = &pose.t_arch_scanner {
+            p.insert("T_arch_scanner".into(), crate::stage::pose_json(t));
+        }
+        doc["view_pose"] = Value::Object(p);
+    }
+    doc
 }
 
 /// All frames of one camera in memory, frame-major.

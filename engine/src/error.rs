@@ -26,6 +26,9 @@ pub enum Error {
     /// Arguments that do not fit together (not tied to one file).
     #[error("{0}")]
     Usage(String),
+    /// A device (projector, camera, stage, robot) failed or answered out of turn.
+    #[error("device: {0}")]
+    Device(String),
     /// A kernel failed.
     #[error(transparent)]
     Kernel(#[from] arch3d_kernels::Error),

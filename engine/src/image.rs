@@ -172,6 +172,30 @@ pub fn write_png_u8(path: &Path, width: u32, height: u32, pixels: &[u8]) -> Resu
     })
 }
 
+/// Writes a grey image atomically as PNG: 8-bit samples as an 8-bit PNG, 16-bit samples (10, 12
+/// or 16 significant bits, `bit_depth`) as a 16-bit PNG with an `sBIT` chunk saying how many
+/// bits carry signal.
+pub fn write_png(path: &Path, image: &GrayImage, bit_depth: u32) -> Result<()> {
+    match &image.pixels {
+        Pixels::U8(p) => write_png_u8(path, image.width, image.height, p),
+        Pixels::U16(p) => fsutil::write_atomic(path, |w| {
+            let mut enc = png::Encoder::new(w, image.width, image.height);
+            enc.set_color(png::ColorType::Grayscale);
+            enc.set_depth(png::BitDepth::Sixteen);
+            enc.set_compression(png::Compression::Fast);
+            let mut writer = enc.write_header().map_err(std::io::Error::other)?;
+            writer
+                .write_chunk(png::chunk::sBIT, &[bit_depth.clamp(1, 16) as u8])
+                .map_err(std::io::Error::other)?;
+            let bytes: Vec<u8> = p.iter().flat_map(|v| v.to_be_bytes()).collect();
+            writer
+                .write_image_data(&bytes)
+                .map_err(std::io::Error::other)?;
+            writer.finish().map_err(std::io::Error::other)
+        }),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

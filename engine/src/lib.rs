@@ -5,6 +5,7 @@ pub mod bench;
 pub mod calib;
 pub mod camera;
 pub mod capture;
+pub mod device;
 pub mod error;
 pub mod fsutil;
 pub mod image;
@@ -17,6 +18,7 @@ pub mod reconstruct;
 pub mod report;
 pub mod rig;
 pub mod solve;
+pub mod stage;
 
 pub use arch3d_kernels as kernels;
 pub use error::{Error, Result};

@@ -1,0 +1,5 @@
+//! Frontends that implement the engine's device traits. The first is the simulated scanner
+//! ([`sim`]): procedural dental arches, a ray-traced image formation model of a projector and
+//! cameras, and a slider stage with realistic faults.
+
+pub mod sim;

@@ -1,0 +1,442 @@
+//! Image formation. For a fixed pose of the head, every camera sub-pixel ray is cast once
+//! against the scene ([`CameraGeometry`]): where it lands on the projector's image, how much of
+//! the projector's light reaches the camera from there (shadows, incidence, fall-off, specular
+//! lobe, translucency), and the depth that sets the blur. Each shown frame is then imaged
+//! cheaply ([`render`]): the projector frame blurred by its defocus and by the subsurface
+//! scattering, sampled at the rays' projector coordinates, blurred by the camera's defocus,
+//! vignetted, turned into electrons with shot and read noise, passed through the response curve
+//! and quantised.
+
+use arch3d_engine::camera::PinholeModel;
+use arch3d_engine::image::{GrayImage, Pixels};
+use arch3d_engine::mesh::TriangleMesh;
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+
+use super::arch::Material;
+use super::blur::{box_gaussian_taps, gaussian_taps, par_rows, separable};
+use super::bvh::Bvh;
+use super::effects::Effects;
+use super::rng::Rng;
+
+/// The scene: a mesh, its materials and its ray-casting hierarchy, in the `arch` frame.
+pub struct Scene {
+    /// The surface.
+    pub mesh: TriangleMesh,
+    /// Material of each triangle.
+    pub materials: Vec<Material>,
+    bvh: Bvh,
+}
+
+impl Scene {
+    /// Indexes `mesh` (one material per triangle, or one for all when `materials` is short).
+    pub fn new(mesh: TriangleMesh, materials: Vec<Material>) -> Self {
+        let bvh = Bvh::new(&mesh);
+        Self {
+            mesh,
+            materials,
+            bvh,
+        }
+    }
+
+    fn material(&self, triangle: usize) -> Material {
+        self.materials
+            .get(triangle)
+            .or(self.materials.first())
+            .copied()
+            .unwrap_or(Material::Base)
+    }
+}
+
+/// A device of the rig placed in the scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacedDevice {
+    /// Its lens model (with the distortion the simulation uses).
+    pub model: PinholeModel,
+    /// `T_arch_device`.
+    pub t_arch_device: Isometry3<f64>,
+    /// Distance to the plane in focus, mm.
+    pub focus_mm: f64,
+}
+
+/// One camera sub-pixel ray's view of the projector.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Sample {
+    /// Projector pixel coordinates where the ray's surface point is lit from.
+    px: f32,
+    py: f32,
+    /// Weight of the directly reflected projector light (diffuse + specular), in units of
+    /// "white Lambertian patch facing the projector at focus"; 0 when shadowed.
+    direct: f32,
+    /// Weight of the light that scatters under the surface before it leaves.
+    scatter: f32,
+}
+
+/// What every sub-pixel ray of one camera sees at one head pose.
+pub struct CameraGeometry {
+    width: usize,
+    height: usize,
+    rays_per_pixel: usize,
+    samples: Vec<Sample>,
+    /// Ambient light reflected into each pixel (same unit as the weights).
+    ambient: Vec<f32>,
+    /// Projector defocus of each pixel as a 0..1 blend between the view's least and greatest.
+    projector_blend: Vec<f32>,
+    /// Camera defocus σ of each pixel, px.
+    camera_sigma: Vec<f32>,
+    /// Vignetting gain of each pixel.
+    vignette: Vec<f32>,
+    /// Mean projector coordinates of the pixel's rays when all of them are lit (NaN otherwise).
+    pub true_projector: Vec<[f32; 2]>,
+    /// Triangles that this camera sees lit by the projector.
+    pub seen_triangles: Vec<u32>,
+    /// Least and greatest projector blur σ over the lit rays, projector px.
+    pub projector_sigma_range: (f64, f64),
+}
+
+/// Casts every sub-pixel ray of `camera` with the projector at `projector`.
+pub fn camera_geometry(
+    scene: &Scene,
+    camera: &PlacedDevice,
+    projector: &PlacedDevice,
+    effects: &Effects,
+    threads: usize,
+) -> CameraGeometry {
+    let (w, h) = (camera.model.width as usize, camera.model.height as usize);
+    let ss = effects.supersampling.max(1) as usize;
+    let rays = ss * ss;
+    let t_proj_arch = projector.t_arch_device.inverse();
+    let proj_centre = Point3::from(projector.t_arch_device.translation.vector);
+    let cam_origin = Point3::from(camera.t_arch_device.translation.vector);
+    let (pw, ph) = (projector.model.width as f64, projector.model.height as f64);
+    // Per pixel: (samples, ambient, projector sigma of the centre, camera sigma, truth, seen).
+    struct Row {
+        samples: Vec<Sample>,
+        ambient: Vec<f32>,
+        proj_sigma: Vec<f32>,
+        cam_sigma: Vec<f32>,
+        truth: Vec<[f32; 2]>,
+        seen: Vec<u32>,
+    }
+    let row_of = |y: usize| -> Row {
+        let mut row = Row {
+            samples: Vec::with_capacity(w * rays),
+            ambient: Vec::with_capacity(w),
+            proj_sigma: Vec::with_capacity(w),
+            cam_sigma: Vec::with_capacity(w),
+            truth: Vec::with_capacity(w),
+            seen: Vec::new(),
+        };
+        for x in 0..w {
+            let (mut ambient, mut lit, mut sum_p, mut depth, mut hits, mut psig) =
+                (0.0, 0, [0.0f64; 2], 0.0, 0, 0.0);
+            for k in 0..rays {
+                let (i, j) = (k % ss, k / ss);
+                let pixel = Point2::new(
+                    x as f64 + (i as f64 + 0.5) / ss as f64 - 0.5,
+                    y as f64 + (j as f64 + 0.5) / ss as f64 - 0.5,
+                );
+                let n = camera.model.undistort_pixel(pixel);
+                let dir = (camera.t_arch_device.rotation * Vector3::new(n.x, n.y, 1.0)).normalize();
+                let Some(hit) = scene.bvh.intersect(&cam_origin, &dir, 1e-6, 1e5) else {
+                    row.samples.push(Sample::default());
+                    continue;
+                };
+                let p = cam_origin + dir * hit.t;
+                let tri = hit.triangle as usize;
+                let normal = scene.mesh.normal(tri);
+                let optics = scene.material(tri).optics();
+                hits += 1;
+                depth += hit.t * n.push(1.0).normalize().z;
+                ambient += effects.ambient * optics.albedo;
+                let sample = (|| {
+                    let view = -dir;
+                    if normal.dot(&view) <= 0.0 {
+                        return None;
+                    }
+                    let q = t_proj_arch * p;
+                    let proj = projector.model.project(&q)?;
+                    if !(-0.5..pw - 0.5).contains(&proj.x) || !(-0.5..ph - 0.5).contains(&proj.y) {
+                        return None;
+                    }
+                    let to_proj = proj_centre - p;
+                    let dist = to_proj.norm();
+                    let light = to_proj / dist;
+                    let cos_in = normal.dot(&light);
+                    if cos_in <= 0.0 {
+                        return None;
+                    }
+                    let start = p + normal * 1e-4;
+                    if scene.bvh.occluded(&start, &light, 1e-5, dist) {
+                        return None;
+                    }
+                    let falloff = (projector.focus_mm / q.z).powi(2);
+                    let halfway = (light + view).normalize();
+                    let spec = effects.specular
+                        * optics.specular
+                        * normal.dot(&halfway).max(0.0).powf(optics.shininess);
+                    let share = if effects.subsurface > 0.0 {
+                        optics.scatter_share
+                    } else {
+                        0.0
+                    };
+                    let diffuse = optics.albedo * cos_in;
+                    Some((
+                        proj,
+                        q.z,
+                        Sample {
+                            px: proj.x as f32,
+                            py: proj.y as f32,
+                            direct: (falloff * (diffuse * (1.0 - share) + spec)) as f32,
+                            scatter: (falloff * diffuse * share) as f32,
+                        },
+                    ))
+                })();
+                match sample {
+                    Some((proj, z, s)) => {
+                        lit += 1;
+                        sum_p[0] += proj.x;
+                        sum_p[1] += proj.y;
+                        psig += effects.projector_blur_px
+                            + effects.projector_blur_px_per_mm * (z - projector.focus_mm).abs();
+                        row.seen.push(hit.triangle);
+                        row.samples.push(s);
+                    }
+                    None => row.samples.push(Sample::default()),
+                }
+            }
+            row.ambient.push((ambient / rays as f64) as f32);
+            row.proj_sigma.push(if lit > 0 { (psig / lit as f64) as f32 } else { f32::NAN });
+            let z = if hits > 0 { depth / hits as f64 } else { camera.focus_mm };
+            row.cam_sigma.push(
+                (effects.camera_blur_px + effects.camera_blur_px_per_mm * (z - camera.focus_mm).abs())
+                    as f32,
+            );
+            row.truth.push(if lit == rays {
+                [(sum_p[0] / lit as f64) as f32, (sum_p[1] / lit as f64) as f32]
+            } else {
+                [f32::NAN; 2]
+            });
+        }
+        row.seen.sort_unstable();
+        row.seen.dedup();
+        row
+    };
+    let mut rows: Vec<Option<Row>> = (0..h).map(|_| None).collect();
+    par_rows(&mut rows, 1, threads, |first, band| {
+        for (k, r) in band.iter_mut().enumerate() {
+            *r = Some(row_of(first + k));
+        }
+    });
+    let mut g = CameraGeometry {
+        width: w,
+        height: h,
+        rays_per_pixel: rays,
+        samples: Vec::with_capacity(w * h * rays),
+        ambient: Vec::with_capacity(w * h),
+        projector_blend: Vec::with_capacity(w * h),
+        camera_sigma: Vec::with_capacity(w * h),
+        vignette: Vec::with_capacity(w * h),
+        true_projector: Vec::with_capacity(w * h),
+        seen_triangles: Vec::new(),
+        projector_sigma_range: (0.0, 0.0),
+    };
+    let mut proj_sigma = Vec::with_capacity(w * h);
+    for r in rows.into_iter().flatten() {
+        g.samples.extend(r.samples);
+        g.ambient.extend(r.ambient);
+        proj_sigma.extend(r.proj_sigma);
+        g.camera_sigma.extend(r.cam_sigma);
+        g.true_projector.extend(r.truth);
+        g.seen_triangles.extend(r.seen);
+    }
+    g.seen_triangles.sort_unstable();
+    g.seen_triangles.dedup();
+    let finite = proj_sigma.iter().filter(|s| s.is_finite());
+    let lo = finite.clone().fold(f32::INFINITY, |a, &b| a.min(b));
+    let hi = finite.fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 0.0) };
+    g.projector_sigma_range = (f64::from(lo), f64::from(hi));
+    g.projector_blend = proj_sigma
+        .iter()
+        .map(|s| {
+            if s.is_finite() && hi > lo {
+                (s - lo) / (hi - lo)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
+    let corner2 = cx * cx + cy * cy;
+    for y in 0..h {
+        for x in 0..w {
+            let r2 = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)) / corner2;
+            g.vignette.push((1.0 - effects.vignetting * r2) as f32);
+        }
+    }
+    g
+}
+
+/// A shown projector frame, blurred for this view: at the least and the greatest defocus, and
+/// with the subsurface blur on top.
+pub struct ProjectorPlanes {
+    width: usize,
+    height: usize,
+    sharp: Vec<f32>,
+    soft: Vec<f32>,
+    scatter: Vec<f32>,
+}
+
+/// Blurs the 8-bit frame `pixels` for a view whose projector blur spans `sigma_range` px.
+/// `scatter_px` is the subsurface σ in projector pixels.
+pub fn projector_planes(
+    pixels: &[u8],
+    size: (u32, u32),
+    effects: &Effects,
+    sigma_range: (f64, f64),
+    scatter_px: f64,
+    threads: usize,
+) -> ProjectorPlanes {
+    let (w, h) = (size.0 as usize, size.1 as usize);
+    let black = effects.projector_black as f32;
+    let linear: Vec<f32> = pixels
+        .iter()
+        .map(|&v| black + (1.0 - black) * f32::from(v) / 255.0)
+        .collect();
+    let sharp = separable(&linear, w, h, &box_gaussian_taps(sigma_range.0), threads);
+    let soft = if sigma_range.1 - sigma_range.0 > 0.02 {
+        separable(&linear, w, h, &box_gaussian_taps(sigma_range.1), threads)
+    } else {
+        sharp.clone()
+    };
+    let mid = (sigma_range.0 + sigma_range.1) / 2.0;
+    let scatter = if scatter_px > 0.0 {
+        separable(
+            &linear,
+            w,
+            h,
+            &box_gaussian_taps((mid * mid + scatter_px * scatter_px).sqrt()),
+            threads,
+        )
+    } else {
+        sharp.clone()
+    };
+    ProjectorPlanes {
+        width: w,
+        height: h,
+        sharp,
+        soft,
+        scatter,
+    }
+}
+
+impl ProjectorPlanes {
+    /// Bilinear samples of the three planes at projector pixel (x, y).
+    #[inline]
+    fn sample(&self, x: f32, y: f32) -> (f32, f32, f32) {
+        let xf = x.clamp(0.0, (self.width - 1) as f32);
+        let yf = y.clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (xf.floor() as usize, yf.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (xf - x0 as f32, yf - y0 as f32);
+        let idx = [
+            y0 * self.width + x0,
+            y0 * self.width + x1,
+            y1 * self.width + x0,
+            y1 * self.width + x1,
+        ];
+        let wts = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let mut out = (0.0, 0.0, 0.0);
+        for (i, wt) in idx.iter().zip(wts) {
+            out.0 += wt * self.sharp[*i];
+            out.1 += wt * self.soft[*i];
+            out.2 += wt * self.scatter[*i];
+        }
+        out
+    }
+}
+
+/// Light reaching each pixel of the camera with `planes` shown, before the camera's blur (the
+/// unit: a white Lambertian patch facing the projector at focus = 1).
+pub fn irradiance(g: &CameraGeometry, planes: &ProjectorPlanes, threads: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; g.width * g.height];
+    let rays = g.rays_per_pixel;
+    par_rows(&mut out, g.width, threads, |first, band| {
+        for (k, o) in band.iter_mut().enumerate() {
+            let p = first * g.width + k;
+            let blend = g.projector_blend[p];
+            let mut acc = 0.0;
+            for s in &g.samples[p * rays..(p + 1) * rays] {
+                if s.direct == 0.0 && s.scatter == 0.0 {
+                    continue;
+                }
+                let (sharp, soft, scatter) = planes.sample(s.px, s.py);
+                acc += s.direct * (sharp + blend * (soft - sharp)) + s.scatter * scatter;
+            }
+            *o = g.ambient[p] + acc / rays as f32;
+        }
+    });
+    out
+}
+
+/// The camera's frame of `light` (from [`irradiance`]): depth-dependent defocus, vignetting,
+/// electrons with shot and read noise, response curve and quantisation. `stream` seeds the
+/// noise of this frame.
+pub fn expose(
+    g: &CameraGeometry,
+    light: &[f32],
+    effects: &Effects,
+    stream: &[u64],
+    seed: u64,
+    threads: usize,
+) -> GrayImage {
+    let (w, h) = (g.width, g.height);
+    let lo = g.camera_sigma.iter().fold(f32::INFINITY, |a, &b| a.min(b));
+    let hi = g.camera_sigma.iter().fold(0.0f32, |a, &b| a.max(b));
+    let sharp = separable(light, w, h, &gaussian_taps(f64::from(lo)), threads);
+    let soft = if hi - lo > 0.02 {
+        separable(light, w, h, &gaussian_taps(f64::from(hi)), threads)
+    } else {
+        sharp.clone()
+    };
+    let max_dn = ((1u64 << effects.bits) - 1) as f64;
+    let full_well = effects.full_well_e;
+    let electrons_per_unit = effects.exposure * full_well;
+    let inv_gamma = 1.0 / effects.gamma;
+    let mut out = vec![0u16; w * h];
+    par_rows(&mut out, w, threads, |first, band| {
+        for (k, row) in band.chunks_mut(w).enumerate() {
+            let y = first + k;
+            let mut rng = Rng::stream(seed, &[stream, &[y as u64]].concat());
+            for (x, o) in row.iter_mut().enumerate() {
+                let p = y * w + x;
+                let blend = if hi > lo {
+                    (g.camera_sigma[p] - lo) / (hi - lo)
+                } else {
+                    0.0
+                };
+                let l = sharp[p] + blend * (soft[p] - sharp[p]);
+                let mean = f64::from(l * g.vignette[p]) * electrons_per_unit;
+                let mut e = mean;
+                if effects.shot_noise || effects.read_noise_e > 0.0 {
+                    let (n1, n2) = rng.normal_pair();
+                    if effects.shot_noise {
+                        e += mean.max(0.0).sqrt() * n1;
+                    }
+                    e += effects.read_noise_e * n2;
+                }
+                let v = (e / full_well).clamp(0.0, 1.0).powf(inv_gamma) * max_dn;
+                *o = v.round() as u16;
+            }
+        }
+    });
+    GrayImage {
+        width: w as u32,
+        height: h as u32,
+        pixels: if effects.bits == 8 {
+            Pixels::U8(out.iter().map(|&v| v as u8).collect())
+        } else {
+            Pixels::U16(out)
+        },
+    }
+}
