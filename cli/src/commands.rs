@@ -40,6 +40,17 @@ enum Command {
     /// Reports on reconstructions.
     #[command(subcommand)]
     Report(ReportCommand),
+    /// The simulated scanner.
+    #[command(subcommand)]
+    Sim(SimCommand),
+    /// Simulate a lower arch, reconstruct every view, merge by stage position, report trueness.
+    Demo(crate::sim_cmds::DemoArgs),
+}
+
+#[derive(Subcommand, Debug)]
+enum SimCommand {
+    /// Simulate a scan: captures per view, rig.json, stage.json and truth/.
+    Scan(crate::sim_cmds::SimScanArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -418,6 +429,11 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Reconstruct(a)) => bench_reconstruct(a),
         Command::Bench(BenchCommand::Calibrate(a)) => bench_calibrate(a),
         Command::Report(ReportCommand::Trueness(a)) => report_trueness(a),
+        Command::Sim(SimCommand::Scan(a)) => crate::sim_cmds::sim_scan(a, threads()),
+        Command::Demo(a) => {
+            let compute = compute_from(a.compute_flag())?;
+            crate::sim_cmds::demo(a, threads(), compute)
+        }
         Command::Calibrate(CalibrateCommand::Camera(a)) => calibrate_camera(a),
         Command::Calibrate(CalibrateCommand::Handeye(a)) => calibrate_handeye(a),
         Command::Calibrate(CalibrateCommand::Stereo(a)) => calibrate_stereo(a),

@@ -1,6 +1,7 @@
 //! `arch3d`: the command line of the arch3d engine.
 
 mod commands;
+mod sim_cmds;
 
 use std::process::ExitCode;
 

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod calib;
 pub mod camera;
 pub mod capture;
+pub mod cloud;
 pub mod device;
 pub mod error;
 pub mod fsutil;

@@ -104,6 +104,12 @@ pub struct DecodeParams {
     /// Gray codes: camera lines (odd) whose stripe boundaries join each pixel's subpixel fit;
     /// 1 uses the pixel's own line only, 3 adds one line on each side.
     pub fit_lines: u32,
+    /// Gray + phase: least phase amplitude over half of white − black (0 = no test); rejects
+    /// pixels lit mostly by defocused or scattered light.
+    pub min_modulation_ratio: f32,
+    /// Gray + phase: farthest an unwrapped coordinate may lie from its Gray stripe's centre,
+    /// in stripe widths (0 = no test; 0.75 allows a misread last bit at a stripe boundary).
+    pub max_stripe_offset: f32,
 }
 
 impl Default for DecodeParams {
@@ -113,6 +119,8 @@ impl Default for DecodeParams {
             min_modulation: 8.0,
             search_radius: 32,
             fit_lines: 3,
+            min_modulation_ratio: 0.0,
+            max_stripe_offset: 0.0,
         }
     }
 }
@@ -278,6 +286,9 @@ impl Codec {
                     shadow_threshold: params.shadow_threshold,
                     min_modulation: params.min_modulation,
                     fit_lines: params.fit_lines,
+                    min_modulation_ratio: params.min_modulation_ratio,
+                    max_stripe_offset: params.max_stripe_offset * sw as f32,
+                    pad: [0; 2],
                 };
                 match *self {
                     Codec::GrayPhase { period, steps, .. } => {

@@ -72,9 +72,16 @@ struct Scratch {
     rays: Option<(TriangulateSetup, Vec<[f32; 2]>)>,
 }
 
+/// cos 75°: a scanner's usual limit on the projector's incidence angle, beyond which points
+/// are dropped when [`Reconstructor::with_min_incidence_cosine`] is given it.
+pub const GRAZING_LIMIT_COSINE: f32 = 0.2588;
+
 /// Compiled kernels on one compute path, with their reusable buffers.
 pub struct Reconstructor {
     compute: Compute,
+    /// Least |cos| of the angle between a point's normal and its ray to the projector; points
+    /// lit more obliquely are dropped (0 keeps all). See [`Reconstructor::with_min_incidence_cosine`].
+    min_incidence_cosine: f32,
     gpu: Option<(DecodeKernel, TriangulateKernel)>,
     scratch: Mutex<Scratch>,
 }
@@ -88,9 +95,18 @@ impl Reconstructor {
         };
         Ok(Self {
             compute,
+            min_incidence_cosine: 0.0,
             gpu,
             scratch: Mutex::new(Scratch::default()),
         })
+    }
+
+    /// Drops points whose surface the projector lights more obliquely than `acos(cosine)`:
+    /// at grazing incidence each camera pixel spans many projector pixels, and defocus and
+    /// translucency shift the decoded coordinate by a large fraction of them.
+    pub fn with_min_incidence_cosine(mut self, cosine: f32) -> Self {
+        self.min_incidence_cosine = cosine.clamp(0.0, 1.0);
+        self
     }
 
     /// The compute path, for reports.
@@ -198,10 +214,27 @@ impl Reconstructor {
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
         let identity = t_scanner_cam == nalgebra::Isometry3::identity();
         let width = stack.width as usize;
+        // The projector's centre in this camera's frame.
+        let proj_centre = rig
+            .t_proj_cam(camera)
+            .map(|t| t.inverse().translation.vector.cast::<f32>())
+            .unwrap_or_default();
         let mut points = Vec::new();
         for (i, (p, n)) in scratch.points.iter().zip(&scratch.normals).enumerate() {
             if p[3] <= 0.0 {
                 continue;
+            }
+            if self.min_incidence_cosine > 0.0 {
+                let to_proj = nalgebra::Vector3::new(
+                    proj_centre.x - p[0],
+                    proj_centre.y - p[1],
+                    proj_centre.z - p[2],
+                );
+                let cos = (n[0] * to_proj.x + n[1] * to_proj.y + n[2] * to_proj.z).abs()
+                    / to_proj.norm().max(1e-9);
+                if n[3] > 0.0 && cos < self.min_incidence_cosine {
+                    continue;
+                }
             }
             let quality = match row {
                 Some(r) => col.quality[i].min(r.quality[i]),
@@ -375,4 +408,18 @@ pub fn report_json(
             "total": load_s + times.decode_s + times.triangulate_s + times.normals_s + write_s,
         },
     })
+}
+
+/// Moves points (and their normals) by `t_target_scanner`, for example into the model frame
+/// by a view's stage pose.
+pub fn transform_points(points: &mut [CloudPoint], t_target_scanner: &nalgebra::Isometry3<f64>) {
+    for p in points {
+        let f = |v: f32| f64::from(v);
+        let q =
+            t_target_scanner * Point3::new(f(p.position[0]), f(p.position[1]), f(p.position[2]));
+        let n = t_target_scanner.rotation
+            * nalgebra::Vector3::new(f(p.normal[0]), f(p.normal[1]), f(p.normal[2]));
+        p.position = [q.x as f32, q.y as f32, q.z as f32];
+        p.normal = [n.x as f32, n.y as f32, n.z as f32];
+    }
 }

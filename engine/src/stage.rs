@@ -166,7 +166,10 @@ mod tests {
         let p = dir.path().join("stage.json");
         cal.save(&p).unwrap();
         let back = StageCalibration::load(&p).unwrap();
-        assert!((back.t_arch_stage.translation.vector - cal.t_arch_stage.translation.vector).norm() < 1e-12);
+        assert!(
+            (back.t_arch_stage.translation.vector - cal.t_arch_stage.translation.vector).norm()
+                < 1e-12
+        );
         for plate in [Plate::Lower, Plate::Upper] {
             let target = Point3::new(12.0, 30.0, -2.0);
             let steps = cal.steps_for(&target, plate);

@@ -42,6 +42,10 @@ struct Plan {
     shadow_threshold: f32,
     min_modulation: f32,
     fit_lines: u32,
+    min_modulation_ratio: f32,
+    max_stripe_offset: f32,
+    pad0: u32,
+    pad1: u32,
 }
 
 const KIND_GRAY: u32 = 0u;
@@ -156,6 +160,7 @@ fn phase_pixel(p: u32) -> vec2<f32> {
         let w = level(plan.white, p);
         let b = level(plan.black, p);
         if (!(w - b > plan.shadow_threshold)) { return vec2<f32>(0.0, 0.0); }
+        if (!(fine.y >= plan.min_modulation_ratio * 0.5 * (w - b))) { return vec2<f32>(0.0, 0.0); }
         let k = gray_stripe(p);
         if (k == INVALID) { return vec2<f32>(0.0, 0.0); }
         coarse_px = f32(k) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0);
@@ -165,6 +170,10 @@ fn phase_pixel(p: u32) -> vec2<f32> {
     }
     let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
     if (u < -0.5 || u > plan.extent - 0.5) { return vec2<f32>(0.0, 0.0); }
+    if (plan.kind == KIND_GRAY_PHASE && plan.max_stripe_offset > 0.0
+        && !(abs(u - coarse_px) <= plan.max_stripe_offset)) {
+        return vec2<f32>(0.0, 0.0);
+    }
     return vec2<f32>(u, min(2.0 * fine.y / 255.0, 1.0));
 }
 

@@ -86,6 +86,15 @@ pub struct AxisPlan {
     pub min_modulation: f32,
     /// Gray axes: scan lines (odd; 1 = this line only) whose boundaries join the subpixel fit.
     pub fit_lines: u32,
+    /// Gray + phase: least phase amplitude over half of white − black. Light that reaches a
+    /// pixel defocused or scattered from elsewhere (shadow edges, translucent material) keeps
+    /// its brightness but loses its modulation. 0 = no test.
+    pub min_modulation_ratio: f32,
+    /// Gray + phase: farthest an unwrapped coordinate may lie from its Gray stripe's centre,
+    /// projector pixels (a Gray code read wrongly lands it farther). 0 = no test.
+    pub max_stripe_offset: f32,
+    /// Padding to the uniform buffer's 16-byte multiple.
+    pub pad: [u32; 2],
 }
 
 impl AxisPlan {
@@ -350,10 +359,14 @@ impl<T: Level> Mirror<'_, T> {
             return (f32::NAN, 0.0);
         }
         let fine_px = phi / TAU * plan.phase_period;
-        let coarse_px = if plan.kind == AxisKind::GrayPhase as u32 {
+        let gray_phase = plan.kind == AxisKind::GrayPhase as u32;
+        let coarse_px = if gray_phase {
             let w = self.level(plan.white, p);
             let b = self.level(plan.black, p);
             if !(w - b > plan.shadow_threshold) {
+                return (f32::NAN, 0.0);
+            }
+            if !(amp >= plan.min_modulation_ratio * 0.5 * (w - b)) {
                 return (f32::NAN, 0.0);
             }
             let k = self.gray_stripe(p);
@@ -367,6 +380,12 @@ impl<T: Level> Mirror<'_, T> {
         };
         let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
         if u < -0.5 || u > plan.extent - 0.5 {
+            return (f32::NAN, 0.0);
+        }
+        if gray_phase
+            && plan.max_stripe_offset > 0.0
+            && !((u - coarse_px).abs() <= plan.max_stripe_offset)
+        {
             return (f32::NAN, 0.0);
         }
         (u, (2.0 * amp / 255.0).min(1.0))

@@ -2,4 +2,4 @@
 
 pub mod trueness;
 
-pub use trueness::{trueness, TruenessOptions, TruenessReport};
+pub use trueness::{trueness, trueness_with_coverage, TruenessOptions, TruenessReport};

@@ -311,23 +311,55 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Compares `points` with the reference `mesh`.
+/// Points the best fit uses at most.
+const BEST_FIT_POINTS: usize = 100_000;
+
+/// Compares `points` with the reference `mesh`; coverage is of the whole reference.
 pub fn trueness(
     points: &[Point3<f64>],
     mesh: &TriangleMesh,
     options: &TruenessOptions,
 ) -> TruenessReport {
+    trueness_with_coverage(points, mesh, None, options)
+}
+
+/// Compares `points` with the reference `mesh`; coverage is measured over `coverage_of` (the
+/// part of the reference a scan could see, for example) instead of the whole reference.
+pub fn trueness_with_coverage(
+    points: &[Point3<f64>],
+    mesh: &TriangleMesh,
+    coverage_of: Option<&TriangleMesh>,
+    options: &TruenessOptions,
+) -> TruenessReport {
     let reference = Reference::new(mesh);
     let alignment = if options.best_fit {
-        best_fit(&reference, points)
+        // An evenly strided subset fits as well as the whole cloud, at a fraction of the cost.
+        let stride = points.len().div_ceil(BEST_FIT_POINTS).max(1);
+        let subset: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
+        best_fit(&reference, &subset)
     } else {
         Isometry3::identity()
     };
     let aligned: Vec<Point3<f64>> = points.iter().map(|p| alignment * p).collect();
-    let d: Vec<f64> = aligned
-        .iter()
-        .filter_map(|p| reference.closest(p).map(|c| c.0))
-        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = aligned.len().div_ceil(threads).max(1);
+    let d: Vec<f64> = std::thread::scope(|s| {
+        let parts: Vec<_> = aligned
+            .chunks(chunk)
+            .map(|c| {
+                let reference = &reference;
+                s.spawn(move || {
+                    c.iter()
+                        .filter_map(|p| reference.closest(p).map(|c| c.0))
+                        .collect::<Vec<f64>>()
+                })
+            })
+            .collect();
+        parts
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
     let n = d.len().max(1) as f64;
     let mut abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
     abs.sort_by(f64::total_cmp);
@@ -336,9 +368,10 @@ pub fn trueness(
     let boxes: Vec<_> = aligned.iter().map(|p| (*p, *p)).collect();
     let cloud = Grid::new(&boxes, options.coverage_radius_mm.max(1e-6));
     let (mut covered, mut total) = (0.0, 0.0);
-    for t in 0..mesh.triangles.len() {
-        let [a, b, c] = mesh.corners(t);
-        let area = mesh.area(t);
+    let target = coverage_of.unwrap_or(mesh);
+    for t in 0..target.triangles.len() {
+        let [a, b, c] = target.corners(t);
+        let area = target.area(t);
         let k = ((area * options.coverage_density_per_mm2).sqrt().ceil() as usize).max(1);
         // A k×k barycentric lattice of sample points, each standing for area / k².
         for i in 0..k {

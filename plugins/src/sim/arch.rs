@@ -198,12 +198,18 @@ impl Curve {
 
     /// The point and unit outward normal at arc length `s`.
     fn at(&self, s: f64) -> ([f64; 2], [f64; 2]) {
-        let k = self.s.partition_point(|v| *v < s).clamp(1, self.s.len() - 1);
+        let k = self
+            .s
+            .partition_point(|v| *v < s)
+            .clamp(1, self.s.len() - 1);
         let (a, b) = (self.points[k - 1], self.points[k]);
         let len = self.s[k] - self.s[k - 1];
         let t = ((s - self.s[k - 1]) / len).clamp(0.0, 1.0);
         let (tx, ty) = ((b[0] - a[0]) / len, (b[1] - a[1]) / len);
-        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], [ty, -tx])
+        (
+            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
+            [ty, -tx],
+        )
     }
 }
 
@@ -218,9 +224,13 @@ fn curvilinear(grid: &HeightGrid, curve: &Curve, band: f64) -> Vec<(f64, f64)> {
         let len2 = ex * ex + ey * ey;
         let len = len2.sqrt();
         let (nx, ny) = (ey / len, -ex / len);
-        let lo_i = ((a[0].min(b[0]) - band - grid.x0) / grid.dx).floor().max(0.0) as usize;
+        let lo_i = ((a[0].min(b[0]) - band - grid.x0) / grid.dx)
+            .floor()
+            .max(0.0) as usize;
         let hi_i = (((a[0].max(b[0]) + band - grid.x0) / grid.dx).ceil() as usize).min(grid.nx - 1);
-        let lo_j = ((a[1].min(b[1]) - band - grid.y0) / grid.dy).floor().max(0.0) as usize;
+        let lo_j = ((a[1].min(b[1]) - band - grid.y0) / grid.dy)
+            .floor()
+            .max(0.0) as usize;
         let hi_j = (((a[1].max(b[1]) + band - grid.y0) / grid.dy).ceil() as usize).min(grid.ny - 1);
         for j in lo_j..=hi_j {
             let y = grid.y0 + j as f64 * grid.dy;
@@ -277,9 +287,14 @@ impl Tooth {
         let (u, v) = (s - self.s, d - self.b);
         let a = ca * u - sa * v;
         let b = sa * u + ca * v;
-        let exponent = if self.kind == ToothKind::Molar { 2.6 } else { 2.2 };
-        let rho = ((a.abs() / self.half_md).powf(exponent) + (b.abs() / self.half_bl).powf(exponent))
-            .powf(1.0 / exponent);
+        let exponent = if self.kind == ToothKind::Molar {
+            2.6
+        } else {
+            2.2
+        };
+        let rho = ((a.abs() / self.half_md).powf(exponent)
+            + (b.abs() / self.half_bl).powf(exponent))
+        .powf(1.0 / exponent);
         if rho >= 1.0 {
             return None;
         }
@@ -290,7 +305,8 @@ impl Tooth {
         let bump = |ca: f64, cb: f64, h: f64, w: f64| {
             h * (-((an - ca).powi(2) + (bn - cb).powi(2)) / (w * w)).exp()
         };
-        let groove = |dist: f64, depth: f64, width_mm: f64| depth * (-(dist / width_mm).powi(2)).exp();
+        let groove =
+            |dist: f64, depth: f64, width_mm: f64| depth * (-(dist / width_mm).powi(2)).exp();
         let base = self.top - self.cusp - self.margin;
         let features = match self.kind {
             ToothKind::Incisor => {
@@ -545,18 +561,35 @@ mod tests {
         let m2: Vec<_> = a.teeth.iter().filter(|t| t.fdi % 10 == 7).collect();
         let width = (m2[0].centre_mm[0] - m2[1].centre_mm[0]).abs();
         assert!((40.0..60.0).contains(&width), "{width}");
-        let enamel = a.materials.iter().filter(|m| **m == Material::Enamel).count();
-        let gum = a.materials.iter().filter(|m| **m == Material::Gingiva).count();
+        let enamel = a
+            .materials
+            .iter()
+            .filter(|m| **m == Material::Enamel)
+            .count();
+        let gum = a
+            .materials
+            .iter()
+            .filter(|m| **m == Material::Gingiva)
+            .count();
         assert!(enamel > 1000 && gum > 1000, "{enamel} {gum}");
         // The top surface reaches the cusp tips and no higher than the tallest crown.
         let top = a.mesh.vertices.iter().map(|v| v.z).fold(f64::MIN, f64::max);
-        let tips = a.teeth.iter().map(|t| t.centre_mm[2]).fold(f64::MIN, f64::max);
+        let tips = a
+            .teeth
+            .iter()
+            .map(|t| t.centre_mm[2])
+            .fold(f64::MIN, f64::max);
         assert!(top > tips - 0.5 && top < tips + 2.5, "{top} {tips}");
         let upper = generate(&ArchParams {
             grid_mm: 0.25,
             ..ArchParams::new(Jaw::Upper, 3)
         });
-        let bottom = upper.mesh.vertices.iter().map(|v| v.z).fold(f64::MAX, f64::min);
+        let bottom = upper
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| v.z)
+            .fold(f64::MAX, f64::min);
         assert!(bottom < -5.0 || upper.teeth[0].centre_mm[2] < 1.0);
     }
 }

@@ -23,7 +23,8 @@ pub fn normal_cdf(x: f64) -> f64 {
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * (-z * z).exp();
     if x >= 0.0 {
         0.5 * (1.0 + erf)
@@ -61,7 +62,13 @@ pub fn gaussian_taps(sigma: f64) -> Vec<f32> {
 
 /// Convolves `image` (`width` × `height`) with `taps` along x, then along y, clamping at the
 /// borders.
-pub fn separable(image: &[f32], width: usize, height: usize, taps: &[f32], threads: usize) -> Vec<f32> {
+pub fn separable(
+    image: &[f32],
+    width: usize,
+    height: usize,
+    taps: &[f32],
+    threads: usize,
+) -> Vec<f32> {
     if taps.len() == 1 {
         return image.to_vec();
     }
@@ -111,7 +118,10 @@ mod tests {
         let img: Vec<f32> = (0..64 * 32).map(|i| ((i * 37) % 11) as f32).collect();
         let out = separable(&img, 64, 32, &gaussian_taps(1.5), 2);
         let interior = |v: &[f32]| -> f32 {
-            (8..24).flat_map(|y| (8..56).map(move |x| (x, y))).map(|(x, y)| v[y * 64 + x]).sum()
+            (8..24)
+                .flat_map(|y| (8..56).map(move |x| (x, y)))
+                .map(|(x, y)| v[y * 64 + x])
+                .sum()
         };
         // A blur moves no light: interior sums agree to a few per cent on this busy image.
         assert!((interior(&out) / interior(&img) - 1.0).abs() < 0.05);

@@ -133,7 +133,13 @@ impl Bvh {
     }
 
     /// True when anything lies on the ray between `t_min` and `t_max`.
-    pub fn occluded(&self, origin: &Point3<f64>, dir: &Vector3<f64>, t_min: f64, t_max: f64) -> bool {
+    pub fn occluded(
+        &self,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        t_min: f64,
+        t_max: f64,
+    ) -> bool {
         let mut t_far = t_max;
         let mut hit = false;
         self.traverse(origin, dir, t_min, &mut t_far, |_, _| {
@@ -156,11 +162,7 @@ impl Bvh {
             return;
         }
         let o = [origin.x as f32, origin.y as f32, origin.z as f32];
-        let inv = [
-            1.0 / dir.x as f32,
-            1.0 / dir.y as f32,
-            1.0 / dir.z as f32,
-        ];
+        let inv = [1.0 / dir.x as f32, 1.0 / dir.y as f32, 1.0 / dir.z as f32];
         let mut stack = [0u32; 64];
         let mut top = 1;
         while top > 0 {
@@ -368,7 +370,9 @@ mod tests {
         let bvh = Bvh::new(&sphere);
         let mut state = 12345u64;
         let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
         };
         let mut hits = 0;
@@ -384,7 +388,9 @@ mod tests {
                         e1: (b - a).into(),
                         e2: (c - a).into(),
                     };
-                    hit_triangle(&tri, &o, &dir).filter(|t| *t > 0.0).map(|d| (d, t))
+                    hit_triangle(&tri, &o, &dir)
+                        .filter(|t| *t > 0.0)
+                        .map(|d| (d, t))
                 })
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             assert_eq!(got.map(|h| h.triangle as usize), brute.map(|b| b.1));

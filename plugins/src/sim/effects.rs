@@ -125,13 +125,19 @@ impl Effects {
             return Err(format!("exposure must be positive, not {}", self.exposure));
         }
         if !(self.full_well_e >= 1.0) {
-            return Err(format!("full_well_e must be at least 1, not {}", self.full_well_e));
+            return Err(format!(
+                "full_well_e must be at least 1, not {}",
+                self.full_well_e
+            ));
         }
         if !matches!(self.bits, 8 | 10 | 12 | 16) {
             return Err(format!("bits must be 8, 10, 12 or 16, not {}", self.bits));
         }
         if !(1..=8).contains(&self.supersampling) {
-            return Err(format!("supersampling must be 1 to 8, not {}", self.supersampling));
+            return Err(format!(
+                "supersampling must be 1 to 8, not {}",
+                self.supersampling
+            ));
         }
         if self.vignetting >= 1.0 || self.projector_black >= 1.0 {
             return Err("vignetting and projector_black must be below 1".into());

@@ -1,10 +1,13 @@
 //! The simulated scanner.
 
 pub mod arch;
-pub mod bvh;
-pub mod rng;
-pub mod shapes;
 pub mod blur;
+pub mod bvh;
 pub mod effects;
 pub mod optics;
 pub mod rig;
+pub mod rng;
+pub mod scan;
+pub mod scanner;
+pub mod shapes;
+pub mod stage;

@@ -89,6 +89,9 @@ pub struct CameraGeometry {
     pub true_projector: Vec<[f32; 2]>,
     /// Triangles that this camera sees lit by the projector.
     pub seen_triangles: Vec<u32>,
+    /// Of those, the ones lit within the grazing limit
+    /// ([`arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE`]).
+    pub measurable_triangles: Vec<u32>,
     /// Least and greatest projector blur σ over the lit rays, projector px.
     pub projector_sigma_range: (f64, f64),
 }
@@ -116,6 +119,7 @@ pub fn camera_geometry(
         cam_sigma: Vec<f32>,
         truth: Vec<[f32; 2]>,
         seen: Vec<u32>,
+        measurable: Vec<u32>,
     }
     let row_of = |y: usize| -> Row {
         let mut row = Row {
@@ -125,6 +129,7 @@ pub fn camera_geometry(
             cam_sigma: Vec::with_capacity(w),
             truth: Vec::with_capacity(w),
             seen: Vec::new(),
+            measurable: Vec::new(),
         };
         for x in 0..w {
             let (mut ambient, mut lit, mut sum_p, mut depth, mut hits, mut psig) =
@@ -183,6 +188,7 @@ pub fn camera_geometry(
                     Some((
                         proj,
                         q.z,
+                        cos_in,
                         Sample {
                             px: proj.x as f32,
                             py: proj.y as f32,
@@ -192,7 +198,10 @@ pub fn camera_geometry(
                     ))
                 })();
                 match sample {
-                    Some((proj, z, s)) => {
+                    Some((proj, z, cos_in, s)) => {
+                        if cos_in >= f64::from(arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE) {
+                            row.measurable.push(hit.triangle);
+                        }
                         lit += 1;
                         sum_p[0] += proj.x;
                         sum_p[1] += proj.y;
@@ -205,20 +214,34 @@ pub fn camera_geometry(
                 }
             }
             row.ambient.push((ambient / rays as f64) as f32);
-            row.proj_sigma.push(if lit > 0 { (psig / lit as f64) as f32 } else { f32::NAN });
-            let z = if hits > 0 { depth / hits as f64 } else { camera.focus_mm };
+            row.proj_sigma.push(if lit > 0 {
+                (psig / lit as f64) as f32
+            } else {
+                f32::NAN
+            });
+            let z = if hits > 0 {
+                depth / hits as f64
+            } else {
+                camera.focus_mm
+            };
             row.cam_sigma.push(
-                (effects.camera_blur_px + effects.camera_blur_px_per_mm * (z - camera.focus_mm).abs())
+                (effects.camera_blur_px
+                    + effects.camera_blur_px_per_mm * (z - camera.focus_mm).abs())
                     as f32,
             );
             row.truth.push(if lit == rays {
-                [(sum_p[0] / lit as f64) as f32, (sum_p[1] / lit as f64) as f32]
+                [
+                    (sum_p[0] / lit as f64) as f32,
+                    (sum_p[1] / lit as f64) as f32,
+                ]
             } else {
                 [f32::NAN; 2]
             });
         }
         row.seen.sort_unstable();
         row.seen.dedup();
+        row.measurable.sort_unstable();
+        row.measurable.dedup();
         row
     };
     let mut rows: Vec<Option<Row>> = (0..h).map(|_| None).collect();
@@ -238,6 +261,7 @@ pub fn camera_geometry(
         vignette: Vec::with_capacity(w * h),
         true_projector: Vec::with_capacity(w * h),
         seen_triangles: Vec::new(),
+        measurable_triangles: Vec::new(),
         projector_sigma_range: (0.0, 0.0),
     };
     let mut proj_sigma = Vec::with_capacity(w * h);
@@ -248,9 +272,12 @@ pub fn camera_geometry(
         g.camera_sigma.extend(r.cam_sigma);
         g.true_projector.extend(r.truth);
         g.seen_triangles.extend(r.seen);
+        g.measurable_triangles.extend(r.measurable);
     }
     g.seen_triangles.sort_unstable();
     g.seen_triangles.dedup();
+    g.measurable_triangles.sort_unstable();
+    g.measurable_triangles.dedup();
     let finite = proj_sigma.iter().filter(|s| s.is_finite());
     let lo = finite.clone().fold(f32::INFINITY, |a, &b| a.min(b));
     let hi = finite.fold(f32::NEG_INFINITY, |a, &b| a.max(b));
@@ -345,7 +372,12 @@ impl ProjectorPlanes {
             y1 * self.width + x0,
             y1 * self.width + x1,
         ];
-        let wts = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let wts = [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ];
         let mut out = (0.0, 0.0, 0.0);
         for (i, wt) in idx.iter().zip(wts) {
             out.0 += wt * self.sharp[*i];

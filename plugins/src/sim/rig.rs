@@ -17,8 +17,10 @@ pub enum Preset {
 
 impl Preset {
     /// Every preset, for messages.
-    pub const ALL: [(&'static str, Preset); 2] =
-        [("modern", Preset::Modern), ("arch3d-paper", Preset::Arch3dPaper)];
+    pub const ALL: [(&'static str, Preset); 2] = [
+        ("modern", Preset::Modern),
+        ("arch3d-paper", Preset::Arch3dPaper),
+    ];
 }
 
 impl std::str::FromStr for Preset {
@@ -89,11 +91,10 @@ pub fn preset_rig(preset: Preset, cameras: usize) -> RigGeometry {
         // Keep each camera's image rows roughly along the head's y axis.
         let x = Vector3::y().cross(&z).normalize();
         let y = z.cross(&x);
-        let rotation = UnitQuaternion::from_rotation_matrix(
-            &nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-                x, y, z,
-            ])),
-        );
+        let rotation =
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+                nalgebra::Matrix3::from_columns(&[x, y, z]),
+            ));
         let t_head_cam = Isometry3::from_parts(centre.coords.into(), rotation);
         devices.push((
             format!("cam{k}"),

@@ -89,9 +89,15 @@ mod tests {
         let mean = s / n as f64;
         let var = s2 / n as f64 - mean * mean;
         // Standard errors: 1/sqrt(n) = 0.0022 for the mean, sqrt(2/n) = 0.0032 for the variance.
-        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.015, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.01 && (var - 1.0).abs() < 0.015,
+            "{mean} {var}"
+        );
         let m: f64 = (0..n).map(|_| r.poisson(3.0) as f64).sum::<f64>() / n as f64;
         assert!((m - 3.0).abs() < 0.02, "{m}");
-        assert_ne!(Rng::stream(7, &[1, 2]).next_u64(), Rng::stream(7, &[2, 1]).next_u64());
+        assert_ne!(
+            Rng::stream(7, &[1, 2]).next_u64(),
+            Rng::stream(7, &[2, 1]).next_u64()
+        );
     }
 }

@@ -162,18 +162,35 @@ impl HeightGrid {
             triangles.push([a, a0, b0]);
             triangles.push([a, b0, b]);
         }
-        // Bottom: a fan around the base's centre, facing down.
-        let centre = vertices.len() as u32;
-        vertices.push(Point3::new(
-            self.x0 + (nx - 1) as f64 * self.dx / 2.0,
-            self.y0 + (ny - 1) as f64 * self.dy / 2.0,
-            z_base,
-        ));
-        for k in 0..m {
+        // Bottom: strips between the base rim's opposite sides, facing down (long thin
+        // triangles rather than a fan, so that spatial indexes stay small).
+        let rim_index = |i: usize, j: usize| -> u32 {
+            // Position of top vertex (i, j) on the rim, for rim vertices only.
+            let k = if j == 0 {
+                i
+            } else if i == nx - 1 {
+                (nx - 1) + j
+            } else if j == ny - 1 {
+                (nx - 1) + (ny - 1) + (nx - 1 - i)
+            } else {
+                2 * (nx - 1) + (ny - 1) + (ny - 1 - j)
+            };
+            base_start + k as u32
+        };
+        for i in 0..nx - 1 {
+            let (a, b) = (rim_index(i, 0), rim_index(i + 1, 0));
+            let (c, d) = (rim_index(i + 1, ny - 1), rim_index(i, ny - 1));
+            triangles.push([a, c, b]);
+            triangles.push([a, d, c]);
+        }
+        // The strips leave the two short sides' interior rim vertices unused by the bottom;
+        // close those edges with zero-area fans along each side so the mesh stays closed.
+        for j in 1..ny - 1 {
+            triangles.push([rim_index(0, 0), rim_index(0, j), rim_index(0, j + 1)]);
             triangles.push([
-                centre,
-                base_start + ((k + 1) % m) as u32,
-                base_start + k as u32,
+                rim_index(nx - 1, 0),
+                rim_index(nx - 1, j + 1),
+                rim_index(nx - 1, j),
             ]);
         }
         TriangleMesh {
@@ -251,7 +268,10 @@ mod tests {
         let s = icosphere(Point3::new(0.0, 0.0, 0.0), 2.0, 3);
         assert!(is_closed(&s));
         let v = volume(&s);
-        assert!((v / (4.0 / 3.0 * std::f64::consts::PI * 8.0) - 1.0).abs() < 0.01, "{v}");
+        assert!(
+            (v / (4.0 / 3.0 * std::f64::consts::PI * 8.0) - 1.0).abs() < 0.01,
+            "{v}"
+        );
         let p = plate(10.0, 1.0);
         assert!(is_closed(&p));
         assert!((volume(&p) - 100.0).abs() < 1e-9);

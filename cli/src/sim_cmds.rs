@@ -1,0 +1,316 @@
+//! `arch3d sim scan` and `arch3d demo`: the simulated scanner end to end.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use arch3d_engine::capture::{shared_root, CaptureManifest, FrameStack};
+use arch3d_engine::device::CaptureProgress;
+use arch3d_engine::mesh::TriangleMesh;
+use arch3d_engine::reconstruct::{self, Reconstructor};
+use arch3d_engine::report::{trueness_with_coverage, TruenessOptions};
+use arch3d_engine::{fsutil, ply, Error, Result};
+use arch3d_plugins::sim::arch::Jaw;
+use arch3d_plugins::sim::effects::Effects;
+use arch3d_plugins::sim::rig::Preset;
+use arch3d_plugins::sim::scan::{simulate_scan, SimProgress, SimScanConfig, SimScanOutput};
+use clap::Args;
+use serde_json::json;
+
+/// Options shared by `sim scan` and `demo`.
+#[derive(Args, Debug)]
+pub struct SimOptions {
+    /// Seed of the arch, the noise and the stage faults.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Rig preset: modern (1280x800 projector, 1280x1024 cameras) or arch3d-paper (800x600,
+    /// 352x288).
+    #[arg(long, default_value = "modern")]
+    preset: String,
+    /// Image-formation knobs as a JSON file (the fields of sim.json's "effects"; missing ones
+    /// keep their defaults).
+    #[arg(long)]
+    effects: Option<PathBuf>,
+    /// Scale every noise source (shot noise on/off, read noise): 0 turns noise off.
+    #[arg(long)]
+    noise: Option<f64>,
+    /// Write into a non-empty output folder, replacing an earlier simulation there.
+    #[arg(long)]
+    force: bool,
+}
+
+/// `arch3d sim scan`.
+#[derive(Args, Debug)]
+pub struct SimScanArgs {
+    /// Which arch: lower or upper.
+    #[arg(long, default_value = "lower")]
+    arch: String,
+    /// Views spread along the arch.
+    #[arg(long, default_value_t = 10)]
+    views: usize,
+    #[command(flatten)]
+    options: SimOptions,
+    /// Output folder.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// `arch3d demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Views along the lower arch.
+    #[arg(long, default_value_t = 10)]
+    views: usize,
+    #[command(flatten)]
+    options: SimOptions,
+    /// Compute path for reconstruction: auto, gpu or cpu (default: ARCH3D_COMPUTE or auto).
+    #[arg(long)]
+    compute: Option<String>,
+    /// Output folder.
+    #[arg(short, long, default_value = "out/demo")]
+    output: PathBuf,
+}
+
+impl DemoArgs {
+    /// The `--compute` flag.
+    pub fn compute_flag(&self) -> Option<&str> {
+        self.compute.as_deref()
+    }
+}
+
+fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig> {
+    let jaw: Jaw = jaw.parse().map_err(Error::Usage)?;
+    let preset: Preset = o
+        .preset
+        .parse()
+        .map_err(|m| Error::Usage(format!("--preset: {m}")))?;
+    let mut config = SimScanConfig::new(jaw, views, o.seed);
+    config.preset = preset;
+    if let Some(path) = &o.effects {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let doc = arch3d_engine::json_fields::parse(path, &text)?;
+        config.effects = serde_json::from_value::<Effects>(doc)
+            .map_err(|e| Error::invalid(path, "effects", e.to_string()))?;
+        config
+            .effects
+            .validate()
+            .map_err(|m| Error::invalid(path, "effects", m))?;
+    }
+    if let Some(scale) = o.noise {
+        if !(scale >= 0.0 && scale.is_finite()) {
+            return Err(Error::Usage(format!(
+                "--noise must be a non-negative number, found {scale}"
+            )));
+        }
+        config.effects.read_noise_e *= scale;
+        config.effects.shot_noise &= scale > 0.0;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Makes `dir` ready for a simulation: created when missing; when it holds anything, refused
+/// unless `force`, and then only the simulator's own outputs are removed.
+fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() {
+        let entries: Vec<_> = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(dir, e))?
+            .filter_map(|e| e.ok())
+            .collect();
+        if !entries.is_empty() && !force {
+            return Err(Error::Usage(format!(
+                "{} exists and is not empty (use --force to replace the simulation in it)",
+                dir.display()
+            )));
+        }
+        for e in entries {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let ours = name.starts_with("view_")
+                || name.starts_with(".view_")
+                || matches!(
+                    name.as_str(),
+                    "truth"
+                        | "rig.json"
+                        | "stage.json"
+                        | "sim.json"
+                        | "merged.ply"
+                        | "report.json"
+                        | "trueness.json"
+                );
+            if ours {
+                let p = e.path();
+                let r = if p.is_dir() {
+                    std::fs::remove_dir_all(&p)
+                } else {
+                    std::fs::remove_file(&p)
+                };
+                r.map_err(|err| Error::io(&p, err))?;
+            }
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+fn run_simulation(config: &SimScanConfig, dir: &Path, threads: usize) -> Result<SimScanOutput> {
+    let views = config.targets_mm.as_ref().map_or(config.views, |t| t.len());
+    let bar = indicatif::ProgressBar::new(views as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} views {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let out = simulate_scan(config, dir, threads, &mut |p| match p {
+        SimProgress::Scene => bar.set_message("generating the arch"),
+        SimProgress::Capture(CaptureProgress::Moving { view, .. }) => {
+            bar.set_position(view as u64);
+            bar.set_message("moving the stage");
+        }
+        SimProgress::Capture(CaptureProgress::Frame { frame, frames }) => {
+            bar.set_message(format!("capturing frame {frame}/{frames}"))
+        }
+    });
+    bar.finish_and_clear();
+    out
+}
+
+/// `arch3d sim scan`.
+pub fn sim_scan(a: SimScanArgs, threads: usize) -> Result<()> {
+    let config = config_from(&a.arch, a.views, &a.options)?;
+    prepare_sim_dir(&a.output, a.options.force)?;
+    let t = Instant::now();
+    let out = run_simulation(&config, &a.output, threads)?;
+    println!(
+        "simulated {} views of the {} arch ({} triangles) in {:.1} s -> {}",
+        out.views.len(),
+        a.arch,
+        out.arch.mesh.triangles.len(),
+        t.elapsed().as_secs_f64(),
+        a.output.display()
+    );
+    Ok(())
+}
+
+/// Voxel edge of the demo's merged cloud, mm.
+const MERGE_VOXEL_MM: f64 = 0.05;
+
+/// `arch3d demo`: simulate a lower arch, reconstruct every view, place each by its stage
+/// position, merge, and report trueness against the ground truth.
+pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Compute) -> Result<()> {
+    let config = config_from("lower", a.views, &a.options)?;
+    prepare_sim_dir(&a.output, a.options.force)?;
+    let started = Instant::now();
+    let sim = run_simulation(&config, &a.output, threads)?;
+    let simulate_s = started.elapsed().as_secs_f64();
+
+    let rig = arch3d_engine::rig::Rig::load(&sim.rig_path)?;
+    let calibration = arch3d_engine::stage::StageCalibration::load(&sim.stage_path)?;
+    let rec =
+        Reconstructor::new(compute)?.with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE);
+    let bar = indicatif::ProgressBar::new(sim.views.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} views {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message("reconstructing");
+    let t = Instant::now();
+    let mut merged = Vec::new();
+    let mut per_view = Vec::new();
+    for view in &sim.views {
+        let manifest = CaptureManifest::load(&view.manifest, &shared_root())?;
+        let cams = reconstruct::match_cameras(&manifest, &sim.rig_path, &rig)?;
+        let steps = manifest
+            .view_pose
+            .as_ref()
+            .and_then(|p| p.stage_steps.clone())
+            .filter(|s| s.len() == 2)
+            .ok_or_else(|| {
+                Error::invalid(&manifest.path, "view_pose.stage_steps", "two axes expected")
+            })?;
+        let t_arch_scanner =
+            calibration.t_arch_scanner([steps[0], steps[1]], sim.tilt_rad, sim.plate);
+        let mut count = 0;
+        for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
+            let stack = FrameStack::load(&frames.files, manifest.bit_depth, threads)?;
+            let (mut points, _, _) = rec.reconstruct_camera(&rig, rig_index, &stack, &manifest)?;
+            reconstruct::transform_points(&mut points, &t_arch_scanner);
+            count += points.len();
+            merged.extend(points);
+        }
+        per_view.push(json!({"manifest": view.manifest, "stage_steps": steps, "points": count}));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let reconstruct_s = t.elapsed().as_secs_f64();
+
+    // One averaged point per 50 µm voxel: overlapping views add no bulk.
+    let raw_points = merged.len();
+    let merged = arch3d_engine::cloud::voxel_merge(&merged, MERGE_VOXEL_MM);
+    let merged_path = a.output.join("merged.ply");
+    ply::write_cloud(
+        &merged_path,
+        &merged,
+        true,
+        "arch3d demo: every view placed by its stage position, mm, arch frame",
+    )?;
+    let t = Instant::now();
+    let truth = &sim.arch.mesh;
+    let seen = TriangleMesh::load(&a.output.join("truth").join("seen.ply"))?;
+    let measurable = TriangleMesh::load(&a.output.join("truth").join("measurable.ply"))?;
+    let points: Vec<nalgebra::Point3<f64>> = merged
+        .iter()
+        .map(|p| nalgebra::Point3::new(p.position[0], p.position[1], p.position[2]).cast())
+        .collect();
+    let placed = trueness_with_coverage(&points, truth, Some(&seen), &TruenessOptions::default());
+    let coverage_measurable = trueness_with_coverage(
+        &points,
+        truth,
+        Some(&measurable),
+        &TruenessOptions::default(),
+    )
+    .coverage;
+    let fitted = trueness_with_coverage(
+        &points,
+        truth,
+        Some(&seen),
+        &TruenessOptions {
+            best_fit: true,
+            ..Default::default()
+        },
+    );
+    let report_s = t.elapsed().as_secs_f64();
+    let report = json!({
+        "format": "arch3d-demo-report/1",
+        "views": per_view,
+        "points_per_view_total": raw_points,
+        "points": merged.len(),
+        "merge_voxel_mm": MERGE_VOXEL_MM,
+        "trueness_stage_placement": placed.to_json(),
+        "trueness_best_fit": fitted.to_json(),
+        "coverage_reference": "truth/seen.ply (the arch surface the simulated views saw lit)",
+        "coverage_of_measurable": coverage_measurable,
+        "coverage_measurable_reference": "truth/measurable.ply (lit within 75° of the normal)",
+        "seconds": {"simulate": simulate_s, "reconstruct": reconstruct_s, "report": report_s,
+                     "total": started.elapsed().as_secs_f64()},
+        "compute": rec.compute().describe(),
+    });
+    fsutil::write_json(&a.output.join("report.json"), &report)?;
+    println!(
+        "demo: {} views, {} points -> {}",
+        sim.views.len(),
+        merged.len(),
+        merged_path.display()
+    );
+    println!(
+        "placed by the stage (nominal calibration):\n{}",
+        placed.summary()
+    );
+    println!("after a best fit:\n{}", fitted.summary());
+    println!(
+        "coverage of the surface lit within 75° of its normal: {:.1} %",
+        100.0 * coverage_measurable
+    );
+    println!(
+        "simulate {simulate_s:.1} s, reconstruct {reconstruct_s:.1} s, report {report_s:.1} s, total {:.1} s -> {}",
+        started.elapsed().as_secs_f64(),
+        a.output.join("report.json").display()
+    );
+    Ok(())
+}

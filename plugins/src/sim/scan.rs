@@ -1,0 +1,340 @@
+//! `arch3d sim scan`: generate an arch, put it under the simulated scanner, capture views along
+//! the arch with the engine's capture loop, and write the rig, the nominal stage calibration
+//! and the ground truth beside the captures.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use arch3d_engine::device::{capture_views, CaptureProgress, Plate, ScanPlan, ViewCapture};
+use arch3d_engine::fsutil;
+use arch3d_engine::mesh::TriangleMesh;
+use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
+use arch3d_engine::stage::{pose_json, StageCalibration};
+use arch3d_engine::{Error, Result};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde_json::json;
+
+use super::arch::{generate, Arch, ArchParams, Jaw};
+use super::effects::Effects;
+use super::optics::Scene;
+use super::rig::{preset_rig, Preset, RigGeometry};
+use super::scanner::{PoseTruth, SimScanner};
+use super::stage::{SimStage, StageFaults};
+
+/// Motor steps per mm of the simulated lead screws' travel: 1 mm pitch, 200 full steps per turn.
+pub const STEPS_PER_MM: f64 = 200.0;
+
+/// What to simulate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimScanConfig {
+    /// Which arch.
+    pub jaw: Jaw,
+    /// Views spread evenly along the arch (ignored when `targets_mm` is set).
+    pub views: usize,
+    /// Seed of the arch, the noise and the stage's faults.
+    pub seed: u64,
+    /// Rig preset.
+    pub preset: Preset,
+    /// Number of cameras.
+    pub cameras: usize,
+    /// Image formation knobs.
+    pub effects: Effects,
+    /// Stage faults.
+    pub faults: StageFaults,
+    /// Pattern sequence.
+    pub codec: Codec,
+    /// Arch mesh grid spacing, mm.
+    pub grid_mm: f64,
+    /// Head tilt, radians.
+    pub tilt_rad: f64,
+    /// Explicit view centres (x, y in the arch frame, mm) instead of an even spread.
+    pub targets_mm: Option<Vec<[f64; 2]>>,
+}
+
+impl SimScanConfig {
+    /// Defaults: Arch3D's Gray code + 8-step phase shift, the modern rig with two cameras,
+    /// every effect at its default strength, a stage with its default faults.
+    pub fn new(jaw: Jaw, views: usize, seed: u64) -> Self {
+        Self {
+            jaw,
+            views,
+            seed,
+            preset: Preset::Modern,
+            cameras: 2,
+            effects: Effects::default(),
+            faults: StageFaults::default(),
+            codec: Codec::GrayPhase {
+                axes: Axes::Columns,
+                period: 16,
+                steps: 8,
+            },
+            grid_mm: 0.1,
+            tilt_rad: 0.0,
+            targets_mm: None,
+        }
+    }
+
+    /// Checks the settings, naming the bad one.
+    pub fn validate(&self) -> Result<()> {
+        if self.views == 0 && self.targets_mm.as_ref().is_none_or(|t| t.is_empty()) {
+            return Err(Error::Usage("--views must be at least 1".into()));
+        }
+        if self.cameras == 0 {
+            return Err(Error::Usage("the rig needs at least one camera".into()));
+        }
+        if !(self.grid_mm > 0.005 && self.grid_mm <= 1.0) {
+            return Err(Error::Usage(format!(
+                "grid spacing {} mm is outside 0.005..1",
+                self.grid_mm
+            )));
+        }
+        self.effects
+            .validate()
+            .map_err(|m| Error::Usage(format!("effects: {m}")))?;
+        self.codec
+            .validate()
+            .map_err(|m| Error::Usage(format!("codec {}: {m}", self.codec.name())))
+    }
+}
+
+/// Where a simulated scan went.
+pub struct SimScanOutput {
+    /// The views' capture manifests with their reported stage positions.
+    pub views: Vec<ViewCapture>,
+    /// Ground truth of each view's head pose.
+    pub truth: Vec<PoseTruth>,
+    /// The arch (the ground-truth mesh is `arch.mesh`).
+    pub arch: Arch,
+    /// The rig file.
+    pub rig_path: PathBuf,
+    /// The nominal stage calibration file.
+    pub stage_path: PathBuf,
+    /// The plate the scan used.
+    pub plate: Plate,
+    /// The head tilt the scan used, radians.
+    pub tilt_rad: f64,
+}
+
+/// The rig of `config`, with the effects' distortion scale applied.
+pub fn config_rig(config: &SimScanConfig) -> RigGeometry {
+    let mut rig = preset_rig(config.preset, config.cameras);
+    let scale = config.effects.lens_distortion;
+    for d in rig.rig.cameras.iter_mut().chain(rig.rig.projector.as_mut()) {
+        d.model.dist.iter_mut().for_each(|k| *k *= scale);
+    }
+    rig
+}
+
+/// The nominal stage calibration: the stage's axes along the arch frame's x and −y, the head
+/// looking down −z at the lower arch with the plane in focus at mid-crown height.
+pub fn stage_calibration(arch: &Arch, jaw: Jaw, rig: &RigGeometry) -> StageCalibration {
+    let crowns_up = |z: f64| if jaw == Jaw::Upper { -z } else { z };
+    let tips = arch
+        .teeth
+        .iter()
+        .map(|t| crowns_up(t.centre_mm[2]))
+        .sum::<f64>()
+        / arch.teeth.len().max(1) as f64;
+    let focus_level = tips - 2.5;
+    StageCalibration {
+        mm_per_step: 1.0 / STEPS_PER_MM,
+        axis_x: Vector3::x(),
+        axis_y: Vector3::y(),
+        t_arch_stage: Isometry3::new(
+            Vector3::new(0.0, 0.0, focus_level + rig.focus_mm),
+            Vector3::x() * std::f64::consts::PI,
+        ),
+        t_head_scanner: rig.t_head_scanner,
+    }
+}
+
+/// View centres spread evenly by arc length over the line through the teeth's centres, from
+/// one second molar to the other.
+pub fn view_targets(arch: &Arch, views: usize) -> Vec<[f64; 2]> {
+    let mut teeth: Vec<_> = arch.teeth.iter().collect();
+    // Right quadrant from the molar forwards, then the left one backwards.
+    teeth.sort_by_key(|t| {
+        let (q, p) = (t.fdi / 10, (t.fdi % 10) as i64);
+        if q == 4 || q == 1 {
+            -p
+        } else {
+            p
+        }
+    });
+    let pts: Vec<[f64; 2]> = teeth
+        .iter()
+        .map(|t| [t.centre_mm[0], t.centre_mm[1]])
+        .collect();
+    let mut s = vec![0.0];
+    for w in pts.windows(2) {
+        let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+        s.push(s[s.len() - 1] + d);
+    }
+    let total = s[s.len() - 1];
+    (0..views)
+        .map(|k| {
+            let at = if views == 1 {
+                total / 2.0
+            } else {
+                total * k as f64 / (views - 1) as f64
+            };
+            let i = s.partition_point(|v| *v < at).clamp(1, pts.len() - 1);
+            let t = ((at - s[i - 1]) / (s[i] - s[i - 1]).max(1e-9)).clamp(0.0, 1.0);
+            [
+                pts[i - 1][0] + t * (pts[i][0] - pts[i - 1][0]),
+                pts[i - 1][1] + t * (pts[i][1] - pts[i - 1][1]),
+            ]
+        })
+        .collect()
+}
+
+/// Progress of [`simulate_scan`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimProgress {
+    /// Generating the arch and its ray-casting hierarchy.
+    Scene,
+    /// The capture loop's progress.
+    Capture(CaptureProgress),
+}
+
+/// Simulates a scan into `out_dir` (which must exist and hold no `view_*` folders):
+/// `view_NNN/` captures, `rig.json`, `stage.json`, `sim.json` and `truth/` (the arch as STL and
+/// PLY, the teeth, the true and nominal stage poses, the part of the arch the views saw lit
+/// and the part they saw lit within the grazing limit).
+pub fn simulate_scan(
+    config: &SimScanConfig,
+    out_dir: &Path,
+    threads: usize,
+    progress: &mut dyn FnMut(SimProgress),
+) -> Result<SimScanOutput> {
+    config.validate()?;
+    progress(SimProgress::Scene);
+    let arch = generate(&ArchParams {
+        grid_mm: config.grid_mm,
+        ..ArchParams::new(config.jaw, config.seed)
+    });
+    let scene = Scene::new(arch.mesh.clone(), arch.materials.clone());
+    let rig = config_rig(config);
+    let calibration = stage_calibration(&arch, config.jaw, &rig);
+    let plate = match config.jaw {
+        Jaw::Lower => Plate::Lower,
+        Jaw::Upper => Plate::Upper,
+    };
+    let targets = match &config.targets_mm {
+        Some(t) if !t.is_empty() => t.clone(),
+        _ => view_targets(&arch, config.views),
+    };
+    let crowns_up = if config.jaw == Jaw::Upper { -1.0 } else { 1.0 };
+    let focus_z = calibration.t_arch_stage.translation.z - rig.focus_mm;
+    let stage_steps = targets
+        .iter()
+        .map(|t| calibration.steps_for(&Point3::new(t[0], t[1], crowns_up * focus_z), plate))
+        .collect();
+    let stage = SimStage::new(calibration.clone(), config.faults.clone(), config.seed);
+    let mut scanner = SimScanner::new(
+        &scene,
+        rig.clone(),
+        config.effects.clone(),
+        stage,
+        config.seed,
+        threads,
+    )?;
+    let plan = ScanPlan {
+        codec: config.codec.clone(),
+        // The simulated cameras have 10-16 bits and little noise: dim gingiva at grazing
+        // incidence still decodes at a few 8-bit levels of contrast (the defaults, 20 and 8,
+        // suit SLStudio's 8-bit webcam frames). Still ≥ 8 σ of the read + shot noise there.
+        // Pixels whose modulation is under 40 % of their brightness are lit mostly by light
+        // that scattered or defocused in from elsewhere (shadow edges, translucency).
+        decode: DecodeParams {
+            shadow_threshold: 5.0,
+            min_modulation: 2.5,
+            min_modulation_ratio: 0.4,
+            max_stripe_offset: 0.75,
+            ..DecodeParams::default()
+        },
+        stage_steps,
+        tilt_rad: config.tilt_rad,
+        plate,
+        settle_timeout: Duration::from_secs(10),
+        poll_interval: Duration::from_millis(2),
+    };
+    let views = capture_views(&mut scanner, &plan, out_dir, &mut |p| {
+        progress(SimProgress::Capture(p))
+    })?;
+    let truth = scanner.poses().to_vec();
+
+    let rig_path = out_dir.join("rig.json");
+    rig.rig.save(&rig_path)?;
+    let stage_path = out_dir.join("stage.json");
+    calibration.save(&stage_path)?;
+    fsutil::write_json(
+        &out_dir.join("sim.json"),
+        &json!({
+            "format": "arch3d-sim/1",
+            "jaw": config.jaw,
+            "seed": config.seed,
+            "preset": Preset::ALL.iter().find(|(_, p)| *p == config.preset).map(|(n, _)| *n),
+            "cameras": config.cameras,
+            "grid_mm": config.grid_mm,
+            "tilt_deg": config.tilt_rad.to_degrees(),
+            "effects": serde_json::to_value(&config.effects).unwrap_or_default(),
+            "stage_faults": serde_json::to_value(&config.faults).unwrap_or_default(),
+        }),
+    )?;
+    let truth_dir = out_dir.join("truth");
+    std::fs::create_dir_all(&truth_dir).map_err(|e| Error::io(&truth_dir, e))?;
+    arch.mesh.write_stl(&truth_dir.join("arch.stl"))?;
+    arch.mesh.write_ply(&truth_dir.join("arch.ply"))?;
+    let union = |pick: fn(&PoseTruth) -> &Vec<u32>| {
+        let mut all: Vec<u32> = truth.iter().flat_map(|p| pick(p).iter().copied()).collect();
+        all.sort_unstable();
+        all.dedup();
+        all
+    };
+    submesh(&arch.mesh, &union(|p| &p.seen_triangles)).write_ply(&truth_dir.join("seen.ply"))?;
+    submesh(&arch.mesh, &union(|p| &p.measurable_triangles))
+        .write_ply(&truth_dir.join("measurable.ply"))?;
+    fsutil::write_json(
+        &truth_dir.join("teeth.json"),
+        &json!({"format": "arch3d-teeth/1", "teeth": arch.teeth}),
+    )?;
+    let poses: Vec<_> = views
+        .iter()
+        .zip(&truth)
+        .enumerate()
+        .map(|(k, (v, t))| {
+            json!({
+                "view": format!("view_{k:03}"),
+                "stage_steps": v.stage_steps,
+                "T_arch_scanner_true": pose_json(&t.t_arch_scanner),
+                "T_arch_scanner_nominal":
+                    pose_json(&calibration.t_arch_scanner(v.stage_steps, config.tilt_rad, plate)),
+            })
+        })
+        .collect();
+    fsutil::write_json(
+        &truth_dir.join("stage_poses.json"),
+        &json!({"format": "arch3d-stage-poses/1", "views": poses}),
+    )?;
+    Ok(SimScanOutput {
+        views,
+        truth,
+        arch,
+        rig_path,
+        stage_path,
+        plate,
+        tilt_rad: config.tilt_rad,
+    })
+}
+
+/// The triangles `keep` of `mesh` (vertices shared as before).
+pub fn submesh(mesh: &TriangleMesh, keep: &[u32]) -> TriangleMesh {
+    TriangleMesh {
+        vertices: mesh.vertices.clone(),
+        triangles: keep
+            .iter()
+            .filter_map(|&t| mesh.triangles.get(t as usize).copied())
+            .collect(),
+    }
+}

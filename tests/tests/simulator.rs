@@ -1,0 +1,305 @@
+//! The simulated scanner: physical plausibility of its images, the round trip through the
+//! decoder, and single-view trueness of a full simulated scan of a dental arch.
+
+use arch3d_engine::capture::{CaptureManifest, FrameStack};
+use arch3d_engine::device::{Cameras, Projector};
+use arch3d_engine::image::{GrayImage, Pixels};
+use arch3d_engine::kernels::decode::decode_cpu;
+use arch3d_engine::kernels::Compute;
+use arch3d_engine::mesh::TriangleMesh;
+use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
+use arch3d_engine::reconstruct::{self, Reconstructor};
+use arch3d_engine::report::{trueness_with_coverage, TruenessOptions};
+use arch3d_engine::stage::StageCalibration;
+use arch3d_plugins::sim::arch::{Jaw, Material};
+use arch3d_plugins::sim::effects::Effects;
+use arch3d_plugins::sim::optics::Scene;
+use arch3d_plugins::sim::rig::{preset_rig, Preset};
+use arch3d_plugins::sim::scan::{simulate_scan, submesh, SimScanConfig};
+use arch3d_plugins::sim::scanner::SimScanner;
+use arch3d_plugins::sim::shapes;
+use arch3d_plugins::sim::stage::{SimStage, StageFaults};
+use nalgebra::{Isometry3, Point3, Vector3};
+
+const CODEC: Codec = Codec::GrayPhase {
+    axes: Axes::Columns,
+    period: 16,
+    steps: 8,
+};
+
+/// A scanner looking straight down at `scene` with its focus plane at z = `focus_z`.
+fn scanner(scene: &Scene, preset: Preset, effects: Effects, focus_z: f64) -> SimScanner<'_> {
+    let rig = preset_rig(preset, 2);
+    let calibration = StageCalibration {
+        mm_per_step: 0.005,
+        axis_x: Vector3::x(),
+        axis_y: Vector3::y(),
+        t_arch_stage: Isometry3::new(
+            Vector3::new(0.0, 0.0, focus_z + rig.focus_mm),
+            Vector3::x() * std::f64::consts::PI,
+        ),
+        t_head_scanner: rig.t_head_scanner,
+    };
+    let stage = SimStage::new(calibration, StageFaults::none(), 7);
+    SimScanner::new(scene, rig, effects, stage, 11, 2).unwrap()
+}
+
+fn samples(img: &GrayImage) -> Vec<f64> {
+    match &img.pixels {
+        Pixels::U8(p) => p.iter().map(|&v| f64::from(v)).collect(),
+        Pixels::U16(p) => p.iter().map(|&v| f64::from(v)).collect(),
+    }
+}
+
+fn white_frame(s: &mut SimScanner) -> Vec<GrayImage> {
+    let (w, h) = s.projector_size();
+    s.show(&vec![255u8; (w * h) as usize]).unwrap();
+    s.capture().unwrap()
+}
+
+#[test]
+fn doubling_exposure_doubles_the_signal_below_saturation() {
+    let scene = Scene::new(shapes::plate(60.0, 2.0), vec![Material::Base]);
+    let base = Effects {
+        exposure: 0.3,
+        ..Effects::ideal()
+    };
+    let mut a = scanner(&scene, Preset::Arch3dPaper, base.clone(), 0.0);
+    let mut b = scanner(
+        &scene,
+        Preset::Arch3dPaper,
+        Effects {
+            exposure: 0.6,
+            ..base
+        },
+        0.0,
+    );
+    let (one, two) = (
+        samples(&white_frame(&mut a)[0]),
+        samples(&white_frame(&mut b)[0]),
+    );
+    let max = 65535.0;
+    let mut worst: f64 = 0.0;
+    let mut n = 0;
+    for (x, y) in one.iter().zip(&two) {
+        if *x > 1000.0 && *y < 0.95 * max {
+            // 16-bit rounding: ±0.5 DN on each side.
+            worst = worst.max((y - 2.0 * x).abs());
+            n += 1;
+        }
+    }
+    println!("{n} lit pixels; worst |DN(2e) - 2 DN(e)| = {worst:.2}");
+    assert!(n > 50_000, "{n}");
+    assert!(worst <= 1.5, "{worst}");
+}
+
+#[test]
+fn noise_statistics_match_the_configured_model() {
+    let scene = Scene::new(shapes::plate(60.0, 2.0), vec![Material::Base]);
+    let effects = Effects {
+        shot_noise: true,
+        read_noise_e: 12.0,
+        exposure: 0.4,
+        ..Effects::ideal()
+    };
+    let mut s = scanner(&scene, Preset::Arch3dPaper, effects.clone(), 0.0);
+    let frames: Vec<Vec<f64>> = (0..16).map(|_| samples(&white_frame(&mut s)[0])).collect();
+    let to_e = effects.full_well_e / 65535.0;
+    let (mut ratio_sum, mut n) = (0.0, 0);
+    for p in (0..frames[0].len()).step_by(7) {
+        let v: Vec<f64> = frames.iter().map(|f| f[p] * to_e).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        if mean < 500.0 {
+            continue;
+        }
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+        ratio_sum += var / (mean + effects.read_noise_e.powi(2));
+        n += 1;
+    }
+    let ratio = ratio_sum / n as f64;
+    // Each per-pixel variance from 16 frames has a relative standard error of sqrt(2/15) = 0.37;
+    // averaged over n > 1,000 pixels that is < 0.012, so 4 % is a > 3 σ bound.
+    println!("{n} pixels: measured / modelled variance = {ratio:.4}");
+    assert!(n > 1000);
+    assert!((ratio - 1.0).abs() < 0.04, "{ratio}");
+}
+
+#[test]
+fn patterns_decode_back_to_the_projector_coordinates_that_rendered_them() {
+    // A plate in focus (no noise; the default rig's blur and distortion on): the frames are
+    // the ones `arch3d patterns` writes (Codec::frame + render).
+    let scene = Scene::new(shapes::plate(60.0, 2.0), vec![Material::Base]);
+    let effects = Effects {
+        projector_blur_px: 0.6,
+        camera_blur_px: 0.5,
+        lens_distortion: 1.0,
+        ..Effects::ideal()
+    };
+    let mut s = scanner(&scene, Preset::Arch3dPaper, effects, 0.0);
+    let (w, h) = s.projector_size();
+    let n = CODEC.frame_count(w, h);
+    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
+    for i in 0..n {
+        let frame = CODEC.frame(i, w, h).unwrap();
+        s.show(&frame.render(w, h)).unwrap();
+        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
+            per_camera[k].push(img);
+        }
+    }
+    let truth: Vec<Vec<[f32; 2]>> = s
+        .geometry()
+        .iter()
+        .map(|g| g.true_projector.clone())
+        .collect();
+    let plans: Vec<_> = CODEC
+        .plans(w, h, &DecodeParams::default())
+        .into_iter()
+        .map(|(_, p)| p)
+        .collect();
+    for (cam, frames) in per_camera.iter().enumerate() {
+        let stack = stack_of(frames);
+        let decoded = decode_cpu(&stack.view(), &plans, 2).unwrap();
+        let (mut worst, mut sum2, mut count, mut lit) = (0.0f32, 0.0f64, 0, 0);
+        for (c, t) in decoded[0].coord.iter().zip(&truth[cam]) {
+            if !t[0].is_finite() {
+                continue;
+            }
+            lit += 1;
+            if c.is_finite() {
+                let e = (c - t[0]).abs();
+                worst = worst.max(e);
+                sum2 += f64::from(e * e);
+                count += 1;
+            }
+        }
+        let rms = (sum2 / count as f64).sqrt();
+        println!(
+            "cam{cam}: {count} of {lit} lit pixels decoded, RMS {rms:.4} px, max {worst:.4} px"
+        );
+        assert!(count as f64 > 0.97 * lit as f64);
+        assert!(rms < 0.02, "{rms}");
+    }
+}
+
+fn stack_of(frames: &[GrayImage]) -> FrameStack {
+    let mut all = Vec::new();
+    for f in frames {
+        if let Pixels::U16(p) = &f.pixels {
+            all.extend_from_slice(p);
+        }
+    }
+    FrameStack {
+        width: frames[0].width,
+        height: frames[0].height,
+        frames: frames.len() as u32,
+        bit_depth: 16,
+        samples: Pixels::U16(all),
+    }
+}
+
+#[test]
+fn shadowed_pixels_are_masked() {
+    // A sphere on a plate: its projector shadow falls on the plate where the cameras see it.
+    let mut mesh = shapes::plate(60.0, 2.0);
+    // Off the projector's axis, so that its shadow falls beside it onto the plate.
+    let ball = shapes::icosphere(Point3::new(6.0, 2.0, 3.0), 3.0, 4);
+    let offset = mesh.vertices.len() as u32;
+    mesh.vertices.extend(ball.vertices);
+    mesh.triangles
+        .extend(ball.triangles.iter().map(|t| t.map(|v| v + offset)));
+    let scene = Scene::new(mesh, vec![Material::Base]);
+    let mut s = scanner(&scene, Preset::Arch3dPaper, Effects::default(), 2.0);
+    let (w, h) = s.projector_size();
+    let n = CODEC.frame_count(w, h);
+    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
+    for i in 0..n {
+        s.show(&CODEC.frame(i, w, h).unwrap().render(w, h)).unwrap();
+        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
+            per_camera[k].push(img);
+        }
+    }
+    let truths: Vec<Vec<[f32; 2]>> = s
+        .geometry()
+        .iter()
+        .map(|g| g.true_projector.clone())
+        .collect();
+    let (mut shadowed, mut decoded_in_shadow) = (0, 0);
+    for (frames, truth) in per_camera.iter().zip(&truths) {
+        let stack = stack_of(frames);
+        let params = DecodeParams {
+            shadow_threshold: 5.0,
+            min_modulation: 2.5,
+            min_modulation_ratio: 0.4,
+            ..DecodeParams::default()
+        };
+        let plans: Vec<_> = CODEC
+            .plans(w, h, &params)
+            .into_iter()
+            .map(|(_, p)| p)
+            .collect();
+        let decoded = decode_cpu(&stack.view(), &plans, 2).unwrap();
+        let white = samples(&frames[0]);
+        // Fully shadowed pixels (and their four neighbours): no ray lit, yet the camera sees the
+        // ambient-lit plate.
+        for (i, t) in truth.iter().enumerate() {
+            let unlit = t[0].is_nan() && white[i] > 0.0;
+            let neighbours_unlit = [1usize, frames[0].width as usize].iter().all(|d| {
+                truth.get(i + d).is_some_and(|q| q[0].is_nan())
+                    && i >= *d
+                    && truth[i - d][0].is_nan()
+            });
+            if unlit && neighbours_unlit {
+                shadowed += 1;
+                if decoded[0].coord[i].is_finite() {
+                    decoded_in_shadow += 1;
+                }
+            }
+        }
+    }
+    println!("{decoded_in_shadow} of {shadowed} shadowed pixels decoded");
+    assert!(shadowed > 1000, "{shadowed}");
+    assert!(decoded_in_shadow as f64 <= 0.001 * shadowed as f64);
+}
+
+#[test]
+fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = SimScanConfig::new(Jaw::Lower, 1, 5);
+    // The lower left first molar and second premolar: cusps, fissures, contacts, gingiva.
+    let out0 = arch3d_plugins::sim::arch::generate(&arch3d_plugins::sim::arch::ArchParams::new(
+        Jaw::Lower,
+        5,
+    ));
+    let m = out0.teeth.iter().find(|t| t.fdi == 36).unwrap();
+    config.targets_mm = Some(vec![[m.centre_mm[0], m.centre_mm[1]]]);
+    let out = simulate_scan(&config, dir.path(), 2, &mut |_| {}).unwrap();
+    let rig = arch3d_engine::rig::Rig::load(&out.rig_path).unwrap();
+    let manifest = CaptureManifest::load(&out.views[0].manifest, dir.path()).unwrap();
+    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
+        .unwrap()
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE);
+    let t_arch_scanner = out.truth[0].t_arch_scanner;
+    let mut points = Vec::new();
+    for (k, frames) in manifest.cameras.iter().enumerate() {
+        let stack = FrameStack::load(&frames.files, manifest.bit_depth, 2).unwrap();
+        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
+        reconstruct::transform_points(&mut p, &t_arch_scanner);
+        points.extend(
+            p.iter()
+                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast()),
+        );
+    }
+    let seen = submesh(&out.arch.mesh, &out.truth[0].seen_triangles);
+    let measurable = submesh(&out.arch.mesh, &out.truth[0].measurable_triangles);
+    let options = TruenessOptions::default();
+    let all = trueness_with_coverage(&points, &out.arch.mesh, Some(&seen), &options);
+    let lit = trueness_with_coverage(&points, &out.arch.mesh, Some(&measurable), &options);
+    println!("true pose: {}", all.summary());
+    println!(
+        "coverage of the surface lit within 75°: {:.1} %",
+        100.0 * lit.coverage
+    );
+    let _ = TriangleMesh::default;
+    assert!(all.rms_mm <= 0.015, "RMS {:.4} mm", all.rms_mm);
+    assert!(lit.coverage >= 0.90, "coverage {:.3}", lit.coverage);
+}
