@@ -1,12 +1,8 @@
 #!/usr/bin/env bash
-# The main job of the README: build arch3d and reconstruct SLStudio's skull (Gray code) from the
-# shared data, writing out/skull.ply and out/skull-report.json. Until the simulator lands this
-# is the end-to-end job; it needs ../shared beside the repository (or ARCH3D_SHARED).
+# The main job of the README: build arch3d and run `arch3d demo` — simulate a full lower arch
+# under the virtual scanner, reconstruct every view, place each by its recorded stage position,
+# and write the merged cloud and the trueness report to out/demo/. Needs nothing but the repo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-export ARCH3D_SHARED="${ARCH3D_SHARED:-$(cd .. && pwd)/shared}"
 cargo build --release --locked -p arch3d-cli
-mkdir -p out
-./target/release/arch3d reconstruct tests/data/skull_gray.capture.json \
-    --rig "$ARCH3D_SHARED/data/structured-light/slstudio-skull/calibration.xml" \
-    -o out/skull.ply --report out/skull-report.json
+./target/release/arch3d demo -o out/demo --force "$@"

@@ -7,7 +7,7 @@ use arch3d_engine::capture::{shared_root, CaptureManifest, FrameStack};
 use arch3d_engine::device::CaptureProgress;
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::reconstruct::{self, Reconstructor};
-use arch3d_engine::report::{trueness_with_coverage, TruenessOptions};
+use arch3d_engine::report::{coverage, trueness_with_coverage, TruenessOptions};
 use arch3d_engine::{fsutil, ply, Error, Result};
 use arch3d_plugins::sim::arch::Jaw;
 use arch3d_plugins::sim::effects::Effects;
@@ -202,8 +202,10 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
 
     let rig = arch3d_engine::rig::Rig::load(&sim.rig_path)?;
     let calibration = arch3d_engine::stage::StageCalibration::load(&sim.stage_path)?;
-    let rec =
-        Reconstructor::new(compute)?.with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE);
+    let (near, far) = sim.working_depth_mm;
+    let rec = Reconstructor::new(compute)?
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
+        .with_depth_range(near as f32, far as f32);
     let bar = indicatif::ProgressBar::new(sim.views.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} views {elapsed}")
@@ -259,13 +261,7 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
         .map(|p| nalgebra::Point3::new(p.position[0], p.position[1], p.position[2]).cast())
         .collect();
     let placed = trueness_with_coverage(&points, truth, Some(&seen), &TruenessOptions::default());
-    let coverage_measurable = trueness_with_coverage(
-        &points,
-        truth,
-        Some(&measurable),
-        &TruenessOptions::default(),
-    )
-    .coverage;
+    let coverage_measurable = coverage(&points, &measurable, &TruenessOptions::default());
     let fitted = trueness_with_coverage(
         &points,
         truth,

@@ -82,6 +82,8 @@ pub struct Reconstructor {
     /// Least |cos| of the angle between a point's normal and its ray to the projector; points
     /// lit more obliquely are dropped (0 keeps all). See [`Reconstructor::with_min_incidence_cosine`].
     min_incidence_cosine: f32,
+    /// Camera-frame depths (z, mm) outside which points are dropped: the working volume.
+    depth_range_mm: (f32, f32),
     gpu: Option<(DecodeKernel, TriangulateKernel)>,
     scratch: Mutex<Scratch>,
 }
@@ -96,6 +98,7 @@ impl Reconstructor {
         Ok(Self {
             compute,
             min_incidence_cosine: 0.0,
+            depth_range_mm: (0.0, f32::INFINITY),
             gpu,
             scratch: Mutex::new(Scratch::default()),
         })
@@ -106,6 +109,13 @@ impl Reconstructor {
     /// translucency shift the decoded coordinate by a large fraction of them.
     pub fn with_min_incidence_cosine(mut self, cosine: f32) -> Self {
         self.min_incidence_cosine = cosine.clamp(0.0, 1.0);
+        self
+    }
+
+    /// Keeps only points whose camera-frame depth lies in `[near_mm, far_mm]`: a scanner's
+    /// working volume, outside which a decoded point can only be a wrong code.
+    pub fn with_depth_range(mut self, near_mm: f32, far_mm: f32) -> Self {
+        self.depth_range_mm = (near_mm, far_mm);
         self
     }
 
@@ -221,7 +231,7 @@ impl Reconstructor {
             .unwrap_or_default();
         let mut points = Vec::new();
         for (i, (p, n)) in scratch.points.iter().zip(&scratch.normals).enumerate() {
-            if p[3] <= 0.0 {
+            if p[3] <= 0.0 || !(self.depth_range_mm.0..=self.depth_range_mm.1).contains(&p[2]) {
                 continue;
             }
             if self.min_incidence_cosine > 0.0 {

@@ -6,7 +6,6 @@ use arch3d_engine::device::{Cameras, Projector};
 use arch3d_engine::image::{GrayImage, Pixels};
 use arch3d_engine::kernels::decode::decode_cpu;
 use arch3d_engine::kernels::Compute;
-use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
 use arch3d_engine::reconstruct::{self, Reconstructor};
 use arch3d_engine::report::{trueness_with_coverage, TruenessOptions};
@@ -277,7 +276,8 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     let manifest = CaptureManifest::load(&out.views[0].manifest, dir.path()).unwrap();
     let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
         .unwrap()
-        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE);
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
+        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32);
     let t_arch_scanner = out.truth[0].t_arch_scanner;
     let mut points = Vec::new();
     for (k, frames) in manifest.cameras.iter().enumerate() {
@@ -299,7 +299,6 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
         "coverage of the surface lit within 75°: {:.1} %",
         100.0 * lit.coverage
     );
-    let _ = TriangleMesh::default;
     assert!(all.rms_mm <= 0.015, "RMS {:.4} mm", all.rms_mm);
     assert!(lit.coverage >= 0.90, "coverage {:.3}", lit.coverage);
 }

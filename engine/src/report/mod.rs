@@ -2,4 +2,4 @@
 
 pub mod trueness;
 
-pub use trueness::{trueness, trueness_with_coverage, TruenessOptions, TruenessReport};
+pub use trueness::{coverage, trueness, trueness_with_coverage, TruenessOptions, TruenessReport};

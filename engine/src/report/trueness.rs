@@ -47,12 +47,13 @@ pub fn closest_on_triangle(
     a + ab * (vb * denom) + ac * (vc * denom)
 }
 
-/// A uniform grid of items (triangles or points) by their bounding boxes.
+/// A uniform grid of items (triangles or points) by their bounding boxes, stored sparsely: a
+/// surface occupies a vanishing share of its bounding volume's cells.
 struct Grid {
     origin: Point3<f64>,
     cell: f64,
     dims: [usize; 3],
-    cells: Vec<Vec<u32>>,
+    cells: std::collections::HashMap<usize, Vec<u32>>,
 }
 
 impl Grid {
@@ -64,13 +65,13 @@ impl Grid {
             hi = hi.sup(b);
         }
         let ext = hi - lo;
-        let cell = cell.max(ext.max() / 256.0).max(1e-9);
+        let cell = cell.max(ext.max() / 4096.0).max(1e-9);
         let dims = [0, 1, 2].map(|k| ((ext[k] / cell).floor() as usize + 1).max(1));
         let mut g = Self {
             origin: lo,
             cell,
             dims,
-            cells: vec![Vec::new(); dims[0] * dims[1] * dims[2]],
+            cells: std::collections::HashMap::new(),
         };
         for (i, (a, b)) in boxes.iter().enumerate() {
             let (ia, ib) = (g.index(a), g.index(b));
@@ -78,7 +79,7 @@ impl Grid {
                 for y in ia[1]..=ib[1] {
                     for x in ia[0]..=ib[0] {
                         let k = g.flat([x, y, z]);
-                        g.cells[k].push(i as u32);
+                        g.cells.entry(k).or_default().push(i as u32);
                     }
                 }
             }
@@ -107,9 +108,11 @@ impl Grid {
                     if (0..3).any(|k| q[k] < 0 || q[k] >= self.dims[k] as isize) {
                         continue;
                     }
-                    for &i in &self.cells[self.flat([q[0] as usize, q[1] as usize, q[2] as usize])]
-                    {
-                        f(i);
+                    let key = self.flat([q[0] as usize, q[1] as usize, q[2] as usize]);
+                    if let Some(items) = self.cells.get(&key) {
+                        for &i in items {
+                            f(i);
+                        }
                     }
                 }
             }
@@ -120,10 +123,16 @@ impl Grid {
     }
 }
 
-/// The reference surface with its search grid.
+/// Fine-grid shells searched before a query falls back to the coarse grid.
+const FINE_RINGS: usize = 6;
+
+/// The reference surface with its search grids: a fine one for points near the surface and a
+/// coarse one (16× the cell) for outliers, whose search on the fine grid would visit a great
+/// many empty cells.
 pub struct Reference<'a> {
     mesh: &'a TriangleMesh,
     grid: Grid,
+    coarse: Grid,
 }
 
 impl<'a> Reference<'a> {
@@ -142,15 +151,21 @@ impl<'a> Reference<'a> {
         Self {
             mesh,
             grid: Grid::new(&boxes, 2.0 * mean_edge),
+            coarse: Grid::new(&boxes, 32.0 * mean_edge),
         }
     }
 
-    /// Signed distance of p to the surface (positive on the side the normals face), the closest
-    /// point and its triangle.
-    pub fn closest(&self, p: &Point3<f64>) -> Option<(f64, Point3<f64>, usize)> {
+    /// The nearest item of `grid` to `p` found within `max_ring` shells, if it is provably the
+    /// nearest.
+    fn search(
+        &self,
+        grid: &Grid,
+        p: &Point3<f64>,
+        max_ring: usize,
+    ) -> Option<(f64, Point3<f64>, usize)> {
         let mut best: Option<(f64, Point3<f64>, usize)> = None;
-        for ring in 0..=self.grid.max_ring() {
-            self.grid.shell(p, ring, |t| {
+        for ring in 0..=max_ring.min(grid.max_ring()) {
+            grid.shell(p, ring, |t| {
                 let [a, b, c] = self.mesh.corners(t as usize);
                 let q = closest_on_triangle(p, &a, &b, &c);
                 let d = (p - q).norm();
@@ -159,11 +174,24 @@ impl<'a> Reference<'a> {
                 }
             });
             // Everything beyond this shell is at least `ring` cells away.
-            if best.is_some_and(|(d, _, _)| d <= ring as f64 * self.grid.cell) {
-                break;
+            if best.is_some_and(|(d, _, _)| d <= ring as f64 * grid.cell) {
+                return best;
             }
         }
-        let (d, q, t) = best?;
+        // The whole grid was searched: the best found is the nearest.
+        if max_ring >= grid.max_ring() {
+            best
+        } else {
+            None
+        }
+    }
+
+    /// Signed distance of p to the surface (positive on the side the normals face), the closest
+    /// point and its triangle.
+    pub fn closest(&self, p: &Point3<f64>) -> Option<(f64, Point3<f64>, usize)> {
+        let (d, q, t) = self
+            .search(&self.grid, p, FINE_RINGS)
+            .or_else(|| self.search(&self.coarse, p, usize::MAX))?;
         let sign = if (p - q).dot(&self.mesh.normal(t)) < 0.0 {
             -1.0
         } else {
@@ -364,11 +392,33 @@ pub fn trueness_with_coverage(
     let mut abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
     abs.sort_by(f64::total_cmp);
     let share = |lim: f64| abs.iter().filter(|v| **v <= lim).count() as f64 / n;
+    let target = coverage_of.unwrap_or(mesh);
+    let covered_share = coverage(&aligned, target, options);
+    TruenessReport {
+        points: d.len(),
+        rms_mm: (d.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
+        mean_abs_mm: abs.iter().sum::<f64>() / n,
+        mean_signed_mm: d.iter().sum::<f64>() / n,
+        abs_percentiles_mm: [
+            percentile(&abs, 0.5),
+            percentile(&abs, 0.9),
+            percentile(&abs, 0.95),
+            percentile(&abs, 0.99),
+        ],
+        within: [share(0.025), share(0.05), share(0.1)],
+        coverage: covered_share,
+        alignment,
+    }
+}
+
+/// The share of `target`'s area within `options.coverage_radius_mm` of some point: the surface
+/// is sampled at `options.coverage_density_per_mm2`, each sample standing for its area.
+pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &TruenessOptions) -> f64 {
+    let aligned = points;
     // Coverage: area-weighted samples of the reference, each covered when a point is near.
     let boxes: Vec<_> = aligned.iter().map(|p| (*p, *p)).collect();
     let cloud = Grid::new(&boxes, options.coverage_radius_mm.max(1e-6));
     let (mut covered, mut total) = (0.0, 0.0);
-    let target = coverage_of.unwrap_or(mesh);
     for t in 0..target.triangles.len() {
         let [a, b, c] = target.corners(t);
         let area = target.area(t);
@@ -398,19 +448,9 @@ pub fn trueness_with_coverage(
             }
         }
     }
-    TruenessReport {
-        points: d.len(),
-        rms_mm: (d.iter().map(|v| v * v).sum::<f64>() / n).sqrt(),
-        mean_abs_mm: abs.iter().sum::<f64>() / n,
-        mean_signed_mm: d.iter().sum::<f64>() / n,
-        abs_percentiles_mm: [
-            percentile(&abs, 0.5),
-            percentile(&abs, 0.9),
-            percentile(&abs, 0.95),
-            percentile(&abs, 0.99),
-        ],
-        within: [share(0.025), share(0.05), share(0.1)],
-        coverage: if total > 0.0 { covered / total } else { 0.0 },
-        alignment,
+    if total > 0.0 {
+        covered / total
+    } else {
+        0.0
     }
 }

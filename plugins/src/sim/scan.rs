@@ -113,6 +113,8 @@ pub struct SimScanOutput {
     pub plate: Plate,
     /// The head tilt the scan used, radians.
     pub tilt_rad: f64,
+    /// The rig's working volume as camera-frame depths, mm (the focus distance ± 25 mm).
+    pub working_depth_mm: (f64, f64),
 }
 
 /// The rig of `config`, with the effects' distortion scale applied.
@@ -325,7 +327,17 @@ pub fn simulate_scan(
         stage_path,
         plate,
         tilt_rad: config.tilt_rad,
+        working_depth_mm: working_depth(&rig),
     })
+}
+
+/// The rig's working volume along the cameras' axes: their distance to the focus point ± 25 mm
+/// (an arch with its gingiva is ~20 mm deep; beyond that a decoded point is a wrong code).
+pub fn working_depth(rig: &RigGeometry) -> (f64, f64) {
+    let focus = Point3::new(0.0, 0.0, rig.focus_mm);
+    let head_cam = rig.t_head_scanner;
+    let d = (focus - Point3::from(head_cam.translation.vector)).norm();
+    (d - 25.0, d + 25.0)
 }
 
 /// The triangles `keep` of `mesh` (vertices shared as before).
