@@ -51,6 +51,8 @@ enum Command {
 enum SimCommand {
     /// Simulate a scan: captures per view, rig.json, stage.json and truth/.
     Scan(crate::sim_cmds::SimScanArgs),
+    /// Single-view trueness with each image-formation effect turned up alone (a table).
+    Sweep(crate::sim_cmds::SimSweepArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -430,6 +432,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(BenchCommand::Calibrate(a)) => bench_calibrate(a),
         Command::Report(ReportCommand::Trueness(a)) => report_trueness(a),
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmds::sim_scan(a, threads()),
+        Command::Sim(SimCommand::Sweep(a)) => crate::sim_cmds::sim_sweep(a, threads()),
         Command::Demo(a) => {
             let compute = compute_from(a.compute_flag())?;
             crate::sim_cmds::demo(a, threads(), compute)

@@ -13,6 +13,7 @@ use arch3d_plugins::sim::arch::Jaw;
 use arch3d_plugins::sim::effects::Effects;
 use arch3d_plugins::sim::rig::Preset;
 use arch3d_plugins::sim::scan::{simulate_scan, SimProgress, SimScanConfig, SimScanOutput};
+use arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT;
 use clap::Args;
 use serde_json::json;
 
@@ -52,6 +53,66 @@ pub struct SimScanArgs {
     /// Output folder.
     #[arg(short, long)]
     output: PathBuf,
+}
+
+/// `arch3d sim sweep`.
+#[derive(Args, Debug)]
+pub struct SimSweepArgs {
+    /// Rig preset: modern or arch3d-paper.
+    #[arg(long, default_value = "modern")]
+    preset: String,
+    /// Seed of the arch and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also write the table as JSON here.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+}
+
+/// `arch3d sim sweep`: single-view trueness with each effect turned up alone, as a table.
+pub fn sim_sweep(a: SimSweepArgs, threads: usize) -> Result<()> {
+    let preset: Preset = a
+        .preset
+        .parse()
+        .map_err(|m| Error::Usage(format!("--preset: {m}")))?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let t = Instant::now();
+    let rows = arch3d_plugins::sim::sweep::sweep(preset, a.seed, threads, &mut |label| {
+        bar.set_message(label.to_string())
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "single view over tooth 36, preset {}, seed {}, true pose:",
+        a.preset, a.seed
+    );
+    println!("| effect | points | RMS µm | p95 µm | coverage seen % | coverage ≤75° % |");
+    println!("|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            r.label,
+            r.points,
+            1000.0 * r.rms_mm,
+            1000.0 * r.p95_mm,
+            100.0 * r.coverage_seen,
+            100.0 * r.coverage_measurable
+        );
+    }
+    println!("({:.0} s)", t.elapsed().as_secs_f64());
+    if let Some(path) = &a.output {
+        let doc = json!({
+            "format": "arch3d-sweep/1",
+            "preset": a.preset,
+            "seed": a.seed,
+            "rows": rows.iter().map(|r| json!({
+                "effect": r.label, "points": r.points, "rms_mm": r.rms_mm, "p95_mm": r.p95_mm,
+                "coverage_seen": r.coverage_seen, "coverage_measurable": r.coverage_measurable,
+            })).collect::<Vec<_>>(),
+        });
+        fsutil::write_json(path, &doc)?;
+    }
+    Ok(())
 }
 
 /// `arch3d demo`.
@@ -205,7 +266,8 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
     let (near, far) = sim.working_depth_mm;
     let rec = Reconstructor::new(compute)?
         .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
-        .with_depth_range(near as f32, far as f32);
+        .with_depth_range(near as f32, far as f32)
+        .with_min_support(SIM_MIN_SUPPORT);
     let bar = indicatif::ProgressBar::new(sim.views.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} views {elapsed}")

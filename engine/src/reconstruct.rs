@@ -72,6 +72,10 @@ struct Scratch {
     rays: Option<(TriangulateSetup, Vec<[f32; 2]>)>,
 }
 
+/// How far, in pixel footprints (depth / focal length), a neighbouring pixel's point may lie
+/// and still support a point (a wall seen at 75° spreads neighbours ~4 footprints apart).
+pub const SUPPORT_FOOTPRINTS: f32 = 8.0;
+
 /// cos 75°: a scanner's usual limit on the projector's incidence angle, beyond which points
 /// are dropped when [`Reconstructor::with_min_incidence_cosine`] is given it.
 pub const GRAZING_LIMIT_COSINE: f32 = 0.2588;
@@ -84,6 +88,9 @@ pub struct Reconstructor {
     min_incidence_cosine: f32,
     /// Camera-frame depths (z, mm) outside which points are dropped: the working volume.
     depth_range_mm: (f32, f32),
+    /// Least number of the 8 neighbouring pixels' points near a point for it to be kept
+    /// (0 keeps all). See [`Reconstructor::with_min_support`].
+    min_support: u32,
     gpu: Option<(DecodeKernel, TriangulateKernel)>,
     scratch: Mutex<Scratch>,
 }
@@ -99,6 +106,7 @@ impl Reconstructor {
             compute,
             min_incidence_cosine: 0.0,
             depth_range_mm: (0.0, f32::INFINITY),
+            min_support: 0,
             gpu,
             scratch: Mutex::new(Scratch::default()),
         })
@@ -116,6 +124,14 @@ impl Reconstructor {
     /// working volume, outside which a decoded point can only be a wrong code.
     pub fn with_depth_range(mut self, near_mm: f32, far_mm: f32) -> Self {
         self.depth_range_mm = (near_mm, far_mm);
+        self
+    }
+
+    /// Keeps only points with at least `neighbours` of their 8 neighbouring pixels' points
+    /// within [`SUPPORT_FOOTPRINTS`] pixel footprints: a Gray code read wrongly throws its
+    /// pixel a whole period off, far from the surface its neighbours agree on.
+    pub fn with_min_support(mut self, neighbours: u32) -> Self {
+        self.min_support = neighbours.min(8);
         self
     }
 
@@ -232,6 +248,11 @@ impl Reconstructor {
         let mut points = Vec::new();
         for (i, (p, n)) in scratch.points.iter().zip(&scratch.normals).enumerate() {
             if p[3] <= 0.0 || !(self.depth_range_mm.0..=self.depth_range_mm.1).contains(&p[2]) {
+                continue;
+            }
+            if self.min_support > 0
+                && support(&scratch.points, i, width, setup.camera.fx) < self.min_support
+            {
                 continue;
             }
             if self.min_incidence_cosine > 0.0 {
@@ -418,6 +439,30 @@ pub fn report_json(
             "total": load_s + times.decode_s + times.triangulate_s + times.normals_s + write_s,
         },
     })
+}
+
+/// How many of the 8 neighbours of pixel `i` have a valid point within
+/// [`SUPPORT_FOOTPRINTS`] footprints of pixel `i`'s point.
+fn support(points: &[[f32; 4]], i: usize, width: usize, fx: f32) -> u32 {
+    let p = points[i];
+    let reach = SUPPORT_FOOTPRINTS * p[2].abs() / fx.max(1e-6);
+    let (x, y) = ((i % width) as isize, (i / width) as isize);
+    let height = (points.len() / width) as isize;
+    let mut n = 0;
+    for dy in -1..=1isize {
+        for dx in -1..=1isize {
+            let (qx, qy) = (x + dx, y + dy);
+            if (dx, dy) == (0, 0) || qx < 0 || qy < 0 || qx >= width as isize || qy >= height {
+                continue;
+            }
+            let q = points[qy as usize * width + qx as usize];
+            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
+            if q[3] > 0.0 && d2 <= reach * reach {
+                n += 1;
+            }
+        }
+    }
+    n
 }
 
 /// Moves points (and their normals) by `t_target_scanner`, for example into the model frame

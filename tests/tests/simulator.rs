@@ -277,7 +277,8 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
         .unwrap()
         .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
-        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32);
+        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32)
+        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
     let t_arch_scanner = out.truth[0].t_arch_scanner;
     let mut points = Vec::new();
     for (k, frames) in manifest.cameras.iter().enumerate() {
@@ -301,4 +302,78 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     );
     assert!(all.rms_mm <= 0.015, "RMS {:.4} mm", all.rms_mm);
     assert!(lit.coverage >= 0.90, "coverage {:.3}", lit.coverage);
+}
+
+#[test]
+fn trueness_of_a_reconstructed_sphere_agrees_with_the_analytic_distance() {
+    // A 5 mm ball on a plate, scanned by the simulator with every effect at its default. The
+    // report's point-to-mesh distances are checked against the analytic distance to the sphere
+    // the mesh approximates (level-6 facets lie within r (1 - cos(edge / 2r)) ≈ 0.2 µm of it).
+    let (centre, radius) = (Point3::new(0.0, 0.0, 0.0), 5.0);
+    let ball = shapes::icosphere(centre, radius, 6);
+    let scene = Scene::new(ball.clone(), vec![Material::Base]);
+    let mut s = scanner(&scene, Preset::Arch3dPaper, Effects::default(), 3.0);
+    let (w, h) = s.projector_size();
+    let n = CODEC.frame_count(w, h);
+    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
+    for i in 0..n {
+        s.show(&CODEC.frame(i, w, h).unwrap().render(w, h)).unwrap();
+        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
+            per_camera[k].push(img);
+        }
+    }
+    let t_arch_scanner = s.poses()[0].t_arch_scanner;
+    let rig = preset_rig(Preset::Arch3dPaper, 2).rig;
+    let manifest = CaptureManifest {
+        path: "sphere".into(),
+        codec: CODEC,
+        projector_size: (w, h),
+        bit_depth: 10,
+        cameras: Vec::new(),
+        decode: arch3d_plugins::sim::sweep::sim_decode_params(),
+        view_pose: None,
+    };
+    // The simulator's filters, so that the comparison is over a cloud as the demo makes it.
+    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
+        .unwrap()
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
+        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
+    let mut points = Vec::new();
+    for (k, frames) in per_camera.iter().enumerate() {
+        let mut stack = stack_of(frames);
+        stack.bit_depth = 10;
+        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
+        reconstruct::transform_points(&mut p, &t_arch_scanner);
+        points.extend(
+            p.iter()
+                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast::<f64>()),
+        );
+    }
+    let report = arch3d_engine::report::trueness(&points, &ball, &TruenessOptions::default());
+    let analytic: Vec<f64> = points
+        .iter()
+        .map(|p| (p - centre).norm() - radius)
+        .collect();
+    let m = analytic.len() as f64;
+    let rms = (analytic.iter().map(|d| d * d).sum::<f64>() / m).sqrt();
+    let mean_abs = analytic.iter().map(|d| d.abs()).sum::<f64>() / m;
+    let mean = analytic.iter().sum::<f64>() / m;
+    println!(
+        "{} points: report RMS {:.4} µm, analytic {:.4} µm; mean |d| {:.4} / {:.4} µm; bias {:.4} / {:.4} µm",
+        points.len(),
+        1e3 * report.rms_mm,
+        1e3 * rms,
+        1e3 * report.mean_abs_mm,
+        1e3 * mean_abs,
+        1e3 * report.mean_signed_mm,
+        1e3 * mean
+    );
+    assert!(points.len() > 10_000);
+    for (a, b) in [
+        (report.rms_mm, rms),
+        (report.mean_abs_mm, mean_abs),
+        (report.mean_signed_mm, mean),
+    ] {
+        assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+    }
 }

@@ -11,3 +11,4 @@ pub mod scan;
 pub mod scanner;
 pub mod shapes;
 pub mod stage;
+pub mod sweep;

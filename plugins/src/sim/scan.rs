@@ -8,7 +8,7 @@ use std::time::Duration;
 use arch3d_engine::device::{capture_views, CaptureProgress, Plate, ScanPlan, ViewCapture};
 use arch3d_engine::fsutil;
 use arch3d_engine::mesh::TriangleMesh;
-use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
+use arch3d_engine::patterns::{Axes, Codec};
 use arch3d_engine::stage::{pose_json, StageCalibration};
 use arch3d_engine::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -243,18 +243,7 @@ pub fn simulate_scan(
     )?;
     let plan = ScanPlan {
         codec: config.codec.clone(),
-        // The simulated cameras have 10-16 bits and little noise: dim gingiva at grazing
-        // incidence still decodes at a few 8-bit levels of contrast (the defaults, 20 and 8,
-        // suit SLStudio's 8-bit webcam frames). Still ≥ 8 σ of the read + shot noise there.
-        // Pixels whose modulation is under 40 % of their brightness are lit mostly by light
-        // that scattered or defocused in from elsewhere (shadow edges, translucency).
-        decode: DecodeParams {
-            shadow_threshold: 5.0,
-            min_modulation: 2.5,
-            min_modulation_ratio: 0.4,
-            max_stripe_offset: 0.75,
-            ..DecodeParams::default()
-        },
+        decode: super::sweep::sim_decode_params(),
         stage_steps,
         tilt_rad: config.tilt_rad,
         plate,
