@@ -48,6 +48,9 @@ pub struct SimScanArgs {
     /// Views spread along the arch.
     #[arg(long, default_value_t = 10)]
     views: usize,
+    /// Lateral tilt of the optical head (the Arch3D cam that shows molar collars), degrees.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    tilt_deg: f64,
     #[command(flatten)]
     options: SimOptions,
     /// Output folder.
@@ -234,7 +237,14 @@ fn run_simulation(config: &SimScanConfig, dir: &Path, threads: usize) -> Result<
 
 /// `arch3d sim scan`.
 pub fn sim_scan(a: SimScanArgs, threads: usize) -> Result<()> {
-    let config = config_from(&a.arch, a.views, &a.options)?;
+    let mut config = config_from(&a.arch, a.views, &a.options)?;
+    if !(a.tilt_deg.abs() <= 30.0) {
+        return Err(Error::Usage(format!(
+            "--tilt-deg {} is outside the head's ±30°",
+            a.tilt_deg
+        )));
+    }
+    config.tilt_rad = a.tilt_deg.to_radians();
     prepare_sim_dir(&a.output, a.options.force)?;
     let t = Instant::now();
     let out = run_simulation(&config, &a.output, threads)?;
