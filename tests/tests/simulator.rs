@@ -136,15 +136,7 @@ fn patterns_decode_back_to_the_projector_coordinates_that_rendered_them() {
     };
     let mut s = scanner(&scene, Preset::Arch3dPaper, effects, 0.0);
     let (w, h) = s.projector_size();
-    let n = CODEC.frame_count(w, h);
-    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
-    for i in 0..n {
-        let frame = CODEC.frame(i, w, h).unwrap();
-        s.show(&frame.render(w, h)).unwrap();
-        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
-            per_camera[k].push(img);
-        }
-    }
+    let per_camera = capture_sequence(&mut s);
     let truth: Vec<Vec<[f32; 2]>> = s
         .geometry()
         .iter()
@@ -180,6 +172,20 @@ fn patterns_decode_back_to_the_projector_coordinates_that_rendered_them() {
     }
 }
 
+/// Shows every frame of [`CODEC`] (as `arch3d patterns` renders them) and returns each
+/// camera's captures in order.
+fn capture_sequence(s: &mut SimScanner) -> Vec<Vec<GrayImage>> {
+    let (w, h) = s.projector_size();
+    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); s.camera_names().len()];
+    for i in 0..CODEC.frame_count(w, h) {
+        s.show(&CODEC.frame(i, w, h).unwrap().render(w, h)).unwrap();
+        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
+            per_camera[k].push(img);
+        }
+    }
+    per_camera
+}
+
 fn stack_of(frames: &[GrayImage]) -> FrameStack {
     let mut all = Vec::new();
     for f in frames {
@@ -209,14 +215,7 @@ fn shadowed_pixels_are_masked() {
     let scene = Scene::new(mesh, vec![Material::Base]);
     let mut s = scanner(&scene, Preset::Arch3dPaper, Effects::default(), 2.0);
     let (w, h) = s.projector_size();
-    let n = CODEC.frame_count(w, h);
-    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
-    for i in 0..n {
-        s.show(&CODEC.frame(i, w, h).unwrap().render(w, h)).unwrap();
-        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
-            per_camera[k].push(img);
-        }
-    }
+    let per_camera = capture_sequence(&mut s);
     let truths: Vec<Vec<[f32; 2]>> = s
         .geometry()
         .iter()
@@ -314,14 +313,7 @@ fn trueness_of_a_reconstructed_sphere_agrees_with_the_analytic_distance() {
     let scene = Scene::new(ball.clone(), vec![Material::Base]);
     let mut s = scanner(&scene, Preset::Arch3dPaper, Effects::default(), 3.0);
     let (w, h) = s.projector_size();
-    let n = CODEC.frame_count(w, h);
-    let mut per_camera: Vec<Vec<GrayImage>> = vec![Vec::new(); 2];
-    for i in 0..n {
-        s.show(&CODEC.frame(i, w, h).unwrap().render(w, h)).unwrap();
-        for (k, img) in s.capture().unwrap().into_iter().enumerate() {
-            per_camera[k].push(img);
-        }
-    }
+    let per_camera = capture_sequence(&mut s);
     let t_arch_scanner = s.poses()[0].t_arch_scanner;
     let rig = preset_rig(Preset::Arch3dPaper, 2).rig;
     let manifest = CaptureManifest {

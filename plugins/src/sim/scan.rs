@@ -150,6 +150,29 @@ pub fn stage_calibration(arch: &Arch, jaw: Jaw, rig: &RigGeometry) -> StageCalib
     }
 }
 
+/// The plate orientation that scans `jaw`.
+pub fn plate_for(jaw: Jaw) -> Plate {
+    match jaw {
+        Jaw::Lower => Plate::Lower,
+        Jaw::Upper => Plate::Upper,
+    }
+}
+
+/// Stage steps that put the head's focus point over `target_mm` (x, y in the arch frame).
+pub fn steps_over(
+    calibration: &StageCalibration,
+    rig: &RigGeometry,
+    jaw: Jaw,
+    target_mm: [f64; 2],
+) -> [i64; 2] {
+    let crowns_up = if jaw == Jaw::Upper { -1.0 } else { 1.0 };
+    let focus_z = calibration.t_arch_stage.translation.z - rig.focus_mm;
+    calibration.steps_for(
+        &Point3::new(target_mm[0], target_mm[1], crowns_up * focus_z),
+        plate_for(jaw),
+    )
+}
+
 /// View centres spread evenly by arc length over the line through the teeth's centres, from
 /// one second molar to the other.
 pub fn view_targets(arch: &Arch, views: usize) -> Vec<[f64; 2]> {
@@ -218,19 +241,14 @@ pub fn simulate_scan(
     let scene = Scene::new(arch.mesh.clone(), arch.materials.clone());
     let rig = config_rig(config);
     let calibration = stage_calibration(&arch, config.jaw, &rig);
-    let plate = match config.jaw {
-        Jaw::Lower => Plate::Lower,
-        Jaw::Upper => Plate::Upper,
-    };
+    let plate = plate_for(config.jaw);
     let targets = match &config.targets_mm {
         Some(t) if !t.is_empty() => t.clone(),
         _ => view_targets(&arch, config.views),
     };
-    let crowns_up = if config.jaw == Jaw::Upper { -1.0 } else { 1.0 };
-    let focus_z = calibration.t_arch_stage.translation.z - rig.focus_mm;
     let stage_steps = targets
         .iter()
-        .map(|t| calibration.steps_for(&Point3::new(t[0], t[1], crowns_up * focus_z), plate))
+        .map(|t| steps_over(&calibration, &rig, config.jaw, *t))
         .collect();
     let stage = SimStage::new(calibration.clone(), config.faults.clone(), config.seed);
     let mut scanner = SimScanner::new(

@@ -15,7 +15,9 @@ use super::arch::{Arch, Jaw};
 use super::effects::Effects;
 use super::optics::Scene;
 use super::rig::Preset;
-use super::scan::{config_rig, stage_calibration, submesh, working_depth, SimScanConfig};
+use super::scan::{
+    config_rig, plate_for, stage_calibration, steps_over, submesh, working_depth, SimScanConfig,
+};
 use super::scanner::SimScanner;
 use super::stage::{SimStage, StageFaults};
 
@@ -86,16 +88,8 @@ pub fn single_view(
     config.validate()?;
     let rig = config_rig(config);
     let calibration = stage_calibration(arch, config.jaw, &rig);
-    let plate = match config.jaw {
-        Jaw::Lower => arch3d_engine::device::Plate::Lower,
-        Jaw::Upper => arch3d_engine::device::Plate::Upper,
-    };
-    let sign = if config.jaw == Jaw::Upper { -1.0 } else { 1.0 };
-    let focus_z = calibration.t_arch_stage.translation.z - rig.focus_mm;
-    let steps = calibration.steps_for(
-        &Point3::new(target_mm[0], target_mm[1], sign * focus_z),
-        plate,
-    );
+    let plate = plate_for(config.jaw);
+    let steps = steps_over(&calibration, &rig, config.jaw, target_mm);
     let stage = SimStage::new(calibration, StageFaults::none(), config.seed);
     let mut scanner = SimScanner::new(
         scene,
