@@ -135,13 +135,7 @@ fn decode_matches_cpu_mirror_on_random_frames() {
         compare(&format!("{} (tiled)", codec.name()), &gpu, &tiled);
         if matches!(codec, Codec::GrayPhase { .. }) {
             // The simulator's thresholds: modulation ratio and Gray-stripe consistency on.
-            let strict = DecodeParams {
-                shadow_threshold: 5.0,
-                min_modulation: 2.5,
-                min_modulation_ratio: 0.4,
-                max_stripe_offset: 0.75,
-                ..DecodeParams::default()
-            };
+            let strict = arch3d_plugins::sim::sweep::sim_decode_params();
             let p = plans(codec, proj, &strict);
             let cpu = decode_cpu(&stack.view(), &p, 2).expect("cpu");
             let gpu = kernel.run(&ctx, &stack.view(), &p).expect("gpu");

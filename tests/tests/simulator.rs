@@ -224,12 +224,7 @@ fn shadowed_pixels_are_masked() {
     let (mut shadowed, mut decoded_in_shadow) = (0, 0);
     for (frames, truth) in per_camera.iter().zip(&truths) {
         let stack = stack_of(frames);
-        let params = DecodeParams {
-            shadow_threshold: 5.0,
-            min_modulation: 2.5,
-            min_modulation_ratio: 0.4,
-            ..DecodeParams::default()
-        };
+        let params = arch3d_plugins::sim::sweep::sim_decode_params();
         let plans: Vec<_> = CODEC
             .plans(w, h, &params)
             .into_iter()

@@ -182,12 +182,13 @@ pub fn sim_decode_params() -> DecodeParams {
     // The simulated cameras have 10-16 bits and little noise: dim gingiva at grazing incidence
     // still decodes at a few 8-bit levels of contrast (the defaults, 20 and 8, suit SLStudio's
     // 8-bit webcam frames), still ≥ 8 σ of the read + shot noise there. Pixels whose modulation
-    // is under 40 % of their brightness are lit mostly by light that scattered or defocused in
-    // from elsewhere (shadow edges, translucency).
+    // is under 25 % of their brightness are lit mostly by light that scattered or defocused in
+    // from elsewhere (shadow edges, translucency); 40 % also rejected sharp but blurred enamel
+    // (`arch3d sim sweep`: 59 % instead of 94 % coverage at 1.5 px projector blur).
     DecodeParams {
         shadow_threshold: 5.0,
         min_modulation: 2.5,
-        min_modulation_ratio: 0.4,
+        min_modulation_ratio: 0.25,
         max_stripe_offset: 0.75,
         ..DecodeParams::default()
     }
