@@ -160,8 +160,6 @@ pub struct Arch {
     pub materials: Vec<Material>,
     /// The teeth.
     pub teeth: Vec<PlacedTooth>,
-    /// Points of the arch curve (crown centres' line) in the arch frame at z = 0, mm.
-    pub curve_mm: Vec<[f64; 2]>,
 }
 
 /// The arch curve: y = depth · |x / half_width|^exponent, sampled as a polyline with arc
@@ -517,7 +515,6 @@ pub fn generate(params: &ArchParams) -> Arch {
             }
         })
         .collect();
-    let mut curve_mm = curve.points.clone();
     if params.jaw == Jaw::Upper {
         // Crowns point down: turn the model half a turn about x (a rotation, not a mirror).
         let flip = Isometry3::rotation(Vector3::new(std::f64::consts::PI, 0.0, 0.0));
@@ -526,13 +523,11 @@ pub fn generate(params: &ArchParams) -> Arch {
             let c = flip * Point3::from(t.centre_mm);
             t.centre_mm = [c.x, c.y, c.z];
         }
-        curve_mm.iter_mut().for_each(|p| p[1] = -p[1]);
     }
     Arch {
         mesh,
         materials,
         teeth: placed,
-        curve_mm,
     }
 }
 

@@ -71,11 +71,6 @@ impl<'s> SimScanner<'s> {
         })
     }
 
-    /// The stage (for its true pose).
-    pub fn stage(&self) -> &SimStage {
-        &self.stage
-    }
-
     /// Every head pose imaged so far, in order, with what it saw.
     pub fn poses(&self) -> &[PoseTruth] {
         &self.poses

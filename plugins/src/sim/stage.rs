@@ -82,11 +82,6 @@ impl SimStage {
         }
     }
 
-    /// The nominal calibration.
-    pub fn calibration(&self) -> &StageCalibration {
-        &self.calibration
-    }
-
     /// The true `T_arch_head`, faults included.
     pub fn true_t_arch_head(&self) -> Isometry3<f64> {
         let c = &self.calibration;
@@ -105,16 +100,6 @@ impl SimStage {
             nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.tilt_rad),
         );
         c.t_arch_plate_stage(self.plate) * t_stage_head
-    }
-
-    /// The true `T_arch_scanner`.
-    pub fn true_t_arch_scanner(&self) -> Isometry3<f64> {
-        self.true_t_arch_head() * self.calibration.t_head_scanner
-    }
-
-    /// The head tilt and plate now set.
-    pub fn tilt_and_plate(&self) -> (f64, Plate) {
-        (self.tilt_rad, self.plate)
     }
 
     fn move_axis(&mut self, axis: usize, target: i64) {
