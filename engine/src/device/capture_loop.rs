@@ -201,3 +201,118 @@ fn check_bits(image: &GrayImage, bit_depth: u32, camera: &str) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::capture::CaptureManifest;
+    use crate::device::{Cameras, Projector, Stage, StageStatus};
+    use crate::image::Pixels;
+    use crate::patterns::Axes;
+
+    /// A scanner whose camera sees the projector's frame 1:1 and whose stage needs `polls`
+    /// status calls to stop (never, for `u32::MAX`).
+    struct Mirror {
+        shown: Vec<u8>,
+        steps: [i64; 2],
+        polls_left: u32,
+        polls: u32,
+    }
+
+    impl Projector for Mirror {
+        fn projector_size(&self) -> (u32, u32) {
+            (32, 8)
+        }
+        fn show(&mut self, pixels: &[u8]) -> Result<()> {
+            self.shown = pixels.to_vec();
+            Ok(())
+        }
+    }
+
+    impl Cameras for Mirror {
+        fn camera_names(&self) -> Vec<String> {
+            vec!["cam0".into()]
+        }
+        fn bit_depth(&self) -> u32 {
+            8
+        }
+        fn capture(&mut self) -> Result<Vec<GrayImage>> {
+            Ok(vec![GrayImage {
+                width: 32,
+                height: 8,
+                pixels: Pixels::U8(self.shown.clone()),
+            }])
+        }
+    }
+
+    impl Stage for Mirror {
+        fn start_move(&mut self, target_steps: [i64; 2]) -> Result<()> {
+            self.steps = target_steps;
+            self.polls_left = self.polls;
+            Ok(())
+        }
+        fn status(&mut self) -> Result<StageStatus> {
+            self.polls_left = self.polls_left.saturating_sub(1);
+            Ok(StageStatus {
+                steps: self.steps,
+                moving: self.polls_left > 0,
+            })
+        }
+        fn set_tilt(&mut self, _: f64) -> Result<()> {
+            Ok(())
+        }
+        fn set_plate(&mut self, _: Plate) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    fn plan() -> ScanPlan {
+        ScanPlan {
+            codec: Codec::GrayInverse {
+                axes: Axes::Columns,
+            },
+            decode: DecodeParams::default(),
+            stage_steps: vec![[100, -20], [300, 40]],
+            tilt_rad: 0.0,
+            plate: Plate::Lower,
+            settle_timeout: Duration::from_millis(200),
+            poll_interval: Duration::from_millis(1),
+        }
+    }
+
+    #[test]
+    fn writes_one_readable_capture_per_view_with_the_reported_stage_position() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Mirror {
+            shown: Vec::new(),
+            steps: [0, 0],
+            polls_left: 0,
+            polls: 3,
+        };
+        let views = capture_views(&mut s, &plan(), dir.path(), &mut |_| {}).unwrap();
+        assert_eq!(views.len(), 2);
+        for (v, want) in views.iter().zip([[100, -20], [300, 40]]) {
+            assert_eq!(v.stage_steps, want);
+            let m = CaptureManifest::load(&v.manifest, dir.path()).unwrap();
+            assert_eq!(m.view_pose.and_then(|p| p.stage_steps), Some(want.to_vec()));
+            // The camera saw exactly what was shown: frame k is pattern k.
+            let frame = crate::image::read_png(&m.cameras[0].files[3]).unwrap();
+            let pattern = plan().codec.frame(3, 32, 8).unwrap().render(32, 8);
+            assert_eq!(frame.pixels, Pixels::U8(pattern));
+        }
+    }
+
+    #[test]
+    fn a_stage_that_never_settles_stops_the_scan_and_leaves_no_partial_view() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = Mirror {
+            shown: Vec::new(),
+            steps: [0, 0],
+            polls_left: 0,
+            polls: u32::MAX,
+        };
+        let e = capture_views(&mut s, &plan(), dir.path(), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("did not reach [100, -20]"), "{e}");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+}
