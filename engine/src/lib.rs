@@ -1,5 +1,8 @@
-//! The arch3d engine: camera model, rig, patterns, captures, reconstruction and point-cloud I/O.
-//! Nothing here prints; the CLI reports.
+//! The arch3d engine: camera model, rig, patterns, captures, reconstruction, calibration, stage
+//! kinematics, device traits and the capture loop, reports and point-cloud I/O. Nothing here
+//! prints; the CLI reports.
+
+#![warn(missing_docs)]
 
 pub mod bench;
 pub mod calib;

@@ -2,6 +2,8 @@
 //! dispatch and a CPU mirror of the same semantics. Kernels take and return plain `bytemuck`
 //! structs and slices; they know nothing of the engine's types.
 
+#![warn(missing_docs)]
+
 pub mod context;
 pub mod decode;
 mod gpu;

@@ -2,4 +2,6 @@
 //! ([`sim`]): procedural dental arches, a ray-traced image formation model of a projector and
 //! cameras, and a slider stage with realistic faults.
 
+#![warn(missing_docs)]
+
 pub mod sim;
