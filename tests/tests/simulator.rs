@@ -150,14 +150,25 @@ fn patterns_decode_back_to_the_projector_coordinates_that_rendered_them() {
     for (cam, frames) in per_camera.iter().enumerate() {
         let stack = stack_of(frames);
         let decoded = decode_cpu(&stack.view(), &plans, 2).unwrap();
+        let (cw, ch) = (frames[0].width as usize, frames[0].height as usize);
         let (mut worst, mut sum2, mut count, mut lit) = (0.0f32, 0.0f64, 0, 0);
-        for (c, t) in decoded[0].coord.iter().zip(&truth[cam]) {
+        // Pixels within the blur's reach of an image border (the camera's or the projector's)
+        // see a clamped, one-sided neighbourhood and are counted apart.
+        let (mut edge_worst, mut edge_count) = (0.0f32, 0);
+        for (i, (c, t)) in decoded[0].coord.iter().zip(&truth[cam]).enumerate() {
             if !t[0].is_finite() {
                 continue;
             }
             lit += 1;
             if c.is_finite() {
                 let e = (c - t[0]).abs();
+                let (x, y) = (i % cw, i / cw);
+                let border = x < 4 || y < 4 || x + 4 >= cw || y + 4 >= ch;
+                if border || t[0] < 4.0 || t[0] > w as f32 - 5.0 {
+                    edge_worst = edge_worst.max(e);
+                    edge_count += 1;
+                    continue;
+                }
                 worst = worst.max(e);
                 sum2 += f64::from(e * e);
                 count += 1;
@@ -165,10 +176,14 @@ fn patterns_decode_back_to_the_projector_coordinates_that_rendered_them() {
         }
         let rms = (sum2 / count as f64).sqrt();
         println!(
-            "cam{cam}: {count} of {lit} lit pixels decoded, RMS {rms:.4} px, max {worst:.4} px"
+            "cam{cam}: {} of {lit} lit pixels decoded; inside: RMS {rms:.4} px, max {worst:.4} px; \
+             {edge_count} within 4 px of a border: max {edge_worst:.4} px",
+            count + edge_count
         );
-        assert!(count as f64 > 0.97 * lit as f64);
-        assert!(rms < 0.02, "{rms}");
+        assert!((count + edge_count) as f64 > 0.97 * lit as f64);
+        // The issue's bound, as a maximum over every pixel away from the borders.
+        assert!(worst < 0.02, "{worst}");
+        assert!(rms < 0.01, "{rms}");
     }
 }
 
