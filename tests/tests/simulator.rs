@@ -379,3 +379,89 @@ fn trueness_of_a_reconstructed_sphere_agrees_with_the_analytic_distance() {
         assert!((a - b).abs() < 1e-3, "{a} vs {b}");
     }
 }
+
+#[test]
+fn frames_are_deterministic_for_a_seed() {
+    let scene = Scene::new(shapes::plate(60.0, 2.0), vec![Material::Base]);
+    let render = |seed: u64| {
+        let rig = preset_rig(Preset::Arch3dPaper, 2);
+        let calibration = StageCalibration {
+            mm_per_step: 0.005,
+            axis_x: Vector3::x(),
+            axis_y: Vector3::y(),
+            t_arch_stage: Isometry3::new(
+                Vector3::new(0.0, 0.0, rig.focus_mm),
+                Vector3::x() * std::f64::consts::PI,
+            ),
+            t_head_scanner: rig.t_head_scanner,
+        };
+        let stage = SimStage::new(calibration, StageFaults::default(), seed);
+        // Thread counts differ on purpose: the noise streams are per row, not per thread.
+        let mut s = SimScanner::new(
+            &scene,
+            rig,
+            Effects::default(),
+            stage,
+            seed,
+            1 + seed as usize % 2,
+        )
+        .unwrap();
+        samples(&white_frame(&mut s)[0])
+    };
+    let (a, b, c) = (render(3), render(3), render(4));
+    assert_eq!(a, b, "the same seed must give the same frame");
+    let differ = a.iter().zip(&c).filter(|(x, y)| x != y).count();
+    assert!(
+        differ > a.len() / 2,
+        "another seed draws other noise ({differ} pixels differ)"
+    );
+}
+
+#[test]
+fn an_upper_arch_scanned_through_the_turned_plate_with_a_tilted_head_is_true() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = SimScanConfig::new(Jaw::Upper, 1, 8);
+    config.preset = Preset::Arch3dPaper;
+    config.tilt_rad = 8f64.to_radians();
+    let out = simulate_scan(&config, dir.path(), 2, &mut |_| {}).unwrap();
+    let rig = arch3d_engine::rig::Rig::load(&out.rig_path).unwrap();
+    let manifest = CaptureManifest::load(&out.views[0].manifest, dir.path()).unwrap();
+    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
+        .unwrap()
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
+        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32)
+        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
+    let mut points = Vec::new();
+    for (k, frames) in manifest.cameras.iter().enumerate() {
+        let stack = FrameStack::load(&frames.files, manifest.bit_depth, 2).unwrap();
+        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
+        reconstruct::transform_points(&mut p, &out.truth[0].t_arch_scanner);
+        points.extend(
+            p.iter()
+                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast::<f64>()),
+        );
+    }
+    // The nominal kinematics (plate turned, head tilted) agree with the true pose up to the
+    // stage faults: well under a millimetre.
+    let steps = out.views[0].stage_steps;
+    let nominal = StageCalibration::load(&out.stage_path)
+        .unwrap()
+        .t_arch_scanner(steps, config.tilt_rad, out.plate);
+    let offset =
+        (nominal.translation.vector - out.truth[0].t_arch_scanner.translation.vector).norm();
+    let rep = trueness_with_coverage(
+        &points,
+        &out.arch.mesh,
+        Some(&submesh(&out.arch.mesh, &out.truth[0].measurable_triangles)),
+        &TruenessOptions::default(),
+    );
+    println!(
+        "upper, tilted 8°: {}; nominal vs true pose {offset:.3} mm",
+        rep.summary()
+    );
+    assert!(offset < 0.5, "{offset}");
+    // The paper's rig at default effects gives 16.6 µm on the lower arch (sim sweep); the bound
+    // leaves room for the other arch and the tilt, not for a wrong frame (millimetres).
+    assert!(rep.rms_mm < 0.03, "{}", rep.rms_mm);
+    assert!(rep.coverage > 0.5, "{}", rep.coverage);
+}
