@@ -14,7 +14,7 @@ use arch3d_plugins::sim::arch::{Jaw, Material};
 use arch3d_plugins::sim::effects::Effects;
 use arch3d_plugins::sim::optics::Scene;
 use arch3d_plugins::sim::rig::{preset_rig, Preset};
-use arch3d_plugins::sim::scan::{simulate_scan, submesh, SimScanConfig};
+use arch3d_plugins::sim::scan::{simulate_scan, submesh, SimScanConfig, SimScanOutput};
 use arch3d_plugins::sim::scanner::SimScanner;
 use arch3d_plugins::sim::shapes;
 use arch3d_plugins::sim::stage::{SimStage, StageFaults};
@@ -269,6 +269,29 @@ fn shadowed_pixels_are_masked() {
     assert!(decoded_in_shadow as f64 <= 0.001 * shadowed as f64);
 }
 
+/// View 0 of a simulated scan, reconstructed from its files with the simulator's filters and
+/// placed in the arch frame by its true pose.
+fn reconstruct_first_view(out: &SimScanOutput, shared: &std::path::Path) -> Vec<Point3<f64>> {
+    let rig = arch3d_engine::rig::Rig::load(&out.rig_path).unwrap();
+    let manifest = CaptureManifest::load(&out.views[0].manifest, shared).unwrap();
+    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
+        .unwrap()
+        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
+        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32)
+        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
+    let mut points = Vec::new();
+    for (k, frames) in manifest.cameras.iter().enumerate() {
+        let stack = FrameStack::load(&frames.files, manifest.bit_depth, 2).unwrap();
+        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
+        reconstruct::transform_points(&mut p, &out.truth[0].t_arch_scanner);
+        points.extend(
+            p.iter()
+                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast::<f64>()),
+        );
+    }
+    points
+}
+
 #[test]
 fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
@@ -281,24 +304,7 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     let m = out0.teeth.iter().find(|t| t.fdi == 36).unwrap();
     config.targets_mm = Some(vec![[m.centre_mm[0], m.centre_mm[1]]]);
     let out = simulate_scan(&config, dir.path(), 2, &mut |_| {}).unwrap();
-    let rig = arch3d_engine::rig::Rig::load(&out.rig_path).unwrap();
-    let manifest = CaptureManifest::load(&out.views[0].manifest, dir.path()).unwrap();
-    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
-        .unwrap()
-        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
-        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32)
-        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
-    let t_arch_scanner = out.truth[0].t_arch_scanner;
-    let mut points = Vec::new();
-    for (k, frames) in manifest.cameras.iter().enumerate() {
-        let stack = FrameStack::load(&frames.files, manifest.bit_depth, 2).unwrap();
-        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
-        reconstruct::transform_points(&mut p, &t_arch_scanner);
-        points.extend(
-            p.iter()
-                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast()),
-        );
-    }
+    let points = reconstruct_first_view(&out, dir.path());
     let seen = submesh(&out.arch.mesh, &out.truth[0].seen_triangles);
     let measurable = submesh(&out.arch.mesh, &out.truth[0].measurable_triangles);
     let options = TruenessOptions::default();
@@ -424,23 +430,7 @@ fn an_upper_arch_scanned_through_the_turned_plate_with_a_tilted_head_is_true() {
     config.preset = Preset::Arch3dPaper;
     config.tilt_rad = 8f64.to_radians();
     let out = simulate_scan(&config, dir.path(), 2, &mut |_| {}).unwrap();
-    let rig = arch3d_engine::rig::Rig::load(&out.rig_path).unwrap();
-    let manifest = CaptureManifest::load(&out.views[0].manifest, dir.path()).unwrap();
-    let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
-        .unwrap()
-        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
-        .with_depth_range(out.working_depth_mm.0 as f32, out.working_depth_mm.1 as f32)
-        .with_min_support(arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT);
-    let mut points = Vec::new();
-    for (k, frames) in manifest.cameras.iter().enumerate() {
-        let stack = FrameStack::load(&frames.files, manifest.bit_depth, 2).unwrap();
-        let (mut p, _, _) = rec.reconstruct_camera(&rig, k, &stack, &manifest).unwrap();
-        reconstruct::transform_points(&mut p, &out.truth[0].t_arch_scanner);
-        points.extend(
-            p.iter()
-                .map(|q| Point3::new(q.position[0], q.position[1], q.position[2]).cast::<f64>()),
-        );
-    }
+    let points = reconstruct_first_view(&out, dir.path());
     // The nominal kinematics (plate turned, head tilted) agree with the true pose up to the
     // stage faults: well under a millimetre.
     let steps = out.views[0].stage_steps;
