@@ -69,13 +69,7 @@ impl CaptureManifest {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
-        let format = root.str("format")?;
-        if format != CAPTURE_FORMAT {
-            return Err(root.error(
-                "format",
-                format!("unknown version '{format}', expected '{CAPTURE_FORMAT}'"),
-            ));
-        }
+        root.expect_format(CAPTURE_FORMAT)?;
         let codec: Codec = serde_json::from_value(root.get("codec")?.clone())
             .map_err(|e| root.error("codec", e.to_string()))?;
         codec.validate().map_err(|m| root.error("codec", m))?;

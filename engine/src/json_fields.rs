@@ -122,6 +122,18 @@ impl<'a> Fields<'a> {
             .ok_or_else(|| self.error(key, "expected a string"))
     }
 
+    /// Checks that the `format` tag is `expected` (a versioned format such as `arch3d-rig/1`).
+    pub fn expect_format(&self, expected: &str) -> Result<()> {
+        let format = self.str("format")?;
+        if format != expected {
+            return Err(self.error(
+                "format",
+                format!("unknown version '{format}', expected '{expected}'"),
+            ));
+        }
+        Ok(())
+    }
+
     /// A required array of finite numbers of length `n`.
     pub fn f64_array<const N: usize>(&self, key: &str) -> Result<[f64; N]> {
         let arr = self

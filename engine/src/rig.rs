@@ -57,13 +57,7 @@ impl Rig {
     pub fn from_json_text(path: &Path, text: &str) -> Result<Self> {
         let doc = json_fields::parse(path, text)?;
         let root = Fields::root(path, &doc)?;
-        let format = root.str("format")?;
-        if format != RIG_FORMAT {
-            return Err(root.error(
-                "format",
-                format!("unknown version '{format}', expected '{RIG_FORMAT}'"),
-            ));
-        }
+        root.expect_format(RIG_FORMAT)?;
         let length_unit = root.str("length_unit")?.to_string();
         let cams = root
             .get("cameras")?

@@ -100,13 +100,7 @@ impl StageCalibration {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
-        let format = root.str("format")?;
-        if format != STAGE_FORMAT {
-            return Err(root.error(
-                "format",
-                format!("unknown version '{format}', expected '{STAGE_FORMAT}'"),
-            ));
-        }
+        root.expect_format(STAGE_FORMAT)?;
         let mm_per_step = root.f64("mm_per_step")?;
         if !(mm_per_step > 0.0) {
             return Err(root.error("mm_per_step", "must be positive"));
