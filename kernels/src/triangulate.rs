@@ -405,7 +405,8 @@ pub fn triangulate_cpu_into(
 ) {
     let g = Geometry { setup: *setup };
     let use_rows = decoded.row.is_some();
-    out.clear();
+    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
+    // not zeroed serially first.
     out.resize(decoded.col.len(), [0.0; 4]);
     par_chunks(out, 1, threads, |start, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
@@ -459,12 +460,14 @@ pub fn normals_cpu_into(
     let w = setup.width as usize;
     let h = setup.height as usize;
     let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
-    out.clear();
+    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
+    // not zeroed serially first.
     out.resize(points.len(), [0.0; 4]);
     par_chunks(out, w, threads, |start, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
             let i = start + k;
             let p = points[i];
+            *o = [0.0; 4];
             if p[3] <= 0.0 {
                 continue;
             }
