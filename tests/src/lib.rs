@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use arch3d_engine::kernels::{Compute, ComputeMode};
 use arch3d_engine::ply::{self, CloudPoint};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 
 /// The shared data root: `ARCH3D_SHARED`, else `../shared` beside the repository.
 pub fn shared_root() -> PathBuf {
@@ -138,21 +138,9 @@ impl RangeImage {
 pub fn plane_fit(pts: &[Vector3<f64>]) -> (Vector3<f64>, f64) {
     let n = pts.len() as f64;
     let mean = pts.iter().sum::<Vector3<f64>>() / n;
-    let mut cov = Matrix3::zeros();
-    for p in pts {
-        let d = p - mean;
-        cov += d * d.transpose();
-    }
-    let eig = cov.symmetric_eigen();
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |a, (i, &v)| if v < a.1 { (i, v) } else { a },
-        );
-    let normal = eig.eigenvectors.column(imin).into_owned();
+    // The normal is the direction of least spread: the null vector of the centred points.
+    let centred = nalgebra::DMatrix::from_fn(pts.len(), 3, |i, k| pts[i][k] - mean[k]);
+    let normal = Vector3::from_column_slice(arch3d_engine::solve::null_vector(&centred).as_slice());
     let rms = (pts
         .iter()
         .map(|p| (p - mean).dot(&normal).powi(2))

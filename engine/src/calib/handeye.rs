@@ -92,16 +92,7 @@ pub fn closed_form(
             }
         }
     }
-    let eig = (k.transpose() * &k).symmetric_eigen();
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |m, (i, &v)| if v < m.1 { (i, v) } else { m },
-        );
-    let v = eig.eigenvectors.column(imin);
+    let v = crate::solve::null_vector(&k);
     let mx = Matrix3::from_column_slice(&v.as_slice()[0..9]);
     let mz = Matrix3::from_column_slice(&v.as_slice()[9..18]);
     // The null vector has an arbitrary scale and sign: fix them so that R_X is a rotation.

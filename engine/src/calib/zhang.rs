@@ -35,16 +35,7 @@ pub fn homography(board_xy: &[Point2<f64>], pixels: &[Point2<f64>]) -> Option<Ma
             a[(2 * i + 1, k)] = r2[k];
         }
     }
-    let svd = (a.transpose() * &a).symmetric_eigen();
-    let (imin, _) = svd
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
-        );
-    let h = svd.eigenvectors.column(imin);
+    let h = crate::solve::null_vector(&a);
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let hm = tb.try_inverse()? * hn * ta;
     (hm[(2, 2)].abs() > 1e-300).then(|| hm / hm[(2, 2)])
