@@ -97,6 +97,16 @@ impl TriangleMesh {
     }
 }
 
+/// The `k`-th little-endian f32 of `rec`, widened.
+fn le_f32(rec: &[u8], k: usize) -> f64 {
+    f64::from(f32::from_le_bytes([
+        rec[4 * k],
+        rec[4 * k + 1],
+        rec[4 * k + 2],
+        rec[4 * k + 3],
+    ]))
+}
+
 fn read_stl(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
     let bad = |field: &str, m: String| Error::invalid(path, field, m);
     // Binary when the size matches the triangle count; ASCII STL starts with "solid" too but
@@ -107,14 +117,7 @@ fn read_stl(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
             let mut mesh = TriangleMesh::default();
             for t in 0..n {
                 let rec = &bytes[84 + 50 * t..84 + 50 * (t + 1)];
-                let f = |k: usize| {
-                    f64::from(f32::from_le_bytes([
-                        rec[4 * k],
-                        rec[4 * k + 1],
-                        rec[4 * k + 2],
-                        rec[4 * k + 3],
-                    ]))
-                };
+                let f = |k: usize| le_f32(rec, k);
                 let base = mesh.vertices.len() as u32;
                 for v in 0..3 {
                     let p = Point3::new(f(3 + 3 * v), f(4 + 3 * v), f(5 + 3 * v));
@@ -230,14 +233,7 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
     for i in 0..nv {
         r.read_exact(&mut rec)
             .map_err(|_| bad(&format!("vertex {i}"), "file ends early".into()))?;
-        let f = |k: usize| {
-            f64::from(f32::from_le_bytes([
-                rec[4 * k],
-                rec[4 * k + 1],
-                rec[4 * k + 2],
-                rec[4 * k + 3],
-            ]))
-        };
+        let f = |k: usize| le_f32(&rec, k);
         mesh.vertices.push(Point3::new(f(0), f(1), f(2)));
     }
     let (ct, it) = face_types.ok_or_else(|| bad("face", "no vertex_indices list".into()))?;

@@ -150,6 +150,26 @@ pub fn stage_calibration(arch: &Arch, jaw: Jaw, rig: &RigGeometry) -> StageCalib
     }
 }
 
+/// The simulated scanner of `config` over `scene`, on a stage with `calibration` and `faults`.
+pub fn sim_scanner<'s>(
+    scene: &'s Scene,
+    config: &SimScanConfig,
+    rig: &RigGeometry,
+    calibration: StageCalibration,
+    faults: StageFaults,
+    threads: usize,
+) -> Result<SimScanner<'s>> {
+    let stage = SimStage::new(calibration, faults, config.seed);
+    SimScanner::new(
+        scene,
+        rig.clone(),
+        config.effects.clone(),
+        stage,
+        config.seed,
+        threads,
+    )
+}
+
 /// The plate orientation that scans `jaw`.
 pub fn plate_for(jaw: Jaw) -> Plate {
     match jaw {
@@ -250,13 +270,12 @@ pub fn simulate_scan(
         .iter()
         .map(|t| steps_over(&calibration, &rig, config.jaw, *t))
         .collect();
-    let stage = SimStage::new(calibration.clone(), config.faults.clone(), config.seed);
-    let mut scanner = SimScanner::new(
+    let mut scanner = sim_scanner(
         &scene,
-        rig.clone(),
-        config.effects.clone(),
-        stage,
-        config.seed,
+        config,
+        &rig,
+        calibration.clone(),
+        config.faults.clone(),
         threads,
     )?;
     let plan = ScanPlan {

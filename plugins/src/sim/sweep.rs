@@ -16,10 +16,10 @@ use super::effects::Effects;
 use super::optics::Scene;
 use super::rig::Preset;
 use super::scan::{
-    config_rig, plate_for, stage_calibration, steps_over, submesh, working_depth, SimScanConfig,
+    config_rig, plate_for, sim_scanner, stage_calibration, steps_over, submesh, working_depth,
+    SimScanConfig,
 };
-use super::scanner::SimScanner;
-use super::stage::{SimStage, StageFaults};
+use super::stage::StageFaults;
 
 /// One row of the sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,13 +90,12 @@ pub fn single_view(
     let calibration = stage_calibration(arch, config.jaw, &rig);
     let plate = plate_for(config.jaw);
     let steps = steps_over(&calibration, &rig, config.jaw, target_mm);
-    let stage = SimStage::new(calibration, StageFaults::none(), config.seed);
-    let mut scanner = SimScanner::new(
+    let mut scanner = sim_scanner(
         scene,
-        rig.clone(),
-        config.effects.clone(),
-        stage,
-        config.seed,
+        config,
+        &rig,
+        calibration,
+        StageFaults::none(),
         threads,
     )?;
     scanner.set_plate(plate)?;
