@@ -212,10 +212,16 @@ const FIT_SPAN: f32 = 6.0;
 const MAX_JUMP: u32 = 4u;
 const JUMP_WEIGHT: f32 = 0.1;
 
+// The boundaries a scan found, as the weighted moments the fit needs: with pos the camera
+// position along the scan axis relative to the pixel, edge the boundary's projector coordinate
+// and w the |signal slope| across the crossing, the sums of w, w·pos, w·pos², w·edge and
+// w·pos·edge.
 struct Scan {
-    pos: array<f32, 3>,     // camera position along the scan axis, relative to the pixel
-    edge: array<f32, 3>,    // projector coordinate of the boundary
-    weight: array<f32, 3>,  // |signal slope| across the crossing
+    w: f32,
+    wp: f32,
+    wpp: f32,
+    we: f32,
+    wpe: f32,
     n: u32,
     first: u32,
     step_sign: i32,         // +1 when the stripe index grows away from the pixel, -1 when it falls
@@ -223,6 +229,11 @@ struct Scan {
 
 fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
     var out: Scan;
+    out.w = 0.0;
+    out.wp = 0.0;
+    out.wpp = 0.0;
+    out.we = 0.0;
+    out.wpe = 0.0;
     out.n = 0u;
     out.first = 0u;
     out.step_sign = 0;
@@ -261,10 +272,13 @@ fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
         let weight = cr.y;
         let pos = pos_a + cr.x;
         if (out.n > 0u && abs(pos) > FIT_SPAN) { break; }
-        out.pos[out.n] = pos;
         // Between stripes lo and hi (hi > lo): the middle of the edges the step crosses.
-        out.edge[out.n] = 0.5 * (f32(min(cq, cur) + 1u + max(cq, cur))) * plan.stripe_width - 0.5;
-        out.weight[out.n] = weight;
+        let edge = 0.5 * (f32(min(cq, cur) + 1u + max(cq, cur))) * plan.stripe_width - 0.5;
+        out.w = out.w + weight;
+        out.wp = out.wp + weight * pos;
+        out.wpp = out.wpp + weight * pos * pos;
+        out.we = out.we + weight * edge;
+        out.wpe = out.wpe + weight * pos * edge;
         if (out.n == 0u) {
             out.first = 1u;
             out.step_sign = sign;
@@ -309,13 +323,15 @@ fn crossings(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
 
 // Adds the boundaries of one scan to the weighted normal equations of
 // coord = c0 + c1 * (along offset) + c2 * (across offset).
+// Every boundary has the regressors (1, pos, across), so the scan's moments give its share.
 fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Scan, across: f32) {
-    for (var i = 0u; i < sc.n; i = i + 1u) {
-        let x = vec3<f32>(1.0, sc.pos[i], across);
-        let w = sc.weight[i];
-        *m = *m + mat3x3<f32>(x * (w * x.x), x * (w * x.y), x * (w * x.z));
-        *r = *r + x * (w * sc.edge[i]);
-    }
+    let a = across;
+    *m = *m + mat3x3<f32>(
+        vec3<f32>(sc.w, sc.wp, a * sc.w),
+        vec3<f32>(sc.wp, sc.wpp, a * sc.wp),
+        vec3<f32>(a * sc.w, a * sc.wp, a * a * sc.w),
+    );
+    *r = *r + vec3<f32>(sc.we, sc.wpe, a * sc.we);
 }
 
 @compute @workgroup_size(64)

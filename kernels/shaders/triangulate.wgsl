@@ -87,19 +87,37 @@ fn plane_depth(rd: vec3<f32>, t: vec3<f32>, xu: f32) -> f32 {
     return -(t.x - xu * t.z) / (rd.x - xu * rd.z);
 }
 
+// The distorted normalised x of (x, y) and its partial derivatives along x and y.
+fn distort_x_grad(x: f32, y: f32, d: vec4<f32>, k3: f32) -> vec3<f32> {
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (d.x + r2 * (d.y + r2 * k3));
+    let dr = d.x + r2 * (2.0 * d.y + 3.0 * k3 * r2);
+    return vec3<f32>(
+        x * radial + 2.0 * d.z * x * y + d.w * (r2 + 2.0 * x * x),
+        radial + 2.0 * x * x * dr + 2.0 * d.z * y + 6.0 * d.w * x,
+        2.0 * x * y * dr + 2.0 * d.z * x + 2.0 * d.w * y,
+    );
+}
+
+// The point on camera ray `ray` whose distorted projection has projector column `col`: Newton
+// on the depth, from the distortion-free plane of Arch3D Eq. 12, at most 6 steps, stopping
+// once a step moves the depth by less than 1e-6 of itself.
 fn column_point(ray: vec3<f32>, col: f32) -> vec4<f32> {
     let rd = rot(ray);
     let t = trans();
-    var xu = (col - tp.proj_k.z) / tp.proj_k.x;
-    var z = plane_depth(rd, t, xu);
-    for (var i = 0; i < 4; i = i + 1) {
+    let goal = (col - tp.proj_k.z) / tp.proj_k.x;
+    var z = plane_depth(rd, t, goal);
+    for (var i = 0; i < 6; i = i + 1) {
         let xp = rd * z + t;
-        let pix = distort(xp.xy / xp.z, tp.proj_d, tp.proj_d2.x) * tp.proj_k.xy + tp.proj_k.zw;
-        xu = proj_normalised(vec2<f32>(col, pix.y)).x;
-        let z_new = plane_depth(rd, t, xu);
-        let converged = abs(z_new - z) <= 1e-6 * abs(z);
-        z = z_new;
-        if (converged) { break; }
+        let iz = 1.0 / xp.z;
+        let a = xp.x * iz;
+        let b = xp.y * iz;
+        let f = distort_x_grad(a, b, tp.proj_d, tp.proj_d2.x);
+        let slope = f.y * (rd.x - a * rd.z) * iz + f.z * (rd.y - b * rd.z) * iz;
+        if (slope == 0.0) { break; }
+        let step = (f.x - goal) / slope;
+        z = z - step;
+        if (abs(step) <= 1e-6 * abs(z)) { break; }
     }
     let xp = rd * z + t;
     let ok = z > 0.0 && xp.z > 0.0 && abs(z) < 1e30;

@@ -214,18 +214,29 @@ pub fn decode(
 // CPU mirror
 
 trait Level: Copy + Send + Sync {
+    /// The stored sample as f32 (before the level scale).
     fn level(self) -> f32;
+    /// The stored sample as an integer.
+    fn raw(self) -> u32;
 }
 impl Level for u8 {
     #[inline(always)]
     fn level(self) -> f32 {
         f32::from(self)
     }
+    #[inline(always)]
+    fn raw(self) -> u32 {
+        u32::from(self)
+    }
 }
 impl Level for u16 {
     #[inline(always)]
     fn level(self) -> f32 {
         f32::from(self)
+    }
+    #[inline(always)]
+    fn raw(self) -> u32 {
+        u32::from(self)
     }
 }
 
@@ -267,6 +278,11 @@ impl<T: Level> Mirror<'_, T> {
 
     /// `gray_stripe` for the first `codes.len()` pixels of the tile, plane by plane so that
     /// the inner loops run over contiguous rows (and vectorise); `g` is scratch space.
+    ///
+    /// The bits are compared on the stored integers, which gives the shader's f32 signs
+    /// exactly: pattern − inverse keeps its sign under any positive scale (distinct products
+    /// of integers below 2^16 by one f32 never round together), and without a scale
+    /// pattern − (white + black)/2 > 0 is 2·pattern > white + black.
     fn classify(&self, codes: &mut [u32], g: &mut [u32]) {
         let plan = &self.plan;
         let n = codes.len();
@@ -278,7 +294,12 @@ impl<T: Level> Mirror<'_, T> {
                 let pat = self.frame(plan.gray_first + 2 * i, n);
                 let inv = self.frame(plan.gray_first + 2 * i + 1, n);
                 for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
-                    *g = (*g << 1) | u32::from(p.level() * s - q.level() * s > 0.0);
+                    *g = (*g << 1) | u32::from(p.raw() > q.raw());
+                }
+            } else if s == 1.0 {
+                let pat = self.frame(plan.gray_first + i, n);
+                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                    *g = (*g << 1) | u32::from(2 * p.raw() > w.raw() + b.raw());
                 }
             } else {
                 let pat = self.frame(plan.gray_first + i, n);
@@ -480,17 +501,19 @@ impl<T: Level> Mirror<'_, T> {
             if out.n > 0 && pos.abs() > FIT_SPAN {
                 break;
             }
-            out.pos[out.n] = pos;
-            out.edge[out.n] =
-                0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
-            out.weight[out.n] = weight;
+            let edge = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
+            out.w += weight;
+            out.wp += weight * pos;
+            out.wpp += weight * pos * pos;
+            out.we += weight * edge;
+            out.wpe += weight * pos * edge;
             if out.n == 0 {
                 out.first = 1;
                 out.step_sign = sign;
             }
             out.n += 1;
             cur = cq;
-            if out.n == FIT_EDGES {
+            if usize::from(out.n) == FIT_EDGES {
                 break;
             }
         }
@@ -514,7 +537,7 @@ impl<T: Level> Mirror<'_, T> {
     /// See `refine` in the shader. `scans` gives any pixel's [`Mirror::line_scans`]: the
     /// neighbouring lines' scans at the same position are those pixels' own, so a caller may
     /// compute each once.
-    fn refine(&self, codes: &[u32], scans: &dyn Fn(usize) -> (Scan, Scan), p: usize) -> (f32, f32) {
+    fn refine(&self, codes: &[u32], scans: &[(Scan, Scan)], p: usize) -> (f32, f32) {
         let plan = &self.plan;
         let c = codes[p];
         if c == INVALID {
@@ -526,13 +549,13 @@ impl<T: Level> Mirror<'_, T> {
         } else {
             (p / self.width, self.height, self.width)
         };
-        let (lo, hi) = scans(p);
+        let (lo, hi) = &scans[p];
         let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
         if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
             let mut m = [[0.0f32; 3]; 3];
             let mut r = [0.0f32; 3];
-            accumulate(&mut m, &mut r, &lo, 0.0);
-            accumulate(&mut m, &mut r, &hi, 0.0);
+            accumulate(&mut m, &mut r, lo, 0.0);
+            accumulate(&mut m, &mut r, hi, 0.0);
             let mut lines = 0;
             for k in 1..=(plan.fit_lines / 2) as usize {
                 for side in 0..2 {
@@ -551,7 +574,7 @@ impl<T: Level> Mirror<'_, T> {
                     if cq == INVALID || cq.max(c) - cq.min(c) > MAX_JUMP {
                         continue;
                     }
-                    let (l, h) = scans(q);
+                    let (l, h) = &scans[q];
                     if l.first != 1
                         || h.first != 1
                         || l.step_sign != lo.step_sign
@@ -559,8 +582,8 @@ impl<T: Level> Mirror<'_, T> {
                     {
                         continue;
                     }
-                    accumulate(&mut m, &mut r, &l, off);
-                    accumulate(&mut m, &mut r, &h, off);
+                    accumulate(&mut m, &mut r, l, off);
+                    accumulate(&mut m, &mut r, h, off);
                     lines += 1;
                 }
             }
@@ -585,19 +608,22 @@ impl<T: Level> Mirror<'_, T> {
 }
 
 /// Adds a scan's boundaries to the normal equations of coord = c0 + c1·along + c2·across
-/// (`m` holds columns, as the shader's mat3x3).
+/// (`m` holds columns, as the shader's mat3x3): every boundary has the regressors
+/// (1, pos, across), so the scan's moments give its share.
 fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, across: f32) {
-    for i in 0..sc.n {
-        let x = [1.0, sc.pos[i], across];
-        let w = sc.weight[i];
-        for (col, xc) in m.iter_mut().zip(x) {
-            for (e, xr) in col.iter_mut().zip(x) {
-                *e += xr * (w * xc);
-            }
+    let a = across;
+    let add = [
+        [sc.w, sc.wp, a * sc.w],
+        [sc.wp, sc.wpp, a * sc.wp],
+        [a * sc.w, a * sc.wp, a * a * sc.w],
+    ];
+    for (col, add) in m.iter_mut().zip(add) {
+        for (e, x) in col.iter_mut().zip(add) {
+            *e += x;
         }
-        for (e, xr) in r.iter_mut().zip(x) {
-            *e += xr * (w * sc.edge[i]);
-        }
+    }
+    for (e, x) in r.iter_mut().zip([sc.we, sc.wpe, a * sc.we]) {
+        *e += x;
     }
 }
 
@@ -611,14 +637,19 @@ const MAX_JUMP: u32 = 4;
 /// Fit weight of a multi-stripe step.
 const JUMP_WEIGHT: f32 = 0.1;
 
-#[derive(Default, Clone)]
+/// The boundaries one scan found, as the weighted moments of the fit (the shader's `Scan`):
+/// sums of w, w·pos, w·pos², w·edge, w·pos·edge. `first`: 0 = no boundary, 1 = a boundary,
+/// 2 = the first step broke the run. Small fields, so that a band's scans stay in cache.
+#[derive(Default, Clone, Copy)]
 struct Scan {
-    pos: [f32; FIT_EDGES],
-    edge: [f32; FIT_EDGES],
-    weight: [f32; FIT_EDGES],
-    n: usize,
-    first: u32,
-    step_sign: i32,
+    w: f32,
+    wp: f32,
+    wpp: f32,
+    we: f32,
+    wpe: f32,
+    n: u8,
+    first: u8,
+    step_sign: i8,
 }
 
 fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
@@ -626,14 +657,14 @@ fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
         + a[2] * (b[0] * c[1] - b[1] * c[0])
 }
 
+/// The prefix XOR of the bits from the top, in five shifts (no data-dependent loop, so that
+/// `classify` vectorises).
 fn gray_to_binary(g: u32) -> u32 {
-    let mut b = g;
-    let mut s = g >> 1;
-    while s != 0 {
-        b ^= s;
-        s >>= 1;
-    }
-    b
+    let mut b = g ^ (g >> 16);
+    b ^= b >> 8;
+    b ^= b >> 4;
+    b ^= b >> 2;
+    b ^ (b >> 1)
 }
 
 fn binary_to_gray(b: u32) -> u32 {
@@ -753,18 +784,16 @@ fn decode_axis_cpu<T: Level>(
                         *x = m.crossing(&codes[..len], p);
                     }
                     // Every valid pixel's own-line scans, once: each is used by its own fit and
-                    // by the fits of the lines beside it.
+                    // by the fits of the lines beside it. An invalid pixel's entry is never
+                    // read (fits look only at valid pixels), so it is not written.
                     for (p, sc) in scans[..len].iter_mut().enumerate() {
-                        *sc = if codes[p] == INVALID {
-                            (Scan::default(), Scan::default())
-                        } else {
-                            m.line_scans(&codes[..len], &crossings[..len], p)
-                        };
+                        if codes[p] != INVALID {
+                            *sc = m.line_scans(&codes[..len], &crossings[..len], p);
+                        }
                     }
-                    let cached = |p: usize| scans[p].clone();
                     let first = (r0 - t0) * width;
                     for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                        (*c, *q) = m.refine(&codes[..len], &cached, first + p);
+                        (*c, *q) = m.refine(&codes[..len], &scans[..len], first + p);
                     }
                 }
             });

@@ -2,10 +2,10 @@
 //! frame, and range-image normals; GPU dispatch and CPU mirror.
 //!
 //! Column only: the camera ray meets the projector column surface. With a distortion-free
-//! projector that surface is the plane of Arch3D's Eq. 12; with distortion the plane is re-aimed
-//! up to four times (until the depth moves by less than 1e-6 of itself) through the undistorted
-//! projector pixel (column, current row), which converges to
-//! the point whose distorted projection has exactly the decoded column. Column and row: the
+//! projector that surface is the plane of Arch3D's Eq. 12; with distortion, Newton steps on the
+//! depth along the ray, from that plane's point (at most six, until a step moves the depth by
+//! less than 1e-6 of itself), reach the point whose distorted projection has exactly the
+//! decoded column. Column and row: the
 //! midpoint of the two rays, refined by three Gauss–Newton steps on the reprojection error in
 //! both devices (in pixels). Normals: cross product of the range image's central differences
 //! (one-sided at holes and at steps longer than `max_step_footprints` pixel footprints),
@@ -176,6 +176,19 @@ pub fn distort_f32(p: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
     ]
 }
 
+/// The distorted normalised x of (x, y) and its partial derivatives along x and y (the
+/// shader's `distort_x_grad`).
+fn distort_x_grad(x: f32, y: f32, k: &[f32; 5]) -> [f32; 3] {
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
+    let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
+    [
+        x * radial + 2.0 * k[2] * x * y + k[3] * (r2 + 2.0 * x * x),
+        radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x,
+        2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y,
+    ]
+}
+
 /// Undistorts a normalised point by Newton steps (f32, as the shader: at most 8, stopping once
 /// the residual is below 1e-7).
 pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
@@ -230,20 +243,25 @@ impl Geometry {
         )
     }
 
+    /// See `column_point` in the shader: Newton on the depth along the ray.
     fn column_point(&self, ray: V3, col: f32) -> [f32; 4] {
         let p = &self.setup.projector;
         let rd = self.rot(ray);
         let t = self.t();
-        let plane = |xu: f32| -(t[0] - xu * t[2]) / (rd[0] - xu * rd[2]);
-        let mut z = plane((col - p.cx) / p.fx);
-        for _ in 0..4 {
+        let goal = (col - p.cx) / p.fx;
+        let mut z = -(t[0] - goal * t[2]) / (rd[0] - goal * rd[2]);
+        for _ in 0..6 {
             let xp = add(scale(rd, z), t);
-            let d = distort_f32([xp[0] / xp[2], xp[1] / xp[2]], &p.dist);
-            let row = d[1] * p.fy + p.cy;
-            let z_new = plane(self.proj_normalised([col, row])[0]);
-            let converged = (z_new - z).abs() <= 1e-6 * z.abs();
-            z = z_new;
-            if converged {
+            let iz = 1.0 / xp[2];
+            let (a, b) = (xp[0] * iz, xp[1] * iz);
+            let [x_d, dx_da, dx_db] = distort_x_grad(a, b, &p.dist);
+            let slope = dx_da * (rd[0] - a * rd[2]) * iz + dx_db * (rd[1] - b * rd[2]) * iz;
+            if slope == 0.0 {
+                break;
+            }
+            let step = (x_d - goal) / slope;
+            z -= step;
+            if step.abs() <= 1e-6 * z.abs() {
                 break;
             }
         }
