@@ -140,6 +140,14 @@ impl Reconstructor {
         &self.compute
     }
 
+    /// CPU threads for the host-side passes (the CPU path's count, else every core).
+    fn threads(&self) -> usize {
+        match self.compute {
+            Compute::Cpu { threads } => threads.max(1),
+            Compute::Gpu(_) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+
     fn decode_into(
         &self,
         view: &FrameView,
@@ -175,22 +183,22 @@ impl Reconstructor {
         Ok(())
     }
 
-    fn normals_into(
+    /// Dense normals from the GPU kernel into `out`; `false` on the CPU path, which computes
+    /// each kept point's normal while packing (one pass over the range image, not two).
+    fn gpu_normals_into(
         &self,
         setup: &TriangulateSetup,
         points: &[[f32; 4]],
         out: &mut Vec<[f32; 4]>,
-    ) -> Result<()> {
+    ) -> Result<bool> {
         match (&self.compute, &self.gpu) {
+            (Compute::Cpu { .. }, _) => return Ok(false),
             (Compute::Gpu(ctx), Some((_, k))) => {
                 *out = k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
             }
-            (Compute::Cpu { threads }, _) => {
-                tri::normals_cpu_into(setup, points, NORMAL_MAX_STEP_FOOTPRINTS, *threads, out)
-            }
             (c, _) => *out = tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
         }
-        Ok(())
+        Ok(true)
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
@@ -236,7 +244,15 @@ impl Reconstructor {
         times.triangulate_s = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        self.normals_into(&setup, &scratch.points, &mut scratch.normals)?;
+        let dense = self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
+        let (range_image, normals) = (&scratch.points, &scratch.normals);
+        let normal = |i: usize| {
+            if dense {
+                normals[i]
+            } else {
+                tri::normal_at(&setup, range_image, i, NORMAL_MAX_STEP_FOOTPRINTS)
+            }
+        };
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
         let identity = t_scanner_cam == nalgebra::Isometry3::identity();
         let width = stack.width as usize;
@@ -245,16 +261,17 @@ impl Reconstructor {
             .t_proj_cam(camera)
             .map(|t| t.inverse().translation.vector.cast::<f32>())
             .unwrap_or_default();
-        let mut points = Vec::new();
-        for (i, (p, n)) in scratch.points.iter().zip(&scratch.normals).enumerate() {
+        let pack = |i: usize| -> Option<CloudPoint> {
+            let p = range_image[i];
             if p[3] <= 0.0 || !(self.depth_range_mm.0..=self.depth_range_mm.1).contains(&p[2]) {
-                continue;
+                return None;
             }
             if self.min_support > 0
-                && support(&scratch.points, i, width, setup.camera.fx) < self.min_support
+                && support(range_image, i, width, setup.camera.fx) < self.min_support
             {
-                continue;
+                return None;
             }
+            let n = normal(i);
             if self.min_incidence_cosine > 0.0 {
                 let to_proj = nalgebra::Vector3::new(
                     proj_centre.x - p[0],
@@ -264,7 +281,7 @@ impl Reconstructor {
                 let cos = (n[0] * to_proj.x + n[1] * to_proj.y + n[2] * to_proj.z).abs()
                     / to_proj.norm().max(1e-9);
                 if n[3] > 0.0 && cos < self.min_incidence_cosine {
-                    continue;
+                    return None;
                 }
             }
             let quality = match row {
@@ -282,15 +299,17 @@ impl Reconstructor {
                     [m.x as f32, m.y as f32, m.z as f32],
                 )
             };
-            points.push(CloudPoint {
+            Some(CloudPoint {
                 position,
                 normal,
                 quality,
                 u: (i % width) as u32,
                 v: (i / width) as u32,
                 camera: camera as u8,
-            });
-        }
+            })
+        };
+        let decoded = |i: usize| col.quality[i] > 0.0;
+        let points = par_filter_map(range_image.len(), self.threads(), decoded, pack);
         times.normals_s = t.elapsed().as_secs_f64();
 
         let valid = |d: &AxisDecode| d.quality.iter().filter(|q| **q > 0.0).count();
@@ -443,6 +462,52 @@ pub fn report_json(
 
 /// How many of the 8 neighbours of pixel `i` have a valid point within
 /// [`SUPPORT_FOOTPRINTS`] footprints of pixel `i`'s point.
+/// `f` over the indices in 0..n that pass the cheap test `candidate`, on `threads` threads,
+/// keeping the `Some` results in index order. The range is cut into a few chunks per thread,
+/// dealt round-robin, so that a lit region in one part of the image is shared out. (A point
+/// needs a decoded column: testing its quality reads a quarter of the bytes of the range image
+/// over the unlit pixels, and calls `f` only where there may be a point.)
+fn par_filter_map<T: Send>(
+    n: usize,
+    threads: usize,
+    candidate: impl Fn(usize) -> bool + Sync,
+    f: impl Fn(usize) -> Option<T> + Sync,
+) -> Vec<T> {
+    let chunks = 4 * threads.max(1);
+    let size = n.div_ceil(chunks).max(1);
+    let mut parts: Vec<(usize, Vec<T>)> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads.max(1))
+            .map(|w| {
+                let (f, candidate) = (&f, &candidate);
+                s.spawn(move || {
+                    (w..chunks)
+                        .step_by(threads.max(1))
+                        .map(|c| {
+                            let range = (c * size).min(n)..((c + 1) * size).min(n);
+                            let part: Vec<T> =
+                                range.filter(|&i| candidate(i)).filter_map(f).collect();
+                            (c, part)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|h| match h.join() {
+                Ok(parts) => parts,
+                Err(panic) => std::panic::resume_unwind(panic),
+            })
+            .collect()
+    });
+    parts.sort_by_key(|(c, _)| *c);
+    let mut out = Vec::with_capacity(parts.iter().map(|(_, v)| v.len()).sum());
+    for (_, v) in parts {
+        out.extend(v);
+    }
+    out
+}
+
 fn support(points: &[[f32; 4]], i: usize, width: usize, fx: f32) -> u32 {
     let p = points[i];
     let reach = SUPPORT_FOOTPRINTS * p[2].abs() / fx.max(1e-6);

@@ -243,32 +243,42 @@ impl Geometry {
         )
     }
 
-    /// See `column_point` in the shader: Newton on the depth along the ray.
-    fn column_point(&self, ray: V3, col: f32) -> [f32; 4] {
+    /// See `column_point` in the shader: Newton on the depth along the ray, here for
+    /// [`LANES`] rays at once. Each lane takes the shader's steps and stops where it stops;
+    /// lanes run side by side so that their division chains overlap (and vectorise).
+    fn column_points(&self, rays: &[V3; LANES], cols: &[f32; LANES]) -> [[f32; 4]; LANES] {
         let p = &self.setup.projector;
-        let rd = self.rot(ray);
         let t = self.t();
-        let goal = (col - p.cx) / p.fx;
-        let mut z = -(t[0] - goal * t[2]) / (rd[0] - goal * rd[2]);
+        let rd: [V3; LANES] = std::array::from_fn(|l| self.rot(rays[l]));
+        let goal: [f32; LANES] = std::array::from_fn(|l| (cols[l] - p.cx) / p.fx);
+        let mut z: [f32; LANES] =
+            std::array::from_fn(|l| -(t[0] - goal[l] * t[2]) / (rd[l][0] - goal[l] * rd[l][2]));
+        let mut active = [true; LANES];
         for _ in 0..6 {
-            let xp = add(scale(rd, z), t);
-            let iz = 1.0 / xp[2];
-            let (a, b) = (xp[0] * iz, xp[1] * iz);
-            let [x_d, dx_da, dx_db] = distort_x_grad(a, b, &p.dist);
-            let slope = dx_da * (rd[0] - a * rd[2]) * iz + dx_db * (rd[1] - b * rd[2]) * iz;
-            if slope == 0.0 {
-                break;
+            for l in 0..LANES {
+                let xp = add(scale(rd[l], z[l]), t);
+                let iz = 1.0 / xp[2];
+                let (a, b) = (xp[0] * iz, xp[1] * iz);
+                let [x_d, dx_da, dx_db] = distort_x_grad(a, b, &p.dist);
+                let slope =
+                    dx_da * (rd[l][0] - a * rd[l][2]) * iz + dx_db * (rd[l][1] - b * rd[l][2]) * iz;
+                let step = (x_d - goal[l]) / slope;
+                let moving = active[l] && slope != 0.0;
+                if moving {
+                    z[l] -= step;
+                }
+                active[l] = moving && !(step.abs() <= 1e-6 * z[l].abs());
             }
-            let step = (x_d - goal) / slope;
-            z -= step;
-            if step.abs() <= 1e-6 * z.abs() {
+            if !active.contains(&true) {
                 break;
             }
         }
-        let xp = add(scale(rd, z), t);
-        let ok = z > 0.0 && xp[2] > 0.0 && z.abs() < 1e30;
-        let x = scale(ray, z);
-        [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
+        std::array::from_fn(|l| {
+            let xp = add(scale(rd[l], z[l]), t);
+            let ok = z[l] > 0.0 && xp[2] > 0.0 && z[l].abs() < 1e30;
+            let x = scale(rays[l], z[l]);
+            [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
+        })
     }
 
     fn two_view_point(&self, ray: V3, proj_pixel: [f32; 2]) -> [f32; 4] {
@@ -341,20 +351,17 @@ impl Geometry {
         undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist)
     }
 
-    fn pixel(&self, n: [f32; 2], d: [f32; 4], use_rows: bool) -> [f32; 4] {
-        let have_col = d[1] > 0.0;
-        let have_row = d[3] > 0.0;
-        if !(have_col && (!use_rows || have_row)) {
+    /// The two-view point of a pixel with column and row, or zeros without both.
+    fn two_view_pixel(&self, n: [f32; 2], d: [f32; 4]) -> [f32; 4] {
+        if !(d[1] > 0.0 && d[3] > 0.0) {
             return [0.0; 4];
         }
-        let ray = [n[0], n[1], 1.0];
-        if use_rows {
-            self.two_view_point(ray, [d[0], d[2]])
-        } else {
-            self.column_point(ray, d[0])
-        }
+        self.two_view_point([n[0], n[1], 1.0], [d[0], d[2]])
     }
 }
+
+/// Rays triangulated side by side by the CPU mirror's column path.
+const LANES: usize = 8;
 
 fn packed(d: &Decoded, i: usize) -> [f32; 4] {
     match d.row {
@@ -422,19 +429,46 @@ pub fn triangulate_cpu_into(
     out: &mut Vec<[f32; 4]>,
 ) {
     let g = Geometry { setup: *setup };
-    let use_rows = decoded.row.is_some();
     // Every element is written below, so a reused buffer is only resized (shrunk or grown),
     // not zeroed serially first.
     out.resize(decoded.col.len(), [0.0; 4]);
     par_chunks(out, 1, threads, |start, chunk| {
-        for (k, o) in chunk.iter_mut().enumerate() {
-            let i = start + k;
-            let d = packed(decoded, i);
-            *o = if d[1] > 0.0 {
-                g.pixel(rays[i], d, use_rows)
+        if decoded.row.is_some() {
+            for (k, o) in chunk.iter_mut().enumerate() {
+                let i = start + k;
+                *o = g.two_view_pixel(rays[i], packed(decoded, i));
+            }
+            return;
+        }
+        // Columns only: the chunk's decoded pixels go through the Newton steps in batches.
+        let mut batch = [0usize; LANES];
+        let mut filled = 0;
+        let flush = |chunk: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
+            let lane = |l: usize| start + batch[l.min(filled - 1)];
+            let ray: [V3; LANES] = std::array::from_fn(|l| {
+                let r = rays[lane(l)];
+                [r[0], r[1], 1.0]
+            });
+            let col: [f32; LANES] = std::array::from_fn(|l| decoded.col[lane(l)]);
+            let points = g.column_points(&ray, &col);
+            for (k, p) in batch[..filled].iter().zip(points) {
+                chunk[*k] = p;
+            }
+        };
+        for k in 0..chunk.len() {
+            if decoded.col_quality[start + k] > 0.0 {
+                batch[filled] = k;
+                filled += 1;
+                if filled == LANES {
+                    flush(chunk, &batch, filled);
+                    filled = 0;
+                }
             } else {
-                [0.0; 4]
-            };
+                chunk[k] = [0.0; 4];
+            }
+        }
+        if filled > 0 {
+            flush(chunk, &batch, filled);
         }
     });
 }
@@ -475,38 +509,47 @@ pub fn normals_cpu_into(
     threads: usize,
     out: &mut Vec<[f32; 4]>,
 ) {
-    let w = setup.width as usize;
-    let h = setup.height as usize;
-    let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
     // Every element is written below, so a reused buffer is only resized (shrunk or grown),
     // not zeroed serially first.
     out.resize(points.len(), [0.0; 4]);
-    par_chunks(out, w, threads, |start, chunk| {
+    par_chunks(out, setup.width as usize, threads, |start, chunk| {
         for (k, o) in chunk.iter_mut().enumerate() {
-            let i = start + k;
-            let p = points[i];
-            *o = [0.0; 4];
-            if p[3] <= 0.0 {
-                continue;
-            }
-            let (x, y) = (i % w, i / w);
-            let max_step = max_step_footprints * p[2] / focal;
-            let at = |j: Option<usize>| j.map_or([0.0; 4], |j| points[j]);
-            let l = at((x > 0).then(|| i - 1));
-            let r = at((x + 1 < w).then_some(i + 1));
-            let up = at((y > 0).then(|| i - w));
-            let dn = at((y + 1 < h).then_some(i + w));
-            let c = cross(tangent(p, up, dn, max_step), tangent(p, l, r, max_step));
-            let len = dot(c, c).sqrt();
-            if len > 0.0 {
-                let mut n = scale(c, 1.0 / len);
-                if dot(n, [p[0], p[1], p[2]]) > 0.0 {
-                    n = scale(n, -1.0);
-                }
-                *o = [n[0], n[1], n[2], 1.0];
-            }
+            *o = normal_at(setup, points, start + k, max_step_footprints);
         }
     });
+}
+
+/// The `normals` entry point at one pixel `i` of the range image `points`: (nx, ny, nz, 1)
+/// towards the camera, or zeros without a point or a tangent plane.
+pub fn normal_at(
+    setup: &TriangulateSetup,
+    points: &[[f32; 4]],
+    i: usize,
+    max_step_footprints: f32,
+) -> [f32; 4] {
+    let (w, h) = (setup.width as usize, setup.height as usize);
+    let p = points[i];
+    if p[3] <= 0.0 {
+        return [0.0; 4];
+    }
+    let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
+    let (x, y) = (i % w, i / w);
+    let max_step = max_step_footprints * p[2] / focal;
+    let at = |j: Option<usize>| j.map_or([0.0; 4], |j| points[j]);
+    let l = at((x > 0).then(|| i - 1));
+    let r = at((x + 1 < w).then_some(i + 1));
+    let up = at((y > 0).then(|| i - w));
+    let dn = at((y + 1 < h).then_some(i + w));
+    let c = cross(tangent(p, up, dn, max_step), tangent(p, l, r, max_step));
+    let len = dot(c, c).sqrt();
+    if !(len > 0.0) {
+        return [0.0; 4];
+    }
+    let mut n = scale(c, 1.0 / len);
+    if dot(n, [p[0], p[1], p[2]]) > 0.0 {
+        n = scale(n, -1.0);
+    }
+    [n[0], n[1], n[2], 1.0]
 }
 
 // ---------------------------------------------------------------------------------------------
