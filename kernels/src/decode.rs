@@ -448,90 +448,116 @@ impl<T: Level> Mirror<'_, T> {
         [t, (a - b).abs().max(JUMP_WEIGHT)]
     }
 
-    /// See `scan` in the shader.
-    fn scan(
-        &self,
-        codes: &[u32],
-        crossings: &[[f32; 2]],
-        p: usize,
-        along: usize,
-        limit: usize,
-        dir: i32,
-        c: u32,
-    ) -> Scan {
-        let plan = &self.plan;
+    /// Every valid pixel's own-line scans (see `scan` in the shader), line by line: the places
+    /// where the code changes along a line are listed once, with their crossings, and each
+    /// pixel's scans walk that list from its position outwards. The list holds exactly the
+    /// pixels at which the shader's step-by-step scan meets a new code, in the same order, so
+    /// every scan takes the shader's steps. `changes` is scratch space.
+    fn all_line_scans(&self, codes: &[u32], scans: &mut [(Scan, Scan)], changes: &mut Vec<Change>) {
+        let (lines, len, stride, line_step) = if self.plan.scan_axis == 1 {
+            (self.width, self.height, self.width, 1)
+        } else {
+            (self.height, self.width, 1, self.width)
+        };
+        for line in 0..lines {
+            let at = |a: usize| line * line_step + a * stride;
+            changes.clear();
+            for a in 0..len.saturating_sub(1) {
+                let (p, q) = (at(a), at(a + 1));
+                if codes[p] != codes[q] {
+                    changes.push(Change {
+                        at: a,
+                        before: codes[p],
+                        after: codes[q],
+                        crossing: self.crossing(codes, p),
+                    });
+                }
+            }
+            // `before` changes lie before pixel a: a's backward scan reads them in reverse.
+            let mut before = 0;
+            for a in 0..len {
+                while before < changes.len() && changes[before].at < a {
+                    before += 1;
+                }
+                let p = at(a);
+                let c = codes[p];
+                if c != INVALID {
+                    scans[p] = (
+                        self.scan_back(&changes[..before], a, c),
+                        self.scan_ahead(&changes[before..], a, c),
+                    );
+                }
+            }
+        }
+    }
+
+    /// The scan from the pixel at line position `a` (code `c`) towards the line's start, over
+    /// the changes before it (nearest last).
+    fn scan_back(&self, changes: &[Change], a: usize, c: u32) -> Scan {
         let mut out = Scan::default();
-        let step = if plan.scan_axis == 1 { self.width } else { 1 };
         let mut cur = c;
-        for d in 1..=plan.search_radius as usize {
-            let q = if dir < 0 {
-                if d > along {
-                    break;
-                }
-                p - d * step
-            } else {
-                if along + d >= limit {
-                    break;
-                }
-                p + d * step
-            };
-            let cq = codes[q];
-            if cq == INVALID {
+        for e in changes.iter().rev() {
+            // The change is first seen at the pixel e.at, d steps from the scanned pixel.
+            let d = a - e.at;
+            if d > self.plan.search_radius as usize || e.before == INVALID {
                 break;
             }
-            if cq == cur {
-                continue;
-            }
-            let sign = if cq > cur { 1 } else { -1 };
-            let jump = cq.max(cur) - cq.min(cur);
-            if jump > MAX_JUMP || (out.n > 0 && sign != out.step_sign) {
-                if out.n == 0 {
-                    out.first = 2;
-                }
+            if !self.take(&mut out, cur, e.before, -(d as f32), e.crossing) {
                 break;
             }
-            // Positions are relative to the scanned pixel, as in the shader.
-            let (pos_a, lower) = if dir < 0 {
-                (-(d as f32), q)
-            } else {
-                ((d - 1) as f32, q - step)
-            };
-            let [t, weight] = crossings[lower];
-            let pos = pos_a + t;
-            if out.n > 0 && pos.abs() > FIT_SPAN {
-                break;
-            }
-            let edge = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * plan.stripe_width - 0.5;
-            out.w += weight;
-            out.wp += weight * pos;
-            out.wpp += weight * pos * pos;
-            out.we += weight * edge;
-            out.wpe += weight * pos * edge;
-            if out.n == 0 {
-                out.first = 1;
-                out.step_sign = sign;
-            }
-            out.n += 1;
-            cur = cq;
-            if usize::from(out.n) == FIT_EDGES {
-                break;
-            }
+            cur = e.before;
         }
         out
     }
 
-    /// A pixel's scans of its own line in both directions (see `scan` in the shader).
-    fn line_scans(&self, codes: &[u32], crossings: &[[f32; 2]], p: usize) -> (Scan, Scan) {
-        let (along, limit) = if self.plan.scan_axis == 1 {
-            (p / self.width, self.height)
-        } else {
-            (p % self.width, self.width)
-        };
-        let c = codes[p];
-        (
-            self.scan(codes, crossings, p, along, limit, -1, c),
-            self.scan(codes, crossings, p, along, limit, 1, c),
-        )
+    /// The scan from the pixel at line position `a` (code `c`) towards the line's end, over
+    /// the changes at and after it (nearest first).
+    fn scan_ahead(&self, changes: &[Change], a: usize, c: u32) -> Scan {
+        let mut out = Scan::default();
+        let mut cur = c;
+        for e in changes {
+            // The change is first seen at the pixel e.at + 1, d steps from the scanned pixel.
+            let d = e.at + 1 - a;
+            if d > self.plan.search_radius as usize || e.after == INVALID {
+                break;
+            }
+            if !self.take(&mut out, cur, e.after, (d - 1) as f32, e.crossing) {
+                break;
+            }
+            cur = e.after;
+        }
+        out
+    }
+
+    /// One step of `scan` in the shader where the code changes from `cur` to `cq`: adds the
+    /// boundary at `pos_a` + its crossing, or ends the scan (`false`).
+    fn take(&self, out: &mut Scan, cur: u32, cq: u32, pos_a: f32, crossing: [f32; 2]) -> bool {
+        let sign = if cq > cur { 1 } else { -1 };
+        let jump = cq.max(cur) - cq.min(cur);
+        if jump > MAX_JUMP || (out.n > 0 && sign != out.step_sign) {
+            if out.n == 0 {
+                out.first = 2;
+            }
+            return false;
+        }
+        // Positions are relative to the scanned pixel, as in the shader.
+        let [t, weight] = crossing;
+        let pos = pos_a + t;
+        if out.n > 0 && pos.abs() > FIT_SPAN {
+            return false;
+        }
+        let edge = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * self.plan.stripe_width - 0.5;
+        out.w += weight;
+        out.wp += weight * pos;
+        out.wpp += weight * pos * pos;
+        out.we += weight * edge;
+        out.wpe += weight * pos * edge;
+        if out.n == 0 {
+            out.first = 1;
+            out.step_sign = sign;
+        }
+        out.n += 1;
+        usize::from(out.n) < FIT_EDGES
     }
 
     /// See `refine` in the shader. `scans` gives any pixel's [`Mirror::line_scans`]: the
@@ -625,6 +651,16 @@ fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, across: f32) {
     for (e, x) in r.iter_mut().zip([sc.we, sc.wpe, a * sc.we]) {
         *e += x;
     }
+}
+
+/// A place along a scan line where the code changes, between the pixel at line position `at`
+/// and the next: the codes on either side (either may be [`INVALID`]) and the crossing there.
+#[derive(Clone, Copy)]
+struct Change {
+    at: usize,
+    before: u32,
+    after: u32,
+    crossing: [f32; 2],
 }
 
 /// Boundaries used for one side of a subpixel fit (see `scan` in the shader).
@@ -764,8 +800,8 @@ fn decode_axis_cpu<T: Level>(
             s.spawn(move || {
                 let tile = (band + 2 * halo) * width;
                 let mut codes = vec![INVALID; tile];
-                let mut crossings = vec![[-1.0f32, 0.0]; tile];
                 let mut scratch = vec![0u32; tile];
+                let mut changes = Vec::new();
                 let mut scans: Vec<(Scan, Scan)> = vec![(Scan::default(), Scan::default()); tile];
                 for (r0, coord, quality) in list {
                     let r1 = (r0 + band).min(height);
@@ -780,20 +816,23 @@ fn decode_axis_cpu<T: Level>(
                     let m = mirror(t0, t1);
                     let len = (t1 - t0) * width;
                     m.classify(&mut codes[..len], &mut scratch[..len]);
-                    for (p, x) in crossings[..len].iter_mut().enumerate() {
-                        *x = m.crossing(&codes[..len], p);
-                    }
                     // Every valid pixel's own-line scans, once: each is used by its own fit and
                     // by the fits of the lines beside it. An invalid pixel's entry is never
                     // read (fits look only at valid pixels), so it is not written.
-                    for (p, sc) in scans[..len].iter_mut().enumerate() {
-                        if codes[p] != INVALID {
-                            *sc = m.line_scans(&codes[..len], &crossings[..len], p);
-                        }
-                    }
+                    m.all_line_scans(&codes[..len], &mut scans[..len], &mut changes);
                     let first = (r0 - t0) * width;
-                    for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                        (*c, *q) = m.refine(&codes[..len], &scans[..len], first + p);
+                    let own = codes[first..].iter();
+                    for (p, ((c, q), code)) in coord
+                        .iter_mut()
+                        .zip(quality.iter_mut())
+                        .zip(own)
+                        .enumerate()
+                    {
+                        (*c, *q) = if *code == INVALID {
+                            (f32::NAN, 0.0)
+                        } else {
+                            m.refine(&codes[..len], &scans[..len], first + p)
+                        };
                     }
                 }
             });
