@@ -178,6 +178,12 @@ impl FrameView<'_> {
         }
         for plan in plans {
             plan.axis_kind()?;
+            if plan.gray_bits > 16 {
+                return Err(Error::Input(format!(
+                    "plan has {} Gray bits; at most 16 (65,536 stripes) are decoded",
+                    plan.gray_bits
+                )));
+            }
             if let Some(f) = plan.frames_used().into_iter().find(|&f| f >= self.frames) {
                 return Err(Error::Input(format!(
                     "plan uses frame {f} of a stack of {} frames",
@@ -213,11 +219,12 @@ pub fn decode(
 // ---------------------------------------------------------------------------------------------
 // CPU mirror
 
-trait Level: Copy + Send + Sync {
+trait Level: Copy + Send + Sync + PartialOrd {
     /// The stored sample as f32 (before the level scale).
     fn level(self) -> f32;
-    /// The stored sample as an integer.
-    fn raw(self) -> u32;
+    /// 2·pattern > white + black on the stored integers, in the narrowest type that holds
+    /// the sum (so that the comparison vectorises widely).
+    fn above_mid(pattern: Self, white: Self, black: Self) -> bool;
 }
 impl Level for u8 {
     #[inline(always)]
@@ -225,8 +232,8 @@ impl Level for u8 {
         f32::from(self)
     }
     #[inline(always)]
-    fn raw(self) -> u32 {
-        u32::from(self)
+    fn above_mid(pattern: Self, white: Self, black: Self) -> bool {
+        2 * u16::from(pattern) > u16::from(white) + u16::from(black)
     }
 }
 impl Level for u16 {
@@ -235,8 +242,8 @@ impl Level for u16 {
         f32::from(self)
     }
     #[inline(always)]
-    fn raw(self) -> u32 {
-        u32::from(self)
+    fn above_mid(pattern: Self, white: Self, black: Self) -> bool {
+        2 * u32::from(pattern) > u32::from(white) + u32::from(black)
     }
 }
 
@@ -279,11 +286,12 @@ impl<T: Level> Mirror<'_, T> {
     /// `gray_stripe` for the first `codes.len()` pixels of the tile, plane by plane so that
     /// the inner loops run over contiguous rows (and vectorise); `g` is scratch space.
     ///
-    /// The bits are compared on the stored integers, which gives the shader's f32 signs
+    /// Codes of up to 16 bits ([`FrameView::check`]) are built in u16 lanes. The bits are
+    /// compared on the stored integers, which gives the shader's f32 signs
     /// exactly: pattern − inverse keeps its sign under any positive scale (distinct products
     /// of integers below 2^16 by one f32 never round together), and without a scale
     /// pattern − (white + black)/2 > 0 is 2·pattern > white + black.
-    fn classify(&self, codes: &mut [u32], g: &mut [u32]) {
+    fn classify(&self, codes: &mut [u32], g: &mut [u16]) {
         let plan = &self.plan;
         let n = codes.len();
         let s = self.scale;
@@ -294,23 +302,23 @@ impl<T: Level> Mirror<'_, T> {
                 let pat = self.frame(plan.gray_first + 2 * i, n);
                 let inv = self.frame(plan.gray_first + 2 * i + 1, n);
                 for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
-                    *g = (*g << 1) | u32::from(p.raw() > q.raw());
+                    *g = (*g << 1) | u16::from(p > q);
                 }
             } else if s == 1.0 {
                 let pat = self.frame(plan.gray_first + i, n);
                 for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
-                    *g = (*g << 1) | u32::from(2 * p.raw() > w.raw() + b.raw());
+                    *g = (*g << 1) | u16::from(T::above_mid(*p, *w, *b));
                 }
             } else {
                 let pat = self.frame(plan.gray_first + i, n);
                 for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
                     let mid = 0.5 * (w.level() * s + b.level() * s);
-                    *g = (*g << 1) | u32::from(p.level() * s - mid > 0.0);
+                    *g = (*g << 1) | u16::from(p.level() * s - mid > 0.0);
                 }
             }
         }
         for (((c, g), w), b) in codes.iter_mut().zip(g.iter()).zip(white).zip(black) {
-            let k = gray_to_binary(*g);
+            let k = gray_to_binary(u32::from(*g));
             let lit = w.level() * s - b.level() * s > plan.shadow_threshold;
             *c = if lit && k < plan.stripe_count {
                 k
@@ -412,28 +420,16 @@ impl<T: Level> Mirror<'_, T> {
         (u, (2.0 * amp / 255.0).min(1.0))
     }
 
-    /// See `crossings` in the shader.
-    fn crossing(&self, codes: &[u32], p: usize) -> [f32; 2] {
+    /// See `crossings` in the shader: the crossing between pixel `p` and the next pixel `q`
+    /// of its scan line, whose codes differ.
+    fn crossing(&self, p: usize, q: usize, cp: u32, cq: u32) -> [f32; 2] {
         let plan = &self.plan;
-        let none = [-1.0, 0.0];
-        let q = if plan.scan_axis == 1 {
-            if p / self.width + 1 >= self.height {
-                return none;
-            }
-            p + self.width
-        } else {
-            if p % self.width + 1 >= self.width {
-                return none;
-            }
-            p + 1
-        };
-        let (cp, cq) = (codes[p], codes[q]);
-        if cp == INVALID || cq == INVALID || cp == cq {
-            return none;
+        if cp == INVALID || cq == INVALID {
+            return [-1.0, 0.0];
         }
         let jump = cp.max(cq) - cp.min(cq);
         if jump > MAX_JUMP {
-            return none;
+            return [-1.0, 0.0];
         }
         if jump > 1 {
             return [0.5, JUMP_WEIGHT];
@@ -452,8 +448,14 @@ impl<T: Level> Mirror<'_, T> {
     /// where the code changes along a line are listed once, with their crossings, and each
     /// pixel's scans walk that list from its position outwards. The list holds exactly the
     /// pixels at which the shader's step-by-step scan meets a new code, in the same order, so
-    /// every scan takes the shader's steps. `changes` is scratch space.
-    fn all_line_scans(&self, codes: &[u32], scans: &mut [(Scan, Scan)], changes: &mut Vec<Change>) {
+    /// every scan takes the shader's steps. `positions` and `changes` are scratch space.
+    fn all_line_scans(
+        &self,
+        codes: &[u32],
+        scans: &mut [(Scan, Scan)],
+        positions: &mut Vec<u32>,
+        changes: &mut Vec<Change>,
+    ) {
         let (lines, len, stride, line_step) = if self.plan.scan_axis == 1 {
             (self.width, self.height, self.width, 1)
         } else {
@@ -461,32 +463,39 @@ impl<T: Level> Mirror<'_, T> {
         };
         for line in 0..lines {
             let at = |a: usize| line * line_step + a * stride;
-            changes.clear();
+            // The positions first (without a branch per pixel), then their crossings.
+            positions.resize(len, 0);
+            let mut n = 0;
             for a in 0..len.saturating_sub(1) {
-                let (p, q) = (at(a), at(a + 1));
-                if codes[p] != codes[q] {
-                    changes.push(Change {
-                        at: a,
-                        before: codes[p],
-                        after: codes[q],
-                        crossing: self.crossing(codes, p),
-                    });
-                }
+                positions[n] = a as u32;
+                n += usize::from(codes[at(a)] != codes[at(a + 1)]);
             }
-            // `before` changes lie before pixel a: a's backward scan reads them in reverse.
-            let mut before = 0;
-            for a in 0..len {
-                while before < changes.len() && changes[before].at < a {
-                    before += 1;
+            changes.clear();
+            changes.extend(positions[..n].iter().map(|&a| {
+                let (p, q) = (at(a as usize), at(a as usize + 1));
+                let (before, after) = (codes[p], codes[q]);
+                Change {
+                    at: a as usize,
+                    before,
+                    after,
+                    crossing: self.crossing(p, q, before, after),
                 }
-                let p = at(a);
-                let c = codes[p];
+            }));
+            // Stripe by stripe: the pixels after change k − 1 up to change k share a code and
+            // have changes[..k] before them; unlit stripes are skipped whole.
+            let mut start = 0;
+            for k in 0..=changes.len() {
+                let end = changes.get(k).map_or(len.saturating_sub(1), |e| e.at);
+                let c = codes[at(start)];
                 if c != INVALID {
-                    scans[p] = (
-                        self.scan_back(&changes[..before], a, c),
-                        self.scan_ahead(&changes[before..], a, c),
-                    );
+                    for a in start..=end {
+                        scans[at(a)] = (
+                            self.scan_back(&changes[..k], a, c),
+                            self.scan_ahead(&changes[k..], a, c),
+                        );
+                    }
                 }
+                start = end + 1;
             }
         }
     }
@@ -531,6 +540,7 @@ impl<T: Level> Mirror<'_, T> {
 
     /// One step of `scan` in the shader where the code changes from `cur` to `cq`: adds the
     /// boundary at `pos_a` + its crossing, or ends the scan (`false`).
+    #[inline(always)]
     fn take(&self, out: &mut Scan, cur: u32, cq: u32, pos_a: f32, crossing: [f32; 2]) -> bool {
         let sign = if cq > cur { 1 } else { -1 };
         let jump = cq.max(cur) - cq.min(cur);
@@ -800,8 +810,8 @@ fn decode_axis_cpu<T: Level>(
             s.spawn(move || {
                 let tile = (band + 2 * halo) * width;
                 let mut codes = vec![INVALID; tile];
-                let mut scratch = vec![0u32; tile];
-                let mut changes = Vec::new();
+                let mut scratch = vec![0u16; tile];
+                let (mut positions, mut changes) = (Vec::new(), Vec::new());
                 let mut scans: Vec<(Scan, Scan)> = vec![(Scan::default(), Scan::default()); tile];
                 for (r0, coord, quality) in list {
                     let r1 = (r0 + band).min(height);
@@ -819,7 +829,12 @@ fn decode_axis_cpu<T: Level>(
                     // Every valid pixel's own-line scans, once: each is used by its own fit and
                     // by the fits of the lines beside it. An invalid pixel's entry is never
                     // read (fits look only at valid pixels), so it is not written.
-                    m.all_line_scans(&codes[..len], &mut scans[..len], &mut changes);
+                    m.all_line_scans(
+                        &codes[..len],
+                        &mut scans[..len],
+                        &mut positions,
+                        &mut changes,
+                    );
                     let first = (r0 - t0) * width;
                     let own = codes[first..].iter();
                     for (p, ((c, q), code)) in coord
