@@ -686,21 +686,27 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         mb / 1e3 / floor_s
     );
     println!(
-        "{:<44} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}",
-        "path", "decode", "triang.", "normals", "total", "×floor", "points"
+        "{:<36} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9}",
+        "path", "decode", "triang.", "normals", "total", "d+t/fl", "tot/fl", "points"
     );
     for r in &rows {
         println!(
-            "{:<44} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>9}",
+            "{:<36} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>8.2} {:>9}",
             r.device,
             r.decode_s * 1e3,
             r.triangulate_s * 1e3,
             r.normals_s * 1e3,
             r.total_s * 1e3,
+            (r.decode_s + r.triangulate_s) / floor_s,
             r.total_s / floor_s,
             r.points
         );
     }
+    println!(
+        "medians over {} runs; d+t/fl = (decode + triangulate) / floor, tot/fl = total / floor; \
+         on the CPU path triang. includes the normals and the packing (one pass over bands of rows)",
+        a.repeats.max(1)
+    );
     if let Some(path) = &a.json {
         let v = json!({
             "format": "arch3d-bench-reconstruct/1",
@@ -710,7 +716,9 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
             "floor_threads": threads,
             "paths": rows.iter().map(|r| json!({
                 "device": r.device, "decode_s": r.decode_s, "triangulate_s": r.triangulate_s,
-                "normals_s": r.normals_s, "total_s": r.total_s, "ratio_to_floor": r.total_s / floor_s, "points": r.points,
+                "normals_s": r.normals_s, "total_s": r.total_s,
+                "decode_triangulate_ratio": (r.decode_s + r.triangulate_s) / floor_s,
+                "total_ratio": r.total_s / floor_s, "points": r.points,
             })).collect::<Vec<_>>(),
         });
         fsutil::write_json(path, &v)?;

@@ -16,11 +16,12 @@ pub struct PathTiming {
     pub device: String,
     /// Decode.
     pub decode_s: f64,
-    /// Triangulate.
+    /// Triangulate (on the CPU path with the normals and the packing, which run in the same
+    /// pass over bands of rows).
     pub triangulate_s: f64,
-    /// Normals and packing.
+    /// Normals and packing (GPU path; 0 on the CPU path).
     pub normals_s: f64,
-    /// Decode + triangulate + normals of one view, median over repeats.
+    /// Decode + triangulate + normals + packing of one view, median over repeats.
     pub total_s: f64,
     /// Points of the view (to show both paths did the same work).
     pub points: usize,

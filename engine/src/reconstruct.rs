@@ -39,9 +39,10 @@ pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
 pub struct StageTimes {
     /// Decoding every axis.
     pub decode_s: f64,
-    /// Triangulation.
+    /// Triangulation (on the CPU path with the normals and the packing into points, which
+    /// run in the same pass over bands of rows).
     pub triangulate_s: f64,
-    /// Normals and packing into points.
+    /// Normals and packing into points (GPU path; 0 on the CPU path).
     pub normals_s: f64,
 }
 
@@ -162,43 +163,35 @@ impl Reconstructor {
         Ok(())
     }
 
-    fn triangulate_into(
+    /// The GPU path's dense range image into `out`.
+    fn gpu_triangulate_into(
         &self,
         setup: &TriangulateSetup,
         input: &Decoded,
-        rays: &mut Option<(TriangulateSetup, Vec<[f32; 2]>)>,
         out: &mut Vec<[f32; 4]>,
     ) -> Result<()> {
-        match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((_, k))) => *out = k.triangulate(ctx, setup, input)?,
-            (Compute::Cpu { threads }, _) => {
-                if rays.as_ref().is_none_or(|(s, _)| s != setup) {
-                    *rays = Some((*setup, tri::camera_rays(setup, *threads)));
-                }
-                let table = rays.as_ref().map(|(_, r)| &r[..]).unwrap_or_default();
-                tri::triangulate_cpu_into(setup, input, table, *threads, out)
-            }
-            (c, _) => *out = tri::triangulate(c, setup, input)?,
-        }
+        *out = match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((_, k))) => k.triangulate(ctx, setup, input)?,
+            (c, _) => tri::triangulate(c, setup, input)?,
+        };
         Ok(())
     }
 
-    /// Dense normals from the GPU kernel into `out`; `false` on the CPU path, which computes
-    /// each kept point's normal while packing (one pass over the range image, not two).
+    /// Dense normals for the range image `points` (the GPU path; the CPU path computes each
+    /// kept point's normal while packing).
     fn gpu_normals_into(
         &self,
         setup: &TriangulateSetup,
         points: &[[f32; 4]],
         out: &mut Vec<[f32; 4]>,
-    ) -> Result<bool> {
-        match (&self.compute, &self.gpu) {
-            (Compute::Cpu { .. }, _) => return Ok(false),
+    ) -> Result<()> {
+        *out = match (&self.compute, &self.gpu) {
             (Compute::Gpu(ctx), Some((_, k))) => {
-                *out = k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
+                k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
             }
-            (c, _) => *out = tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
-        }
-        Ok(true)
+            (c, _) => tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
+        };
+        Ok(())
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
@@ -240,78 +233,45 @@ impl Reconstructor {
         };
         let t = Instant::now();
         let setup = setup_for(rig, camera)?;
-        self.triangulate_into(&setup, &input, &mut scratch.rays, &mut scratch.points)?;
-        times.triangulate_s = t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
-        let dense = self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
-        let (range_image, normals) = (&scratch.points, &scratch.normals);
-        let normal = |i: usize| {
-            if dense {
-                normals[i]
-            } else {
-                tri::normal_at(&setup, range_image, i, NORMAL_MAX_STEP_FOOTPRINTS)
-            }
-        };
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
-        let identity = t_scanner_cam == nalgebra::Isometry3::identity();
-        let width = stack.width as usize;
-        // The projector's centre in this camera's frame.
-        let proj_centre = rig
-            .t_proj_cam(camera)
-            .map(|t| t.inverse().translation.vector.cast::<f32>())
-            .unwrap_or_default();
-        let pack = |i: usize| -> Option<CloudPoint> {
-            let p = range_image[i];
-            if p[3] <= 0.0 || !(self.depth_range_mm.0..=self.depth_range_mm.1).contains(&p[2]) {
-                return None;
-            }
-            if self.min_support > 0
-                && support(range_image, i, width, setup.camera.fx) < self.min_support
-            {
-                return None;
-            }
-            let n = normal(i);
-            if self.min_incidence_cosine > 0.0 {
-                let to_proj = nalgebra::Vector3::new(
-                    proj_centre.x - p[0],
-                    proj_centre.y - p[1],
-                    proj_centre.z - p[2],
-                );
-                let cos = (n[0] * to_proj.x + n[1] * to_proj.y + n[2] * to_proj.z).abs()
-                    / to_proj.norm().max(1e-9);
-                if n[3] > 0.0 && cos < self.min_incidence_cosine {
-                    return None;
-                }
-            }
-            let quality = match row {
-                Some(r) => col.quality[i].min(r.quality[i]),
-                None => col.quality[i],
-            };
-            let (position, normal) = if identity {
-                ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
-            } else {
-                let f = |v: f32| f64::from(v);
-                let q = t_scanner_cam * Point3::new(f(p[0]), f(p[1]), f(p[2]));
-                let m = t_scanner_cam.rotation * nalgebra::Vector3::new(f(n[0]), f(n[1]), f(n[2]));
-                (
-                    [q.x as f32, q.y as f32, q.z as f32],
-                    [m.x as f32, m.y as f32, m.z as f32],
-                )
-            };
-            Some(CloudPoint {
-                position,
-                normal,
-                quality,
-                u: (i % width) as u32,
-                v: (i / width) as u32,
-                camera: camera as u8,
-            })
+        let packer = Packer {
+            rec: self,
+            width: stack.width as usize,
+            fx: setup.camera.fx,
+            col_quality: &col.quality,
+            row_quality: row.map(|r| &r.quality[..]),
+            t_scanner_cam,
+            identity: t_scanner_cam == nalgebra::Isometry3::identity(),
+            // The projector's centre in this camera's frame.
+            proj_centre: rig
+                .t_proj_cam(camera)
+                .map(|t| t.inverse().translation.vector.cast::<f32>())
+                .unwrap_or_default(),
+            camera: camera as u8,
         };
-        let decoded = |i: usize| col.quality[i] > 0.0;
-        let points = par_filter_map(range_image.len(), self.threads(), decoded, pack);
-        times.normals_s = t.elapsed().as_secs_f64();
-
+        let points = if let Compute::Cpu { threads } = self.compute {
+            // Triangulation, normals and packing in one pass over bands of rows, each band's
+            // range image staying in cache.
+            if scratch.rays.as_ref().is_none_or(|(s, _)| *s != setup) {
+                scratch.rays = Some((setup, tri::camera_rays(&setup, threads)));
+            }
+            let rays = scratch
+                .rays
+                .as_ref()
+                .map(|(_, r)| &r[..])
+                .unwrap_or_default();
+            let points = packer.cpu_bands(&setup, &input, rays, threads);
+            times.triangulate_s = t.elapsed().as_secs_f64();
+            points
+        } else {
+            self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
+            times.triangulate_s = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
+            let points = packer.dense(&setup, &scratch.points, &scratch.normals, self.threads());
+            times.normals_s = t.elapsed().as_secs_f64();
+            points
+        };
         let valid = |d: &AxisDecode| d.quality.iter().filter(|q| **q > 0.0).count();
         let mut decoded = Vec::new();
         if let Some(c) = column {
@@ -322,7 +282,7 @@ impl Reconstructor {
         }
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),
-            pixels: scratch.points.len(),
+            pixels: stack.width as usize * stack.height as usize,
             decoded,
             points: points.len(),
         };
@@ -462,32 +422,167 @@ pub fn report_json(
 
 /// How many of the 8 neighbours of pixel `i` have a valid point within
 /// [`SUPPORT_FOOTPRINTS`] footprints of pixel `i`'s point.
-/// `f` over the indices in 0..n that pass the cheap test `candidate`, on `threads` threads,
-/// keeping the `Some` results in index order. The range is cut into a few chunks per thread,
-/// dealt round-robin, so that a lit region in one part of the image is shared out. (A point
-/// needs a decoded column: testing its quality reads a quarter of the bytes of the range image
-/// over the unlit pixels, and calls `f` only where there may be a point.)
-fn par_filter_map<T: Send>(
-    n: usize,
+/// Rows per band of the CPU path's fused triangulation and packing: a band's range image
+/// (and the row above and below it) stays in cache.
+const PACK_BAND_ROWS: usize = 32;
+
+/// What turns a pixel of a range image into a cloud point in the scanner frame, or drops it
+/// (the reconstructor's depth, support and incidence filters).
+struct Packer<'a> {
+    rec: &'a Reconstructor,
+    width: usize,
+    /// The camera's focal length along x, in pixels.
+    fx: f32,
+    col_quality: &'a [f32],
+    row_quality: Option<&'a [f32]>,
+    t_scanner_cam: nalgebra::Isometry3<f64>,
+    identity: bool,
+    proj_centre: nalgebra::Vector3<f32>,
+    camera: u8,
+}
+
+impl Packer<'_> {
+    /// The point of image pixel `i` from `image`, the range image of rows `first_row..`, with
+    /// `normal` the normal at an index of `image`.
+    fn point(
+        &self,
+        image: &[[f32; 4]],
+        first_row: usize,
+        i: usize,
+        normal: impl Fn(usize) -> [f32; 4],
+    ) -> Option<CloudPoint> {
+        let rec = self.rec;
+        let li = i - first_row * self.width;
+        let p = image[li];
+        if p[3] <= 0.0 || !(rec.depth_range_mm.0..=rec.depth_range_mm.1).contains(&p[2]) {
+            return None;
+        }
+        if rec.min_support > 0 && support(image, li, self.width, self.fx) < rec.min_support {
+            return None;
+        }
+        let n = normal(li);
+        if rec.min_incidence_cosine > 0.0 {
+            let c = self.proj_centre;
+            let to_proj = nalgebra::Vector3::new(c.x - p[0], c.y - p[1], c.z - p[2]);
+            let cos = (n[0] * to_proj.x + n[1] * to_proj.y + n[2] * to_proj.z).abs()
+                / to_proj.norm().max(1e-9);
+            if n[3] > 0.0 && cos < rec.min_incidence_cosine {
+                return None;
+            }
+        }
+        let quality = match self.row_quality {
+            Some(r) => self.col_quality[i].min(r[i]),
+            None => self.col_quality[i],
+        };
+        let (position, normal) = if self.identity {
+            ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
+        } else {
+            let f = |v: f32| f64::from(v);
+            let q = self.t_scanner_cam * Point3::new(f(p[0]), f(p[1]), f(p[2]));
+            let m = self.t_scanner_cam.rotation * nalgebra::Vector3::new(f(n[0]), f(n[1]), f(n[2]));
+            (
+                [q.x as f32, q.y as f32, q.z as f32],
+                [m.x as f32, m.y as f32, m.z as f32],
+            )
+        };
+        Some(CloudPoint {
+            position,
+            normal,
+            quality,
+            u: (i % self.width) as u32,
+            v: (i / self.width) as u32,
+            camera: self.camera,
+        })
+    }
+
+    /// The rows `r0..r1` of an image whose range image holds rows `first_row..`: only pixels
+    /// with a decoded column can hold a point, so only those are looked at.
+    fn rows(
+        &self,
+        image: &[[f32; 4]],
+        first_row: usize,
+        (r0, r1): (usize, usize),
+        normal: impl Fn(usize) -> [f32; 4],
+    ) -> Vec<CloudPoint> {
+        (r0 * self.width..r1 * self.width)
+            .filter(|&i| self.col_quality[i] > 0.0)
+            .filter_map(|i| self.point(image, first_row, i, &normal))
+            .collect()
+    }
+
+    /// The GPU path: points from the whole range image and its dense normals.
+    fn dense(
+        &self,
+        setup: &TriangulateSetup,
+        image: &[[f32; 4]],
+        normals: &[[f32; 4]],
+        threads: usize,
+    ) -> Vec<CloudPoint> {
+        let rows = setup.height as usize;
+        par_bands(
+            rows.div_ceil(PACK_BAND_ROWS),
+            threads,
+            || (),
+            |band, _| {
+                let r0 = band * PACK_BAND_ROWS;
+                self.rows(image, 0, (r0, (r0 + PACK_BAND_ROWS).min(rows)), |i| {
+                    normals[i]
+                })
+            },
+        )
+    }
+
+    /// The CPU path: each band of rows triangulated (with the row above and below, which its
+    /// normals and support read) into a band-sized range image, then packed.
+    fn cpu_bands(
+        &self,
+        setup: &TriangulateSetup,
+        decoded: &Decoded,
+        rays: &[[f32; 2]],
+        threads: usize,
+    ) -> Vec<CloudPoint> {
+        let (w, h) = (setup.width as usize, setup.height as usize);
+        par_bands(
+            h.div_ceil(PACK_BAND_ROWS),
+            threads,
+            Vec::new,
+            |band, image| {
+                let r0 = band * PACK_BAND_ROWS;
+                let r1 = (r0 + PACK_BAND_ROWS).min(h);
+                let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
+                image.resize((hi - lo) * w, [0.0; 4]);
+                tri::triangulate_span(setup, decoded, rays, lo * w, image);
+                let image_setup = TriangulateSetup {
+                    height: (hi - lo) as u32,
+                    ..*setup
+                };
+                self.rows(image, lo, (r0, r1), |li| {
+                    tri::normal_at(&image_setup, image, li, NORMAL_MAX_STEP_FOOTPRINTS)
+                })
+            },
+        )
+    }
+}
+
+/// `f(band, state)` for every band in 0..bands on `threads` threads (bands dealt round-robin,
+/// so that a lit region in one part of the image is shared out; `init` makes each thread's
+/// reusable state), the results concatenated in band order.
+fn par_bands<T: Send, S>(
+    bands: usize,
     threads: usize,
-    candidate: impl Fn(usize) -> bool + Sync,
-    f: impl Fn(usize) -> Option<T> + Sync,
+    init: impl Fn() -> S + Sync,
+    f: impl Fn(usize, &mut S) -> Vec<T> + Sync,
 ) -> Vec<T> {
-    let chunks = 4 * threads.max(1);
-    let size = n.div_ceil(chunks).max(1);
+    let threads = threads.max(1);
     let mut parts: Vec<(usize, Vec<T>)> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads.max(1))
+        let workers: Vec<_> = (0..threads)
             .map(|w| {
-                let (f, candidate) = (&f, &candidate);
+                let (f, init) = (&f, &init);
                 s.spawn(move || {
-                    (w..chunks)
-                        .step_by(threads.max(1))
-                        .map(|c| {
-                            let range = (c * size).min(n)..((c + 1) * size).min(n);
-                            let part: Vec<T> =
-                                range.filter(|&i| candidate(i)).filter_map(f).collect();
-                            (c, part)
-                        })
+                    let mut state = init();
+                    (w..bands)
+                        .step_by(threads)
+                        .map(|b| (b, f(b, &mut state)))
                         .collect::<Vec<_>>()
                 })
             })
@@ -500,7 +595,7 @@ fn par_filter_map<T: Send>(
             })
             .collect()
     });
-    parts.sort_by_key(|(c, _)| *c);
+    parts.sort_by_key(|(b, _)| *b);
     let mut out = Vec::with_capacity(parts.iter().map(|(_, v)| v.len()).sum());
     for (_, v) in parts {
         out.extend(v);
@@ -541,5 +636,108 @@ pub fn transform_points(points: &mut [CloudPoint], t_target_scanner: &nalgebra::
             * nalgebra::Vector3::new(f(p.normal[0]), f(p.normal[1]), f(p.normal[2]));
         p.position = [q.x as f32, q.y as f32, q.z as f32];
         p.normal = [n.x as f32, n.y as f32, n.z as f32];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use arch3d_kernels::triangulate::LensF32;
+
+    const W: usize = 64;
+    /// Not a multiple of the band height, so that the last band is short.
+    const H: usize = 75;
+
+    fn setup() -> TriangulateSetup {
+        let (c, s) = (0.3f32.cos(), 0.3f32.sin());
+        TriangulateSetup {
+            camera: LensF32 {
+                fx: 500.0,
+                fy: 502.0,
+                cx: 31.5,
+                cy: 37.0,
+                dist: [0.0; 5],
+            },
+            projector: LensF32 {
+                fx: 600.0,
+                fy: 600.0,
+                cx: 400.0,
+                cy: 300.0,
+                dist: [-0.1, 0.05, 0.001, -0.002, 0.0],
+            },
+            // The projector 60 mm beside the camera, turned 0.3 rad towards it.
+            r_proj_cam: [[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]],
+            t_proj_cam: [-60.0, 0.0, 5.0],
+            width: W as u32,
+            height: H as u32,
+        }
+    }
+
+    /// Columns of a wavy surface z = 300 + 8 sin(x / 6) mm, with an unlit corner and holes.
+    fn columns(setup: &TriangulateSetup, rays: &[[f32; 2]]) -> (Vec<f32>, Vec<f32>) {
+        let (mut col, mut quality) = (vec![f32::NAN; W * H], vec![0.0; W * H]);
+        for (i, r) in rays.iter().enumerate() {
+            let (u, v) = (i % W, i / W);
+            if u + v < 12 || (u * 7 + v * 3) % 23 == 0 {
+                continue;
+            }
+            // Depth along the ray by fixed-point iteration on the surface.
+            let mut z = 300.0f32;
+            for _ in 0..20 {
+                z = 300.0 + 8.0 * (r[0] * z / 6.0).sin();
+            }
+            let x = [r[0] * z, r[1] * z, z];
+            let m = &setup.r_proj_cam;
+            let t = setup.t_proj_cam;
+            let xp: Vec<f32> = (0..3)
+                .map(|k| m[k][0] * x[0] + m[k][1] * x[1] + m[k][2] * x[2] + t[k])
+                .collect();
+            let p = &setup.projector;
+            let d = tri::distort_f32([xp[0] / xp[2], xp[1] / xp[2]], &p.dist);
+            col[i] = d[0] * p.fx + p.cx;
+            quality[i] = 0.5 + 0.5 * ((u + v) % 2) as f32;
+        }
+        (col, quality)
+    }
+
+    #[test]
+    fn banded_cpu_packing_equals_the_dense_kernels_and_packing() {
+        let setup = setup();
+        let rays = tri::camera_rays(&setup, 2);
+        let (col, quality) = columns(&setup, &rays);
+        let decoded = Decoded {
+            col: &col,
+            col_quality: &quality,
+            row: None,
+        };
+        let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
+            .expect("cpu")
+            .with_min_support(4)
+            .with_min_incidence_cosine(0.3);
+        let packer = Packer {
+            rec: &rec,
+            width: W,
+            fx: setup.camera.fx,
+            col_quality: &quality,
+            row_quality: None,
+            t_scanner_cam: nalgebra::Isometry3::translation(1.0, 2.0, 3.0),
+            identity: false,
+            proj_centre: nalgebra::Vector3::new(60.0, 0.0, 10.0),
+            camera: 0,
+        };
+        let image = tri::triangulate_cpu(&setup, &decoded, 2);
+        let normals = tri::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
+        let dense = packer.dense(&setup, &image, &normals, 2);
+        let lit = quality.iter().filter(|q| **q > 0.0).count();
+        // Most lit pixels give a point; the support and incidence tests drop some.
+        assert!(
+            dense.len() > lit / 2 && dense.len() < lit,
+            "{} of {lit}",
+            dense.len()
+        );
+        for threads in [1, 3] {
+            let banded = packer.cpu_bands(&setup, &decoded, &rays, threads);
+            assert_eq!(banded, dense, "{threads} threads");
+        }
     }
 }

@@ -428,49 +428,62 @@ pub fn triangulate_cpu_into(
     threads: usize,
     out: &mut Vec<[f32; 4]>,
 ) {
-    let g = Geometry { setup: *setup };
     // Every element is written below, so a reused buffer is only resized (shrunk or grown),
     // not zeroed serially first.
     out.resize(decoded.col.len(), [0.0; 4]);
     par_chunks(out, 1, threads, |start, chunk| {
-        if decoded.row.is_some() {
-            for (k, o) in chunk.iter_mut().enumerate() {
-                let i = start + k;
-                *o = g.two_view_pixel(rays[i], packed(decoded, i));
-            }
-            return;
-        }
-        // Columns only: the chunk's decoded pixels go through the Newton steps in batches.
-        let mut batch = [0usize; LANES];
-        let mut filled = 0;
-        let flush = |chunk: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
-            let lane = |l: usize| start + batch[l.min(filled - 1)];
-            let ray: [V3; LANES] = std::array::from_fn(|l| {
-                let r = rays[lane(l)];
-                [r[0], r[1], 1.0]
-            });
-            let col: [f32; LANES] = std::array::from_fn(|l| decoded.col[lane(l)]);
-            let points = g.column_points(&ray, &col);
-            for (k, p) in batch[..filled].iter().zip(points) {
-                chunk[*k] = p;
-            }
-        };
-        for k in 0..chunk.len() {
-            if decoded.col_quality[start + k] > 0.0 {
-                batch[filled] = k;
-                filled += 1;
-                if filled == LANES {
-                    flush(chunk, &batch, filled);
-                    filled = 0;
-                }
-            } else {
-                chunk[k] = [0.0; 4];
-            }
-        }
-        if filled > 0 {
-            flush(chunk, &batch, filled);
-        }
+        triangulate_span(setup, decoded, rays, start, chunk)
     });
+}
+
+/// The CPU mirror for the pixels `start..start + out.len()` on the calling thread (for a caller
+/// that works through the image in bands of its own); `rays` is the whole image's table from
+/// [`camera_rays`].
+pub fn triangulate_span(
+    setup: &TriangulateSetup,
+    decoded: &Decoded,
+    rays: &[[f32; 2]],
+    start: usize,
+    out: &mut [[f32; 4]],
+) {
+    let g = Geometry { setup: *setup };
+    if decoded.row.is_some() {
+        for (k, o) in out.iter_mut().enumerate() {
+            let i = start + k;
+            *o = g.two_view_pixel(rays[i], packed(decoded, i));
+        }
+        return;
+    }
+    // Columns only: the decoded pixels go through the Newton steps in batches.
+    let mut batch = [0usize; LANES];
+    let mut filled = 0;
+    let flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
+        let lane = |l: usize| start + batch[l.min(filled - 1)];
+        let ray: [V3; LANES] = std::array::from_fn(|l| {
+            let r = rays[lane(l)];
+            [r[0], r[1], 1.0]
+        });
+        let col: [f32; LANES] = std::array::from_fn(|l| decoded.col[lane(l)]);
+        let points = g.column_points(&ray, &col);
+        for (k, p) in batch[..filled].iter().zip(points) {
+            out[*k] = p;
+        }
+    };
+    for k in 0..out.len() {
+        if decoded.col_quality[start + k] > 0.0 {
+            batch[filled] = k;
+            filled += 1;
+            if filled == LANES {
+                flush(out, &batch, filled);
+                filled = 0;
+            }
+        } else {
+            out[k] = [0.0; 4];
+        }
+    }
+    if filled > 0 {
+        flush(out, &batch, filled);
+    }
 }
 
 fn tangent(p: [f32; 4], lo: [f32; 4], hi: [f32; 4], max_step: f32) -> V3 {
