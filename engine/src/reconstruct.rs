@@ -504,10 +504,14 @@ impl Packer<'_> {
         (r0, r1): (usize, usize),
         normal: impl Fn(usize) -> [f32; 4],
     ) -> Vec<CloudPoint> {
-        (r0 * self.width..r1 * self.width)
-            .filter(|&i| self.col_quality[i] > 0.0)
-            .filter_map(|i| self.point(image, first_row, i, &normal))
-            .collect()
+        let span = r0 * self.width..r1 * self.width;
+        let decoded = self.col_quality[span.clone()].iter().filter(|q| **q > 0.0);
+        let mut out = Vec::with_capacity(decoded.count());
+        out.extend(
+            span.filter(|&i| self.col_quality[i] > 0.0)
+                .filter_map(|i| self.point(image, first_row, i, &normal)),
+        );
+        out
     }
 
     /// The GPU path: points from the whole range image and its dense normals.

@@ -196,9 +196,14 @@ fn triangulate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgr
     points[i] = out;
 }
 
+// The range-image tangent from the neighbours below and above `p`, each used when it is a
+// point nearer than max_step (squared distances against the squared step: no roots).
 fn tangent(p: vec4<f32>, lo: vec4<f32>, hi: vec4<f32>, max_step: f32) -> vec3<f32> {
-    let lo_ok = lo.w > 0.0 && distance(lo.xyz, p.xyz) < max_step;
-    let hi_ok = hi.w > 0.0 && distance(hi.xyz, p.xyz) < max_step;
+    let dl = lo.xyz - p.xyz;
+    let dh = hi.xyz - p.xyz;
+    let limit = max_step * max_step;
+    let lo_ok = lo.w > 0.0 && dot(dl, dl) < limit;
+    let hi_ok = hi.w > 0.0 && dot(dh, dh) < limit;
     if (lo_ok && hi_ok) { return hi.xyz - lo.xyz; }
     if (hi_ok) { return hi.xyz - p.xyz; }
     if (lo_ok) { return p.xyz - lo.xyz; }

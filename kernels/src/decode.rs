@@ -466,9 +466,24 @@ impl<T: Level> Mirror<'_, T> {
             // The positions first (without a branch per pixel), then their crossings.
             positions.resize(len, 0);
             let mut n = 0;
-            for a in 0..len.saturating_sub(1) {
-                positions[n] = a as u32;
-                n += usize::from(codes[at(a)] != codes[at(a + 1)]);
+            let last = len.saturating_sub(1);
+            let mut a = 0;
+            while a < last {
+                // Along a row, blocks without a change (unlit ones, mostly) are passed whole.
+                let block = (last - a).min(CHANGE_BLOCK);
+                if stride == 1 {
+                    let here = &codes[at(a)..at(a) + block];
+                    let next = &codes[at(a) + 1..at(a) + block + 1];
+                    if here.iter().zip(next).all(|(x, y)| x == y) {
+                        a += block;
+                        continue;
+                    }
+                }
+                for b in a..a + block {
+                    positions[n] = b as u32;
+                    n += usize::from(codes[at(b)] != codes[at(b + 1)]);
+                }
+                a += block;
             }
             changes.clear();
             changes.extend(positions[..n].iter().map(|&a| {
@@ -672,6 +687,9 @@ struct Change {
     after: u32,
     crossing: [f32; 2],
 }
+
+/// Pixels per block of the change search along a row.
+const CHANGE_BLOCK: usize = 16;
 
 /// Boundaries used for one side of a subpixel fit (see `scan` in the shader).
 const FIT_EDGES: usize = 3;

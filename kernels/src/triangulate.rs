@@ -486,14 +486,16 @@ pub fn triangulate_span(
     }
 }
 
+/// See `tangent` in the shader (squared distances against the squared step, no roots).
 fn tangent(p: [f32; 4], lo: [f32; 4], hi: [f32; 4], max_step: f32) -> V3 {
     let xyz = |q: [f32; 4]| [q[0], q[1], q[2]];
-    let dist = |q: [f32; 4]| {
+    let dist2 = |q: [f32; 4]| {
         let d = sub(xyz(q), xyz(p));
-        dot(d, d).sqrt()
+        dot(d, d)
     };
-    let lo_ok = lo[3] > 0.0 && dist(lo) < max_step;
-    let hi_ok = hi[3] > 0.0 && dist(hi) < max_step;
+    let limit = max_step * max_step;
+    let lo_ok = lo[3] > 0.0 && dist2(lo) < limit;
+    let hi_ok = hi[3] > 0.0 && dist2(hi) < limit;
     match (lo_ok, hi_ok) {
         (true, true) => sub(xyz(hi), xyz(lo)),
         (false, true) => sub(xyz(hi), xyz(p)),
