@@ -323,6 +323,17 @@ fn crossings(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
 
 // Adds the boundaries of one scan to the weighted normal equations of
 // coord = c0 + c1 * (along offset) + c2 * (across offset).
+// The moments of a line's two scans together (a line joins or leaves a fit whole).
+fn both(a: Scan, b: Scan) -> Scan {
+    var s = a;
+    s.w = a.w + b.w;
+    s.wp = a.wp + b.wp;
+    s.wpp = a.wpp + b.wpp;
+    s.we = a.we + b.we;
+    s.wpe = a.wpe + b.wpe;
+    return s;
+}
+
 // Every boundary has the regressors (1, pos, across), so the scan's moments give its share.
 fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Scan, across: f32) {
     let a = across;
@@ -367,8 +378,7 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
     if (lo.first == 1u && hi.first == 1u && lo.step_sign == -hi.step_sign) {
         var m = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
         var r = vec3<f32>(0.0);
-        accumulate(&m, &r, lo, 0.0);
-        accumulate(&m, &r, hi, 0.0);
+        accumulate(&m, &r, both(lo, hi), 0.0);
         // Neighbouring scan lines of the same run of stripes (the edges continue across them).
         let half = plan.fit_lines / 2u;
         var lines = 0u;
@@ -390,8 +400,7 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
                 let l = scan(q, along, limit, -1, cq);
                 let h = scan(q, along, limit, 1, cq);
                 if (l.first != 1u || h.first != 1u || l.step_sign != lo.step_sign || h.step_sign != hi.step_sign) { continue; }
-                accumulate(&m, &r, l, off);
-                accumulate(&m, &r, h, off);
+                accumulate(&m, &r, both(l, h), off);
                 lines = lines + 1u;
             }
         }

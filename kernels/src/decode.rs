@@ -452,7 +452,7 @@ impl<T: Level> Mirror<'_, T> {
     fn all_line_scans(
         &self,
         codes: &[u32],
-        scans: &mut [(Scan, Scan)],
+        fits: &mut [LineFit],
         positions: &mut Vec<u32>,
         changes: &mut Vec<Change>,
     ) {
@@ -504,9 +504,9 @@ impl<T: Level> Mirror<'_, T> {
                 let c = codes[at(start)];
                 if c != INVALID {
                     for a in start..=end {
-                        scans[at(a)] = (
-                            self.scan_back(&changes[..k], a, c),
-                            self.scan_ahead(&changes[k..], a, c),
+                        fits[at(a)] = LineFit::of(
+                            &self.scan_back(&changes[..k], a, c),
+                            &self.scan_ahead(&changes[k..], a, c),
                         );
                     }
                 }
@@ -572,11 +572,11 @@ impl<T: Level> Mirror<'_, T> {
             return false;
         }
         let edge = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * self.plan.stripe_width - 0.5;
-        out.w += weight;
-        out.wp += weight * pos;
-        out.wpp += weight * pos * pos;
-        out.we += weight * edge;
-        out.wpe += weight * pos * edge;
+        out.m.w += weight;
+        out.m.wp += weight * pos;
+        out.m.wpp += weight * pos * pos;
+        out.m.we += weight * edge;
+        out.m.wpe += weight * pos * edge;
         if out.n == 0 {
             out.first = 1;
             out.step_sign = sign;
@@ -588,7 +588,7 @@ impl<T: Level> Mirror<'_, T> {
     /// See `refine` in the shader. `scans` gives any pixel's [`Mirror::line_scans`]: the
     /// neighbouring lines' scans at the same position are those pixels' own, so a caller may
     /// compute each once.
-    fn refine(&self, codes: &[u32], scans: &[(Scan, Scan)], p: usize) -> (f32, f32) {
+    fn refine(&self, codes: &[u32], fits: &[LineFit], p: usize) -> (f32, f32) {
         let plan = &self.plan;
         let c = codes[p];
         if c == INVALID {
@@ -600,13 +600,12 @@ impl<T: Level> Mirror<'_, T> {
         } else {
             (p / self.width, self.height, self.width)
         };
-        let (lo, hi) = &scans[p];
+        let own = &fits[p];
         let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
-        if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
+        if own.state == FitState::Usable {
             let mut m = [[0.0f32; 3]; 3];
             let mut r = [0.0f32; 3];
-            accumulate(&mut m, &mut r, lo, 0.0);
-            accumulate(&mut m, &mut r, hi, 0.0);
+            accumulate(&mut m, &mut r, &own.moments, 0.0);
             let mut lines = 0;
             for k in 1..=(plan.fit_lines / 2) as usize {
                 for side in 0..2 {
@@ -625,16 +624,12 @@ impl<T: Level> Mirror<'_, T> {
                     if cq == INVALID || cq.max(c) - cq.min(c) > MAX_JUMP {
                         continue;
                     }
-                    let (l, h) = &scans[q];
-                    if l.first != 1
-                        || h.first != 1
-                        || l.step_sign != lo.step_sign
-                        || h.step_sign != hi.step_sign
-                    {
+                    // The same run of stripes: a usable fit whose steps go the same ways.
+                    let line = &fits[q];
+                    if line.state != FitState::Usable || line.back_sign != own.back_sign {
                         continue;
                     }
-                    accumulate(&mut m, &mut r, l, off);
-                    accumulate(&mut m, &mut r, h, off);
+                    accumulate(&mut m, &mut r, &line.moments, off);
                     lines += 1;
                 }
             }
@@ -648,7 +643,7 @@ impl<T: Level> Mirror<'_, T> {
                 return (det3(r, m[1], m[2]) / det, contrast);
             }
         }
-        if lo.first == 2 && hi.first == 2 {
+        if own.state == FitState::Broken {
             return (f32::NAN, 0.0);
         }
         (
@@ -661,7 +656,7 @@ impl<T: Level> Mirror<'_, T> {
 /// Adds a scan's boundaries to the normal equations of coord = c0 + c1·along + c2·across
 /// (`m` holds columns, as the shader's mat3x3): every boundary has the regressors
 /// (1, pos, across), so the scan's moments give its share.
-fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Scan, across: f32) {
+fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Moments, across: f32) {
     let a = across;
     let add = [
         [sc.w, sc.wp, a * sc.w],
@@ -701,19 +696,72 @@ const MAX_JUMP: u32 = 4;
 /// Fit weight of a multi-stripe step.
 const JUMP_WEIGHT: f32 = 0.1;
 
-/// The boundaries one scan found, as the weighted moments of the fit (the shader's `Scan`):
-/// sums of w, w·pos, w·pos², w·edge, w·pos·edge. `first`: 0 = no boundary, 1 = a boundary,
-/// 2 = the first step broke the run. Small fields, so that a band's scans stay in cache.
+/// Boundaries as the weighted moments of the fit: with pos the camera position along the scan
+/// axis relative to the pixel, edge the boundary's projector coordinate and w its weight, the
+/// sums of w, w·pos, w·pos², w·edge and w·pos·edge (the shader's `Scan` fields).
 #[derive(Default, Clone, Copy)]
-struct Scan {
+struct Moments {
     w: f32,
     wp: f32,
     wpp: f32,
     we: f32,
     wpe: f32,
+}
+
+/// The boundaries one scan found (the shader's `Scan`). `first`: 0 = no boundary, 1 = a
+/// boundary, 2 = the first step broke the run.
+#[derive(Default, Clone, Copy)]
+struct Scan {
+    m: Moments,
     n: u8,
     first: u8,
     step_sign: i8,
+}
+
+/// What a pixel's own line gives the fits (its own and its neighbours'), from its two scans:
+/// their moments together (the shader's `both`), whether they make a fit, and the stripe
+/// step's direction towards the line's start. Small, so that a band's fits stay in cache.
+#[derive(Default, Clone, Copy)]
+struct LineFit {
+    moments: Moments,
+    state: FitState,
+    back_sign: i8,
+}
+
+/// How a pixel's two scans end.
+#[derive(Default, Clone, Copy, PartialEq, Eq)]
+enum FitState {
+    /// A boundary on each side, the stripes running one way through the pixel.
+    Usable,
+    /// Both first steps broke the run: a wrong code.
+    Broken,
+    /// Otherwise: the stripe centre.
+    #[default]
+    Centre,
+}
+
+impl LineFit {
+    fn of(lo: &Scan, hi: &Scan) -> Self {
+        let state = if lo.first == 1 && hi.first == 1 && lo.step_sign == -hi.step_sign {
+            FitState::Usable
+        } else if lo.first == 2 && hi.first == 2 {
+            FitState::Broken
+        } else {
+            FitState::Centre
+        };
+        let (a, b) = (&lo.m, &hi.m);
+        LineFit {
+            moments: Moments {
+                w: a.w + b.w,
+                wp: a.wp + b.wp,
+                wpp: a.wpp + b.wpp,
+                we: a.we + b.we,
+                wpe: a.wpe + b.wpe,
+            },
+            state,
+            back_sign: lo.step_sign,
+        }
+    }
 }
 
 fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
@@ -830,7 +878,7 @@ fn decode_axis_cpu<T: Level>(
                 let mut codes = vec![INVALID; tile];
                 let mut scratch = vec![0u16; tile];
                 let (mut positions, mut changes) = (Vec::new(), Vec::new());
-                let mut scans: Vec<(Scan, Scan)> = vec![(Scan::default(), Scan::default()); tile];
+                let mut fits = vec![LineFit::default(); tile];
                 for (r0, coord, quality) in list {
                     let r1 = (r0 + band).min(height);
                     if plan.kind != AxisKind::Gray as u32 {
@@ -849,7 +897,7 @@ fn decode_axis_cpu<T: Level>(
                     // read (fits look only at valid pixels), so it is not written.
                     m.all_line_scans(
                         &codes[..len],
-                        &mut scans[..len],
+                        &mut fits[..len],
                         &mut positions,
                         &mut changes,
                     );
@@ -864,7 +912,7 @@ fn decode_axis_cpu<T: Level>(
                         (*c, *q) = if *code == INVALID {
                             (f32::NAN, 0.0)
                         } else {
-                            m.refine(&codes[..len], &scans[..len], first + p)
+                            m.refine(&codes[..len], &fits[..len], first + p)
                         };
                     }
                 }
