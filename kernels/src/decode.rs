@@ -489,11 +489,21 @@ impl<T: Level> Mirror<'_, T> {
             changes.extend(positions[..n].iter().map(|&a| {
                 let (p, q) = (at(a as usize), at(a as usize + 1));
                 let (before, after) = (codes[p], codes[q]);
+                let lit = before != INVALID && after != INVALID;
+                let (lo, hi) = (before.min(after), before.max(after));
                 Change {
                     at: a as usize,
                     before,
                     after,
                     crossing: self.crossing(p, q, before, after),
+                    back_sign: if before > after { 1 } else { -1 },
+                    continues: lit && hi - lo <= MAX_JUMP,
+                    // Between stripes lo and hi: the middle of the edges the step crosses.
+                    edge: if lit {
+                        0.5 * (lo + 1 + hi) as f32 * self.plan.stripe_width - 0.5
+                    } else {
+                        0.0
+                    },
                 }
             }));
             // Stripe by stripe: the pixels after change k − 1 up to change k share a code and
@@ -505,8 +515,8 @@ impl<T: Level> Mirror<'_, T> {
                 if c != INVALID {
                     for a in start..=end {
                         fits[at(a)] = LineFit::of(
-                            &self.scan_back(&changes[..k], a, c),
-                            &self.scan_ahead(&changes[k..], a, c),
+                            &self.scan_back(&changes[..k], a),
+                            &self.scan_ahead(&changes[k..], a),
                         );
                     }
                 }
@@ -515,79 +525,44 @@ impl<T: Level> Mirror<'_, T> {
         }
     }
 
-    /// The scan from the pixel at line position `a` (code `c`) towards the line's start, over
-    /// the changes before it (nearest last).
-    fn scan_back(&self, changes: &[Change], a: usize, c: u32) -> Scan {
+    /// The scan from the pixel at line position `a` towards the line's start, over the
+    /// changes before it (nearest last). The code on a change's near side is the one the scan
+    /// holds there (the pixel's own, then each change's far side), as in the shader.
+    fn scan_back(&self, changes: &[Change], a: usize) -> Scan {
         let mut out = Scan::default();
-        let mut cur = c;
         for e in changes.iter().rev() {
             // The change is first seen at the pixel e.at, d steps from the scanned pixel.
             let d = a - e.at;
             if d > self.plan.search_radius as usize || e.before == INVALID {
                 break;
             }
-            if !self.take(&mut out, cur, e.before, -(d as f32), e.crossing) {
+            if !take(&mut out, e, e.back_sign, -(d as f32)) {
                 break;
             }
-            cur = e.before;
         }
         out
     }
 
-    /// The scan from the pixel at line position `a` (code `c`) towards the line's end, over
-    /// the changes at and after it (nearest first).
-    fn scan_ahead(&self, changes: &[Change], a: usize, c: u32) -> Scan {
+    /// The scan from the pixel at line position `a` towards the line's end, over the changes
+    /// at and after it (nearest first).
+    fn scan_ahead(&self, changes: &[Change], a: usize) -> Scan {
         let mut out = Scan::default();
-        let mut cur = c;
         for e in changes {
             // The change is first seen at the pixel e.at + 1, d steps from the scanned pixel.
             let d = e.at + 1 - a;
             if d > self.plan.search_radius as usize || e.after == INVALID {
                 break;
             }
-            if !self.take(&mut out, cur, e.after, (d - 1) as f32, e.crossing) {
+            if !take(&mut out, e, -e.back_sign, (d - 1) as f32) {
                 break;
             }
-            cur = e.after;
         }
         out
     }
 
-    /// One step of `scan` in the shader where the code changes from `cur` to `cq`: adds the
-    /// boundary at `pos_a` + its crossing, or ends the scan (`false`).
-    #[inline(always)]
-    fn take(&self, out: &mut Scan, cur: u32, cq: u32, pos_a: f32, crossing: [f32; 2]) -> bool {
-        let sign = if cq > cur { 1 } else { -1 };
-        let jump = cq.max(cur) - cq.min(cur);
-        if jump > MAX_JUMP || (out.n > 0 && sign != out.step_sign) {
-            if out.n == 0 {
-                out.first = 2;
-            }
-            return false;
-        }
-        // Positions are relative to the scanned pixel, as in the shader.
-        let [t, weight] = crossing;
-        let pos = pos_a + t;
-        if out.n > 0 && pos.abs() > FIT_SPAN {
-            return false;
-        }
-        let edge = 0.5 * (cq.min(cur) + 1 + cq.max(cur)) as f32 * self.plan.stripe_width - 0.5;
-        out.m.w += weight;
-        out.m.wp += weight * pos;
-        out.m.wpp += weight * pos * pos;
-        out.m.we += weight * edge;
-        out.m.wpe += weight * pos * edge;
-        if out.n == 0 {
-            out.first = 1;
-            out.step_sign = sign;
-        }
-        out.n += 1;
-        usize::from(out.n) < FIT_EDGES
-    }
-
-    /// See `refine` in the shader. `scans` gives any pixel's [`Mirror::line_scans`]: the
-    /// neighbouring lines' scans at the same position are those pixels' own, so a caller may
-    /// compute each once.
+    /// See `refine` in the shader. `fits` holds every valid pixel's [`LineFit`]: the
+    /// neighbouring lines' fits at the same position are those pixels' own, so each is
+    /// computed once.
     fn refine(&self, codes: &[u32], fits: &[LineFit], p: usize) -> (f32, f32) {
         let plan = &self.plan;
         let c = codes[p];
@@ -674,13 +649,48 @@ fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Moments, across: f32
 }
 
 /// A place along a scan line where the code changes, between the pixel at line position `at`
-/// and the next: the codes on either side (either may be [`INVALID`]) and the crossing there.
+/// and the next: the codes on either side (either may be [`INVALID`]), the crossing there,
+/// the sign of the stripe step read towards the line's start (ahead it is the opposite),
+/// whether the step continues a run (both sides lit, at most [`MAX_JUMP`] stripes) and the
+/// boundary's projector coordinate.
 #[derive(Clone, Copy)]
 struct Change {
     at: usize,
     before: u32,
     after: u32,
     crossing: [f32; 2],
+    back_sign: i8,
+    continues: bool,
+    edge: f32,
+}
+
+/// One step of `scan` in the shader, at change `e` met with step sign `sign`: adds the
+/// boundary at `pos_a` + its crossing, or ends the scan (`false`).
+#[inline(always)]
+fn take(out: &mut Scan, e: &Change, sign: i8, pos_a: f32) -> bool {
+    if !e.continues || (out.n > 0 && sign != out.step_sign) {
+        if out.n == 0 {
+            out.first = 2;
+        }
+        return false;
+    }
+    // Positions are relative to the scanned pixel, as in the shader.
+    let [t, weight] = e.crossing;
+    let pos = pos_a + t;
+    if out.n > 0 && pos.abs() > FIT_SPAN {
+        return false;
+    }
+    out.m.w += weight;
+    out.m.wp += weight * pos;
+    out.m.wpp += weight * pos * pos;
+    out.m.we += weight * e.edge;
+    out.m.wpe += weight * pos * e.edge;
+    if out.n == 0 {
+        out.first = 1;
+        out.step_sign = sign;
+    }
+    out.n += 1;
+    usize::from(out.n) < FIT_EDGES
 }
 
 /// Pixels per block of the change search along a row.
