@@ -568,26 +568,31 @@ impl Packer<'_> {
     }
 }
 
-/// `f(band, state)` for every band in 0..bands on `threads` threads (bands dealt round-robin,
-/// so that a lit region in one part of the image is shared out; `init` makes each thread's
-/// reusable state), the results concatenated in band order.
+/// `f(band, state)` for every band in 0..bands on `threads` threads (each takes the next band
+/// from a shared counter, so that one that meets the lit part of the image does not hold the
+/// others up; `init` makes each thread's reusable state), the results concatenated in band
+/// order.
 fn par_bands<T: Send, S>(
     bands: usize,
     threads: usize,
     init: impl Fn() -> S + Sync,
     f: impl Fn(usize, &mut S) -> Vec<T> + Sync,
 ) -> Vec<T> {
-    let threads = threads.max(1);
+    let counter = std::sync::atomic::AtomicUsize::new(0);
     let mut parts: Vec<(usize, Vec<T>)> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads)
-            .map(|w| {
-                let (f, init) = (&f, &init);
+        let workers: Vec<_> = (0..threads.max(1))
+            .map(|_| {
+                let (f, init, counter) = (&f, &init, &counter);
                 s.spawn(move || {
                     let mut state = init();
-                    (w..bands)
-                        .step_by(threads)
-                        .map(|b| (b, f(b, &mut state)))
-                        .collect::<Vec<_>>()
+                    let mut done = Vec::new();
+                    loop {
+                        let b = counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if b >= bands {
+                            break done;
+                        }
+                        done.push((b, f(b, &mut state)));
+                    }
                 })
             })
             .collect();

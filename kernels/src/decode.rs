@@ -850,10 +850,9 @@ fn decode_axis_cpu<T: Level>(
 ) {
     let (width, height) = (view.width as usize, view.height as usize);
     let n = view.pixels();
-    // Every element is written below; the fill only keeps the buffers initialised.
-    out.coord.clear();
+    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
+    // not refilled serially first.
     out.coord.resize(n, f32::NAN);
-    out.quality.clear();
     out.quality.resize(n, 0.0);
     let (coord, quality) = (&mut out.coord, &mut out.quality);
     let halo = plan.halo_rows() as usize;
@@ -871,25 +870,31 @@ fn decode_axis_cpu<T: Level>(
         fine_trig: &fine_trig,
         cue_trig: &cue_trig,
     };
-    // Bands are dealt round-robin, so that each worker gets rows from all over the image.
-    let workers = threads.max(1);
-    let mut jobs: Vec<Vec<Band>> = (0..workers).map(|_| Vec::new()).collect();
-    let bands = coord
+    // Workers take the next band from a queue, so that one that meets the lit part of the
+    // image does not hold the others up.
+    let bands: Vec<Band> = coord
         .chunks_mut(band * width)
-        .zip(quality.chunks_mut(band * width));
-    for (i, (c, q)) in bands.enumerate() {
-        jobs[i % workers].push((i * band, c, q));
-    }
+        .zip(quality.chunks_mut(band * width))
+        .enumerate()
+        .map(|(i, (c, q))| (i * band, c, q))
+        .collect();
+    let queue = std::sync::Mutex::new(bands.into_iter());
+    let next = || {
+        queue
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .next()
+    };
     std::thread::scope(|s| {
-        for list in jobs {
-            let mirror = &mirror;
+        for _ in 0..threads.max(1) {
+            let (mirror, next) = (&mirror, &next);
             s.spawn(move || {
                 let tile = (band + 2 * halo) * width;
                 let mut codes = vec![INVALID; tile];
                 let mut scratch = vec![0u16; tile];
                 let (mut positions, mut changes) = (Vec::new(), Vec::new());
                 let mut fits = vec![LineFit::default(); tile];
-                for (r0, coord, quality) in list {
+                while let Some((r0, coord, quality)) = next() {
                     let r1 = (r0 + band).min(height);
                     if plan.kind != AxisKind::Gray as u32 {
                         let m = mirror(r0, r1);
