@@ -442,25 +442,25 @@ struct Packer<'a> {
 }
 
 impl Packer<'_> {
-    /// The point of image pixel `i` from `image`, the range image of rows `first_row..`, with
-    /// `normal` the normal at an index of `image`.
+    /// The point of pixel (column, row) `(x, y)` from `image`, the range image of rows
+    /// `first_row..`, with `normal` the normal at a pixel of `image` (its own rows).
     fn point(
         &self,
         image: &[[f32; 4]],
         first_row: usize,
-        i: usize,
-        normal: impl Fn(usize) -> [f32; 4],
+        (x, y): (usize, usize),
+        normal: impl Fn((usize, usize)) -> [f32; 4],
     ) -> Option<CloudPoint> {
         let rec = self.rec;
-        let li = i - first_row * self.width;
-        let p = image[li];
+        let (i, local) = (y * self.width + x, (x, y - first_row));
+        let p = image[local.1 * self.width + x];
         if p[3] <= 0.0 || !(rec.depth_range_mm.0..=rec.depth_range_mm.1).contains(&p[2]) {
             return None;
         }
-        if rec.min_support > 0 && support(image, li, self.width, self.fx) < rec.min_support {
+        if rec.min_support > 0 && support(image, local, self.width, self.fx) < rec.min_support {
             return None;
         }
-        let n = normal(li);
+        let n = normal(local);
         if rec.min_incidence_cosine > 0.0 {
             let c = self.proj_centre;
             let to_proj = nalgebra::Vector3::new(c.x - p[0], c.y - p[1], c.z - p[2]);
@@ -489,8 +489,8 @@ impl Packer<'_> {
             position,
             normal,
             quality,
-            u: (i % self.width) as u32,
-            v: (i / self.width) as u32,
+            u: x as u32,
+            v: y as u32,
             camera: self.camera,
         })
     }
@@ -502,15 +502,25 @@ impl Packer<'_> {
         image: &[[f32; 4]],
         first_row: usize,
         (r0, r1): (usize, usize),
-        normal: impl Fn(usize) -> [f32; 4],
+        normal: impl Fn((usize, usize)) -> [f32; 4],
     ) -> Vec<CloudPoint> {
-        let span = r0 * self.width..r1 * self.width;
-        let decoded = self.col_quality[span.clone()].iter().filter(|q| **q > 0.0);
-        let mut out = Vec::with_capacity(decoded.count());
-        out.extend(
-            span.filter(|&i| self.col_quality[i] > 0.0)
-                .filter_map(|i| self.point(image, first_row, i, &normal)),
-        );
+        let w = self.width;
+        let quality = &self.col_quality[r0 * w..r1 * w];
+        let mut out = Vec::with_capacity(quality.iter().filter(|q| **q > 0.0).count());
+        for (dy, row) in quality.chunks(w).enumerate() {
+            // Blocks of unlit pixels (most of an image) are passed whole.
+            for (b, block) in row.chunks(32).enumerate() {
+                if !block.iter().any(|q| *q > 0.0) {
+                    continue;
+                }
+                for (j, q) in block.iter().enumerate() {
+                    if *q > 0.0 {
+                        let pixel = (32 * b + j, r0 + dy);
+                        out.extend(self.point(image, first_row, pixel, &normal));
+                    }
+                }
+            }
+        }
         out
     }
 
@@ -529,8 +539,8 @@ impl Packer<'_> {
             || (),
             |band, _| {
                 let r0 = band * PACK_BAND_ROWS;
-                self.rows(image, 0, (r0, (r0 + PACK_BAND_ROWS).min(rows)), |i| {
-                    normals[i]
+                self.rows(image, 0, (r0, (r0 + PACK_BAND_ROWS).min(rows)), |(x, y)| {
+                    normals[y * self.width + x]
                 })
             },
         )
@@ -560,8 +570,8 @@ impl Packer<'_> {
                     height: (hi - lo) as u32,
                     ..*setup
                 };
-                self.rows(image, lo, (r0, r1), |li| {
-                    tri::normal_at(&image_setup, image, li, NORMAL_MAX_STEP_FOOTPRINTS)
+                self.rows(image, lo, (r0, r1), |pixel| {
+                    tri::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS)
                 })
             },
         )
@@ -612,10 +622,12 @@ fn par_bands<T: Send, S>(
     out
 }
 
-fn support(points: &[[f32; 4]], i: usize, width: usize, fx: f32) -> u32 {
-    let p = points[i];
+/// How many of the 8 neighbours of pixel (column, row) `(x, y)` of the range image `points`
+/// hold a point within [`SUPPORT_FOOTPRINTS`] pixel footprints of its own.
+fn support(points: &[[f32; 4]], (x, y): (usize, usize), width: usize, fx: f32) -> u32 {
+    let p = points[y * width + x];
     let reach = SUPPORT_FOOTPRINTS * p[2].abs() / fx.max(1e-6);
-    let (x, y) = ((i % width) as isize, (i / width) as isize);
+    let (x, y) = (x as isize, y as isize);
     let height = (points.len() / width) as isize;
     let mut n = 0;
     for dy in -1..=1isize {

@@ -362,6 +362,8 @@ impl Geometry {
 
 /// Rays triangulated side by side by the CPU mirror's column path.
 const LANES: usize = 8;
+/// Pixels per block whose decoded columns are tested at once (and skipped when none is).
+const SKIP_BLOCK: usize = 32;
 
 fn packed(d: &Decoded, i: usize) -> [f32; 4] {
     match d.row {
@@ -469,16 +471,26 @@ pub fn triangulate_span(
             out[*k] = p;
         }
     };
-    for k in 0..out.len() {
-        if decoded.col_quality[start + k] > 0.0 {
-            batch[filled] = k;
-            filled += 1;
-            if filled == LANES {
-                flush(out, &batch, filled);
-                filled = 0;
+    let quality = &decoded.col_quality[start..start + out.len()];
+    for (b, block) in quality.chunks(SKIP_BLOCK).enumerate() {
+        let first = b * SKIP_BLOCK;
+        // Unlit blocks (most of an image) are cleared whole.
+        if !block.iter().any(|q| *q > 0.0) {
+            out[first..first + block.len()].fill([0.0; 4]);
+            continue;
+        }
+        for (j, q) in block.iter().enumerate() {
+            let k = first + j;
+            if *q > 0.0 {
+                batch[filled] = k;
+                filled += 1;
+                if filled == LANES {
+                    flush(out, &batch, filled);
+                    filled = 0;
+                }
+            } else {
+                out[k] = [0.0; 4];
             }
-        } else {
-            out[k] = [0.0; 4];
         }
     }
     if filled > 0 {
@@ -527,28 +539,32 @@ pub fn normals_cpu_into(
     // Every element is written below, so a reused buffer is only resized (shrunk or grown),
     // not zeroed serially first.
     out.resize(points.len(), [0.0; 4]);
-    par_chunks(out, setup.width as usize, threads, |start, chunk| {
-        for (k, o) in chunk.iter_mut().enumerate() {
-            *o = normal_at(setup, points, start + k, max_step_footprints);
+    let w = setup.width as usize;
+    // Chunks are whole rows, so that each pixel's column and row follow without a division.
+    par_chunks(out, w, threads, |start, chunk| {
+        for (r, row) in chunk.chunks_mut(w).enumerate() {
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = normal_at(setup, points, (x, start / w + r), max_step_footprints);
+            }
         }
     });
 }
 
-/// The `normals` entry point at one pixel `i` of the range image `points`: (nx, ny, nz, 1)
-/// towards the camera, or zeros without a point or a tangent plane.
+/// The `normals` entry point at pixel (column, row) `(x, y)` of the range image `points`:
+/// (nx, ny, nz, 1) towards the camera, or zeros without a point or a tangent plane.
 pub fn normal_at(
     setup: &TriangulateSetup,
     points: &[[f32; 4]],
-    i: usize,
+    (x, y): (usize, usize),
     max_step_footprints: f32,
 ) -> [f32; 4] {
     let (w, h) = (setup.width as usize, setup.height as usize);
+    let i = y * w + x;
     let p = points[i];
     if p[3] <= 0.0 {
         return [0.0; 4];
     }
     let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
-    let (x, y) = (i % w, i / w);
     let max_step = max_step_footprints * p[2] / focal;
     let at = |j: Option<usize>| j.map_or([0.0; 4], |j| points[j]);
     let l = at((x > 0).then(|| i - 1));
