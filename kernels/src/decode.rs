@@ -365,7 +365,10 @@ impl<T: Level> Mirror<'_, T> {
         }
     }
 
-    fn phase_of(&self, first: u32, trig: &[(f32, f32)], p: usize) -> (f32, f32) {
+    /// The sums s = Σ v_j sin δ_j, c = Σ v_j cos δ_j of `phase_of` in the shader, and the
+    /// amplitude 2/N·|(s, c)|; the phase itself is taken only where the amplitude passes
+    /// ([`phase_angle`]), which spares the arctangent of every unlit pixel.
+    fn phase_sums(&self, first: u32, trig: &[(f32, f32)], p: usize) -> (f32, f32, f32) {
         let steps = trig.len();
         let (mut s, mut c) = (0.0f32, 0.0f32);
         for (j, (sin, cos)) in trig.iter().enumerate() {
@@ -373,21 +376,17 @@ impl<T: Level> Mirror<'_, T> {
             s += v * sin;
             c += v * cos;
         }
-        let mut phi = s.atan2(c);
-        if phi < 0.0 {
-            phi += TAU;
-        }
-        (phi, 2.0 / steps as f32 * (s * s + c * c).sqrt())
+        (s, c, 2.0 / steps as f32 * (s * s + c * c).sqrt())
     }
 
     /// (coordinate, quality); quality 0 when invalid.
     fn phase_pixel(&self, p: usize) -> (f32, f32) {
         let plan = &self.plan;
-        let (phi, amp) = self.phase_of(plan.phase_first, self.fine_trig, p);
+        let (s, c, amp) = self.phase_sums(plan.phase_first, self.fine_trig, p);
         if !(amp >= plan.min_modulation) {
             return (f32::NAN, 0.0);
         }
-        let fine_px = phi / TAU * plan.phase_period;
+        let fine_px = phase_angle(s, c) / TAU * plan.phase_period;
         let gray_phase = plan.kind == AxisKind::GrayPhase as u32;
         let coarse_px = if gray_phase {
             let w = self.level(plan.white, p);
@@ -404,8 +403,8 @@ impl<T: Level> Mirror<'_, T> {
             }
             k as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
         } else {
-            let (cue, _) = self.phase_of(plan.cue_first, self.cue_trig, p);
-            cue / TAU * plan.cue_period
+            let (s, c, _) = self.phase_sums(plan.cue_first, self.cue_trig, p);
+            phase_angle(s, c) / TAU * plan.cue_period
         };
         let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
         if u < -0.5 || u > plan.extent - 0.5 {
@@ -791,6 +790,16 @@ fn gray_to_binary(g: u32) -> u32 {
 
 fn binary_to_gray(b: u32) -> u32 {
     b ^ (b >> 1)
+}
+
+/// The phase in [0, 2π) of the sums `s`, `c` (see `phase_of` in the shader).
+fn phase_angle(s: f32, c: f32) -> f32 {
+    let phi = s.atan2(c);
+    if phi < 0.0 {
+        phi + TAU
+    } else {
+        phi
+    }
 }
 
 fn unwrap_px(fine_px: f32, coarse_px: f32, period: f32) -> f32 {
