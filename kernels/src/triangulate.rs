@@ -219,6 +219,39 @@ pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
     p
 }
 
+/// [`undistort_f32`] for [`LANES`] points at once: each lane takes the same steps and stops
+/// where it stops, the lanes side by side so that their divisions overlap.
+fn undistort_lanes(target: &[[f32; 2]; LANES], k: &[f32; 5]) -> [[f32; 2]; LANES] {
+    let mut p = *target;
+    let mut active = [true; LANES];
+    for _ in 0..8 {
+        for l in 0..LANES {
+            let (x, y) = (p[l][0], p[l][1]);
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
+            let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
+            let d = distort_f32(p[l], k);
+            let e = [d[0] - target[l][0], d[1] - target[l][1]];
+            let a = radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x;
+            let b = 2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y;
+            let dd = radial + 2.0 * y * y * dr + 6.0 * k[2] * y + 2.0 * k[3] * x;
+            let det = a * dd - b * b;
+            let moving = active[l] && !(e[0].abs().max(e[1].abs()) < 1e-7) && !(det.abs() < 1e-12);
+            if moving {
+                p[l] = [
+                    p[l][0] - (dd * e[0] - b * e[1]) / det,
+                    p[l][1] - (-b * e[0] + a * e[1]) / det,
+                ];
+            }
+            active[l] = moving;
+        }
+        if !active.contains(&true) {
+            break;
+        }
+    }
+    p
+}
+
 struct Geometry {
     setup: TriangulateSetup,
 }
@@ -234,13 +267,6 @@ impl Geometry {
     }
     fn t(&self) -> V3 {
         self.setup.t_proj_cam
-    }
-    fn proj_normalised(&self, pixel: [f32; 2]) -> [f32; 2] {
-        let p = &self.setup.projector;
-        undistort_f32(
-            [(pixel[0] - p.cx) / p.fx, (pixel[1] - p.cy) / p.fy],
-            &p.dist,
-        )
     }
 
     /// See `column_point` in the shader: Newton on the depth along the ray, here for
@@ -281,66 +307,70 @@ impl Geometry {
         })
     }
 
-    fn two_view_point(&self, ray: V3, proj_pixel: [f32; 2]) -> [f32; 4] {
-        let pn = self.proj_normalised(proj_pixel);
+    /// See `two_view_point` in the shader: the start, the midpoint of the common perpendicular
+    /// of the camera ray and the projector ray through the undistorted normalised projector
+    /// point `pn`; `None` for parallel rays.
+    #[inline(always)]
+    fn two_view_start(&self, ray: V3, pn: [f32; 2]) -> Option<V3> {
         let t = self.t();
         let origin = scale(self.rot_t(t), -1.0);
         let e = self.rot_t([pn[0], pn[1], 1.0]);
         let (a, b, c) = (dot(ray, ray), dot(ray, e), dot(e, e));
         let det = a * c - b * b;
         if det.abs() < 1e-12 {
-            return [0.0; 4];
+            return None;
         }
         let (r1, r2) = (dot(ray, origin), dot(e, origin));
         let s = (r1 * c - b * r2) / det;
         let u = (b * r1 - a * r2) / det;
-        let mut x = scale(add(add(scale(ray, s), origin), scale(e, u)), 0.5);
+        Some(scale(add(add(scale(ray, s), origin), scale(e, u)), 0.5))
+    }
+
+    /// One Gauss–Newton step of `two_view_point` in the shader on the reprojection error in
+    /// both devices (pixels) at `x`: the step to subtract, `None` for a singular system.
+    #[inline(always)]
+    fn two_view_step(&self, ray: V3, pn: [f32; 2], x: V3) -> Option<V3> {
+        let t = self.t();
         let cam = &self.setup.camera;
         let pr = &self.setup.projector;
         let fc = 0.5 * (cam.fx + cam.fy);
         let fp = 0.5 * (pr.fx + pr.fy);
-        for _ in 0..3 {
-            let xp = add(self.rot(x), t);
-            let ic = 1.0 / x[2];
-            let ip = 1.0 / xp[2];
-            let res = [
-                fc * (x[0] * ic - ray[0]),
-                fc * (x[1] * ic - ray[1]),
-                fp * (xp[0] * ip - pn[0]),
-                fp * (xp[1] * ip - pn[1]),
-            ];
-            let j = [
-                scale([ic, 0.0, -x[0] * ic * ic], fc),
-                scale([0.0, ic, -x[1] * ic * ic], fc),
-                scale(self.rot_t([ip, 0.0, -xp[0] * ip * ip]), fp),
-                scale(self.rot_t([0.0, ip, -xp[1] * ip * ip]), fp),
-            ];
-            let col = |k: usize| {
-                let mut s = [0.0f32; 3];
-                for jr in &j {
-                    s = add(s, scale(*jr, jr[k]));
-                }
-                s
-            };
-            let h = [col(0), col(1), col(2)];
-            let mut g = [0.0f32; 3];
-            for (jr, r) in j.iter().zip(res) {
-                g = add(g, scale(*jr, r));
-            }
-            let dh = det3(h[0], h[1], h[2]);
-            if dh.abs() < 1e-20 {
-                break;
-            }
-            let dx = [
-                det3(g, h[1], h[2]) / dh,
-                det3(h[0], g, h[2]) / dh,
-                det3(h[0], h[1], g) / dh,
-            ];
-            x = sub(x, dx);
-        }
         let xp = add(self.rot(x), t);
-        let ok = x[2] > 0.0 && xp[2] > 0.0;
-        [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
+        let ic = 1.0 / x[2];
+        let ip = 1.0 / xp[2];
+        let res = [
+            fc * (x[0] * ic - ray[0]),
+            fc * (x[1] * ic - ray[1]),
+            fp * (xp[0] * ip - pn[0]),
+            fp * (xp[1] * ip - pn[1]),
+        ];
+        let j = [
+            scale([ic, 0.0, -x[0] * ic * ic], fc),
+            scale([0.0, ic, -x[1] * ic * ic], fc),
+            scale(self.rot_t([ip, 0.0, -xp[0] * ip * ip]), fp),
+            scale(self.rot_t([0.0, ip, -xp[1] * ip * ip]), fp),
+        ];
+        let col = |k: usize| {
+            let mut s = [0.0f32; 3];
+            for jr in &j {
+                s = add(s, scale(*jr, jr[k]));
+            }
+            s
+        };
+        let h = [col(0), col(1), col(2)];
+        let mut g = [0.0f32; 3];
+        for (jr, r) in j.iter().zip(res) {
+            g = add(g, scale(*jr, r));
+        }
+        let dh = det3(h[0], h[1], h[2]);
+        if dh.abs() < 1e-20 {
+            return None;
+        }
+        Some([
+            det3(g, h[1], h[2]) / dh,
+            det3(h[0], g, h[2]) / dh,
+            det3(h[0], h[1], g) / dh,
+        ])
     }
 
     /// The shader's first step: the undistorted normalised ray of camera pixel `index`.
@@ -351,12 +381,36 @@ impl Geometry {
         undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist)
     }
 
-    /// The two-view point of a pixel with column and row, or zeros without both.
-    fn two_view_pixel(&self, n: [f32; 2], d: [f32; 4]) -> [f32; 4] {
-        if !(d[1] > 0.0 && d[3] > 0.0) {
-            return [0.0; 4];
+    /// [`Geometry::two_view_point`] for [`LANES`] rays at once (the same steps per lane, the
+    /// lanes side by side so that their divisions overlap).
+    fn two_view_points(&self, rays: &[V3; LANES], proj: &[[f32; 2]; LANES]) -> [[f32; 4]; LANES] {
+        let pr = &self.setup.projector;
+        let goal: [[f32; 2]; LANES] =
+            std::array::from_fn(|l| [(proj[l][0] - pr.cx) / pr.fx, (proj[l][1] - pr.cy) / pr.fy]);
+        let pn = undistort_lanes(&goal, &pr.dist);
+        let start: [Option<V3>; LANES] =
+            std::array::from_fn(|l| self.two_view_start(rays[l], pn[l]));
+        let mut x: [V3; LANES] = std::array::from_fn(|l| start[l].unwrap_or_default());
+        // Three steps, a lane stopping at its first singular system, as in the shader.
+        let mut active: [bool; LANES] = std::array::from_fn(|l| start[l].is_some());
+        for _ in 0..3 {
+            for l in 0..LANES {
+                if active[l] {
+                    match self.two_view_step(rays[l], pn[l], x[l]) {
+                        Some(dx) => x[l] = sub(x[l], dx),
+                        None => active[l] = false,
+                    }
+                }
+            }
         }
-        self.two_view_point([n[0], n[1], 1.0], [d[0], d[2]])
+        std::array::from_fn(|l| {
+            if start[l].is_none() {
+                return [0.0; 4];
+            }
+            let xp = add(self.rot(x[l]), self.t());
+            let ok = x[l][2] > 0.0 && xp[2] > 0.0;
+            [x[l][0], x[l][1], x[l][2], if ok { 1.0 } else { 0.0 }]
+        })
     }
 }
 
@@ -449,10 +503,38 @@ pub fn triangulate_span(
     out: &mut [[f32; 4]],
 ) {
     let g = Geometry { setup: *setup };
-    if decoded.row.is_some() {
-        for (k, o) in out.iter_mut().enumerate() {
+    if let Some((row, row_quality)) = decoded.row {
+        // Columns and rows: the pixels with both go through the two-view steps in batches.
+        let mut batch = [0usize; LANES];
+        let mut filled = 0;
+        let flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
+            let lane = |l: usize| start + batch[l.min(filled - 1)];
+            let ray: [V3; LANES] = std::array::from_fn(|l| {
+                let r = rays[lane(l)];
+                [r[0], r[1], 1.0]
+            });
+            let proj: [[f32; 2]; LANES] =
+                std::array::from_fn(|l| [decoded.col[lane(l)], row[lane(l)]]);
+            let points = g.two_view_points(&ray, &proj);
+            for (k, p) in batch[..filled].iter().zip(points) {
+                out[*k] = p;
+            }
+        };
+        for k in 0..out.len() {
             let i = start + k;
-            *o = g.two_view_pixel(rays[i], packed(decoded, i));
+            if decoded.col_quality[i] > 0.0 && row_quality[i] > 0.0 {
+                batch[filled] = k;
+                filled += 1;
+                if filled == LANES {
+                    flush(out, &batch, filled);
+                    filled = 0;
+                }
+            } else {
+                out[k] = [0.0; 4];
+            }
+        }
+        if filled > 0 {
+            flush(out, &batch, filled);
         }
         return;
     }
