@@ -686,27 +686,40 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         mb / 1e3 / floor_s
     );
     println!(
-        "{:<36} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>9}",
-        "path", "decode", "triang.", "normals", "total", "d+t/fl", "tot/fl", "points"
+        "decode + triangulate, the kernels alone (dense triangulation, no normals):\n{:<44} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "path", "decode", "triang.", "d+t", "×floor", "points"
     );
     for r in &rows {
+        let k = &r.kernels;
         println!(
-            "{:<36} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>8.2} {:>9}",
+            "{:<44} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>9}",
             r.device,
-            r.decode_s * 1e3,
-            r.triangulate_s * 1e3,
-            r.normals_s * 1e3,
-            r.total_s * 1e3,
-            (r.decode_s + r.triangulate_s) / floor_s,
-            r.total_s / floor_s,
-            r.points
+            k.decode_s * 1e3,
+            k.triangulate_s * 1e3,
+            (k.decode_s + k.triangulate_s) * 1e3,
+            (k.decode_s + k.triangulate_s) / floor_s,
+            r.kernel_points
         );
     }
     println!(
-        "medians over {} runs; d+t/fl = (decode + triangulate) / floor, tot/fl = total / floor; \
-         on the CPU path triang. includes the normals and the packing (one pass over bands of rows)",
-        a.repeats.max(1)
+        "a whole view (decode, triangulate, normals, points; on the CPU triangulate includes the \
+         normals and the points, one pass over bands of rows):\n{:<44} {:>9} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "path", "decode", "triang.", "normals", "total", "×floor", "points"
     );
+    for r in &rows {
+        let v = &r.view;
+        println!(
+            "{:<44} {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>7.2}ms {:>8.2} {:>9}",
+            r.device,
+            v.decode_s * 1e3,
+            v.triangulate_s * 1e3,
+            v.normals_s * 1e3,
+            r.view_total_s * 1e3,
+            r.view_total_s / floor_s,
+            r.points
+        );
+    }
+    println!("medians over {} runs", a.repeats.max(1));
     if let Some(path) = &a.json {
         let v = json!({
             "format": "arch3d-bench-reconstruct/1",
@@ -715,10 +728,17 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
             "floor_s": floor_s,
             "floor_threads": threads,
             "paths": rows.iter().map(|r| json!({
-                "device": r.device, "decode_s": r.decode_s, "triangulate_s": r.triangulate_s,
-                "normals_s": r.normals_s, "total_s": r.total_s,
-                "decode_triangulate_ratio": (r.decode_s + r.triangulate_s) / floor_s,
-                "total_ratio": r.total_s / floor_s, "points": r.points,
+                "device": r.device,
+                "kernels": {
+                    "decode_s": r.kernels.decode_s, "triangulate_s": r.kernels.triangulate_s,
+                    "ratio_to_floor": (r.kernels.decode_s + r.kernels.triangulate_s) / floor_s,
+                    "points": r.kernel_points,
+                },
+                "view": {
+                    "decode_s": r.view.decode_s, "triangulate_s": r.view.triangulate_s,
+                    "normals_s": r.view.normals_s, "total_s": r.view_total_s,
+                    "ratio_to_floor": r.view_total_s / floor_s, "points": r.points,
+                },
             })).collect::<Vec<_>>(),
         });
         fsutil::write_json(path, &v)?;

@@ -6,7 +6,7 @@ use std::time::Instant;
 use crate::capture::{CaptureManifest, FrameStack};
 use crate::error::Result;
 use crate::image::Pixels;
-use crate::reconstruct::Reconstructor;
+use crate::reconstruct::{Reconstructor, StageTimes};
 use crate::rig::Rig;
 
 /// Median seconds of one compute path.
@@ -14,15 +14,16 @@ use crate::rig::Rig;
 pub struct PathTiming {
     /// The compute path.
     pub device: String,
-    /// Decode.
-    pub decode_s: f64,
-    /// Triangulate (on the CPU path with the normals and the packing, which run in the same
-    /// pass over bands of rows).
-    pub triangulate_s: f64,
-    /// Normals and packing (GPU path; 0 on the CPU path).
-    pub normals_s: f64,
-    /// Decode + triangulate + normals + packing of one view, median over repeats.
-    pub total_s: f64,
+    /// The kernels alone (what the speed goal measures): decode, and the dense triangulation.
+    pub kernels: StageTimes,
+    /// Pixels the kernels triangulated.
+    pub kernel_points: usize,
+    /// The whole reconstruction of a view: decode, triangulate (on the CPU path with the
+    /// normals and the packing, which run in the same pass over bands of rows), normals and
+    /// packing (GPU path; 0 on the CPU path).
+    pub view: StageTimes,
+    /// Wall time of the whole reconstruction of a view.
+    pub view_total_s: f64,
     /// Points of the view (to show both paths did the same work).
     pub points: usize,
 }
@@ -62,8 +63,8 @@ fn parallel_sum<T: Sync>(s: &[T], threads: usize, f: impl Fn(&[T]) -> u64 + Sync
     })
 }
 
-/// Times decode + triangulate + normals of camera 0 on `rec`: one warm-up, then the median of
-/// `repeats` runs.
+/// Times camera 0 on `rec`, the kernels alone and the whole reconstruction taking turns: one
+/// warm-up each, then the median of `repeats` runs.
 pub fn time_path(
     rec: &Reconstructor,
     rig: &Rig,
@@ -71,23 +72,31 @@ pub fn time_path(
     manifest: &CaptureManifest,
     repeats: usize,
 ) -> Result<PathTiming> {
-    let mut runs = Vec::new();
-    let mut points = 0;
+    let (mut kernel_runs, mut view_runs) = (Vec::new(), Vec::new());
+    let (mut kernel_points, mut points) = (0, 0);
     for i in 0..=repeats.max(1) {
+        let (n, times) = rec.decode_and_triangulate(rig, 0, stack, manifest)?;
+        kernel_points = n;
         let t = Instant::now();
-        let (p, _, times) = rec.reconstruct_camera(rig, 0, stack, manifest)?;
+        let (p, _, view_times) = rec.reconstruct_camera(rig, 0, stack, manifest)?;
         let total = t.elapsed().as_secs_f64();
         points = p.len();
         if i > 0 {
-            runs.push((times, total));
+            kernel_runs.push(times);
+            view_runs.push((view_times, total));
         }
     }
+    let medians = |runs: Vec<StageTimes>| StageTimes {
+        decode_s: median(runs.iter().map(|r| r.decode_s).collect()),
+        triangulate_s: median(runs.iter().map(|r| r.triangulate_s).collect()),
+        normals_s: median(runs.iter().map(|r| r.normals_s).collect()),
+    };
     Ok(PathTiming {
         device: rec.compute().describe(),
-        decode_s: median(runs.iter().map(|r| r.0.decode_s).collect()),
-        triangulate_s: median(runs.iter().map(|r| r.0.triangulate_s).collect()),
-        normals_s: median(runs.iter().map(|r| r.0.normals_s).collect()),
-        total_s: median(runs.iter().map(|r| r.1).collect()),
+        kernels: medians(kernel_runs),
+        kernel_points,
+        view: medians(view_runs.iter().map(|r| r.0).collect()),
+        view_total_s: median(view_runs.iter().map(|r| r.1).collect()),
         points,
     })
 }

@@ -194,6 +194,69 @@ impl Reconstructor {
         Ok(())
     }
 
+    /// Decodes every axis of a view into `out`: the axes in codec order, and the seconds taken.
+    fn decode_view(
+        &self,
+        stack: &FrameStack,
+        manifest: &CaptureManifest,
+        out: &mut Vec<AxisDecode>,
+    ) -> Result<(Vec<Axis>, f64)> {
+        let t = Instant::now();
+        let (pw, ph) = manifest.projector_size;
+        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
+        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
+        self.decode_into(&stack.view(), &plans, out)?;
+        Ok((
+            axes_plans.iter().map(|(a, _)| *a).collect(),
+            t.elapsed().as_secs_f64(),
+        ))
+    }
+
+    /// The decode and triangulation kernels alone on one camera's view (the CPU mirror's dense
+    /// triangulation, or the GPU's), without normals or points: what the speed benchmark
+    /// times. The number of triangulated pixels, and the stage times.
+    pub fn decode_and_triangulate(
+        &self,
+        rig: &Rig,
+        camera: usize,
+        stack: &FrameStack,
+        manifest: &CaptureManifest,
+    ) -> Result<(usize, StageTimes)> {
+        let mut guard = self
+            .scratch
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let scratch = &mut *guard;
+        let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
+        let (col, row) = column_and_row(&axes, &scratch.decoded)?;
+        let input = Decoded {
+            col: &col.coord,
+            col_quality: &col.quality,
+            row: row.map(|r| (&r.coord[..], &r.quality[..])),
+        };
+        let setup = setup_for(rig, camera)?;
+        let t = Instant::now();
+        if let Compute::Cpu { threads } = self.compute {
+            if scratch.rays.as_ref().is_none_or(|(s, _)| *s != setup) {
+                scratch.rays = Some((setup, tri::camera_rays(&setup, threads)));
+            }
+            let rays = scratch
+                .rays
+                .as_ref()
+                .map(|(_, r)| &r[..])
+                .unwrap_or_default();
+            tri::triangulate_cpu_into(&setup, &input, rays, threads, &mut scratch.points);
+        } else {
+            self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
+        }
+        let times = StageTimes {
+            decode_s,
+            triangulate_s: t.elapsed().as_secs_f64(),
+            normals_s: 0.0,
+        };
+        Ok((scratch.points.iter().filter(|p| p[3] > 0.0).count(), times))
+    }
+
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
     pub fn reconstruct_camera(
         &self,
@@ -209,23 +272,9 @@ impl Reconstructor {
         let scratch = &mut *guard;
         let mut times = StageTimes::default();
 
-        let t = Instant::now();
-        let (pw, ph) = manifest.projector_size;
-        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
-        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
-        self.decode_into(&stack.view(), &plans, &mut scratch.decoded)?;
-        times.decode_s = t.elapsed().as_secs_f64();
-
-        let axis = |want: Axis| {
-            axes_plans
-                .iter()
-                .position(|(a, _)| *a == want)
-                .map(|i| &scratch.decoded[i])
-        };
-        let (column, row) = (axis(Axis::Column), axis(Axis::Row));
-        let col = column.ok_or_else(|| {
-            Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
-        })?;
+        let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
+        times.decode_s = decode_s;
+        let (col, row) = column_and_row(&axes, &scratch.decoded)?;
         let input = Decoded {
             col: &col.coord,
             col_quality: &col.quality,
@@ -273,10 +322,7 @@ impl Reconstructor {
             points
         };
         let valid = |d: &AxisDecode| d.quality.iter().filter(|q| **q > 0.0).count();
-        let mut decoded = Vec::new();
-        if let Some(c) = column {
-            decoded.push(("columns".to_string(), valid(c)));
-        }
+        let mut decoded = vec![("columns".to_string(), valid(col))];
         if let Some(r) = row {
             decoded.push(("rows".to_string(), valid(r)));
         }
@@ -422,6 +468,18 @@ pub fn report_json(
 
 /// How many of the 8 neighbours of pixel `i` have a valid point within
 /// [`SUPPORT_FOOTPRINTS`] footprints of pixel `i`'s point.
+/// The column decode and the row decode, if any, among `decoded` (in the order of `axes`).
+fn column_and_row<'a>(
+    axes: &[Axis],
+    decoded: &'a [AxisDecode],
+) -> Result<(&'a AxisDecode, Option<&'a AxisDecode>)> {
+    let axis = |want: Axis| axes.iter().position(|a| *a == want).map(|i| &decoded[i]);
+    let col = axis(Axis::Column).ok_or_else(|| {
+        Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
+    })?;
+    Ok((col, axis(Axis::Row)))
+}
+
 /// Rows per band of the CPU path's fused triangulation and packing: a band's range image
 /// (and the row above and below it) stays in cache.
 const PACK_BAND_ROWS: usize = 32;
