@@ -237,14 +237,7 @@ impl Reconstructor {
         let setup = setup_for(rig, camera)?;
         let t = Instant::now();
         if let Compute::Cpu { threads } = self.compute {
-            if scratch.rays.as_ref().is_none_or(|(s, _)| *s != setup) {
-                scratch.rays = Some((setup, tri::camera_rays(&setup, threads)));
-            }
-            let rays = scratch
-                .rays
-                .as_ref()
-                .map(|(_, r)| &r[..])
-                .unwrap_or_default();
+            let rays = ray_table(&mut scratch.rays, &setup, threads);
             tri::triangulate_cpu_into(&setup, &input, rays, threads, &mut scratch.points);
         } else {
             self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
@@ -301,14 +294,7 @@ impl Reconstructor {
         let points = if let Compute::Cpu { threads } = self.compute {
             // Triangulation, normals and packing in one pass over bands of rows, each band's
             // range image staying in cache.
-            if scratch.rays.as_ref().is_none_or(|(s, _)| *s != setup) {
-                scratch.rays = Some((setup, tri::camera_rays(&setup, threads)));
-            }
-            let rays = scratch
-                .rays
-                .as_ref()
-                .map(|(_, r)| &r[..])
-                .unwrap_or_default();
+            let rays = ray_table(&mut scratch.rays, &setup, threads);
             let points = packer.cpu_bands(&setup, &input, rays, threads);
             times.triangulate_s = t.elapsed().as_secs_f64();
             points
@@ -468,6 +454,19 @@ pub fn report_json(
 
 /// How many of the 8 neighbours of pixel `i` have a valid point within
 /// [`SUPPORT_FOOTPRINTS`] footprints of pixel `i`'s point.
+/// The CPU path's camera-ray table for `setup`, made when the cached one (in `cache`, with
+/// the setup it was made for) is for another.
+fn ray_table<'a>(
+    cache: &'a mut Option<(TriangulateSetup, Vec<[f32; 2]>)>,
+    setup: &TriangulateSetup,
+    threads: usize,
+) -> &'a [[f32; 2]] {
+    if cache.as_ref().is_none_or(|(s, _)| s != setup) {
+        *cache = Some((*setup, tri::camera_rays(setup, threads)));
+    }
+    cache.as_ref().map(|(_, r)| &r[..]).unwrap_or_default()
+}
+
 /// The column decode and the row decode, if any, among `decoded` (in the order of `axes`).
 fn column_and_row<'a>(
     axes: &[Axis],

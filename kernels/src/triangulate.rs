@@ -503,67 +503,51 @@ pub fn triangulate_span(
     out: &mut [[f32; 4]],
 ) {
     let g = Geometry { setup: *setup };
+    let ray = |i: usize| {
+        let r = rays[i];
+        [r[0], r[1], 1.0]
+    };
     if let Some((row, row_quality)) = decoded.row {
-        // Columns and rows: the pixels with both go through the two-view steps in batches.
-        let mut batch = [0usize; LANES];
-        let mut filled = 0;
-        let flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
-            let lane = |l: usize| start + batch[l.min(filled - 1)];
-            let ray: [V3; LANES] = std::array::from_fn(|l| {
-                let r = rays[lane(l)];
-                [r[0], r[1], 1.0]
-            });
-            let proj: [[f32; 2]; LANES] =
-                std::array::from_fn(|l| [decoded.col[lane(l)], row[lane(l)]]);
-            let points = g.two_view_points(&ray, &proj);
-            for (k, p) in batch[..filled].iter().zip(points) {
-                out[*k] = p;
-            }
-        };
-        for k in 0..out.len() {
-            let i = start + k;
-            if decoded.col_quality[i] > 0.0 && row_quality[i] > 0.0 {
-                batch[filled] = k;
-                filled += 1;
-                if filled == LANES {
-                    flush(out, &batch, filled);
-                    filled = 0;
-                }
-            } else {
-                out[k] = [0.0; 4];
-            }
-        }
-        if filled > 0 {
-            flush(out, &batch, filled);
-        }
-        return;
+        // Columns and rows: the two-view point where both were decoded.
+        let wanted = |i: usize| decoded.col_quality[i] > 0.0 && row_quality[i] > 0.0;
+        in_batches(out, start, wanted, |lane| {
+            let proj = lane.map(|i| [decoded.col[i], row[i]]);
+            g.two_view_points(&lane.map(ray), &proj)
+        });
+    } else {
+        // Columns only: Newton on the depth where a column was decoded.
+        let wanted = |i: usize| decoded.col_quality[i] > 0.0;
+        in_batches(out, start, wanted, |lane| {
+            g.column_points(&lane.map(ray), &lane.map(|i| decoded.col[i]))
+        });
     }
-    // Columns only: the decoded pixels go through the Newton steps in batches.
+}
+
+/// `solve` over the pixels that `wanted` picks among those of `out` (pixel `start + k` at
+/// `out[k]`), [`LANES`] pixels at a time (a last, short batch repeats its first pixel); the
+/// other pixels are cleared, unlit blocks (most of an image) whole.
+fn in_batches(
+    out: &mut [[f32; 4]],
+    start: usize,
+    wanted: impl Fn(usize) -> bool,
+    solve: impl Fn([usize; LANES]) -> [[f32; 4]; LANES],
+) {
     let mut batch = [0usize; LANES];
     let mut filled = 0;
     let flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
-        let lane = |l: usize| start + batch[l.min(filled - 1)];
-        let ray: [V3; LANES] = std::array::from_fn(|l| {
-            let r = rays[lane(l)];
-            [r[0], r[1], 1.0]
-        });
-        let col: [f32; LANES] = std::array::from_fn(|l| decoded.col[lane(l)]);
-        let points = g.column_points(&ray, &col);
-        for (k, p) in batch[..filled].iter().zip(points) {
+        let lanes = std::array::from_fn(|l| start + batch[l.min(filled - 1)]);
+        for (k, p) in batch[..filled].iter().zip(solve(lanes)) {
             out[*k] = p;
         }
     };
-    let quality = &decoded.col_quality[start..start + out.len()];
-    for (b, block) in quality.chunks(SKIP_BLOCK).enumerate() {
-        let first = b * SKIP_BLOCK;
-        // Unlit blocks (most of an image) are cleared whole.
-        if !block.iter().any(|q| *q > 0.0) {
-            out[first..first + block.len()].fill([0.0; 4]);
+    for first in (0..out.len()).step_by(SKIP_BLOCK) {
+        let end = (first + SKIP_BLOCK).min(out.len());
+        if !(first..end).any(|k| wanted(start + k)) {
+            out[first..end].fill([0.0; 4]);
             continue;
         }
-        for (j, q) in block.iter().enumerate() {
-            let k = first + j;
-            if *q > 0.0 {
+        for k in first..end {
+            if wanted(start + k) {
                 batch[filled] = k;
                 filled += 1;
                 if filled == LANES {
