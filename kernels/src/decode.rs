@@ -1203,3 +1203,56 @@ impl DecodeKernel {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A Gray plan with white and black references on frames 0 and 1 and `bits` planes after.
+    fn gray_plan(bits: u32) -> AxisPlan {
+        AxisPlan {
+            kind: AxisKind::Gray as u32,
+            white: 0,
+            black: 1,
+            gray_first: 2,
+            gray_bits: bits,
+            stripe_width: 1.0,
+            stripe_count: 1 << bits.min(31),
+            extent: 1024.0,
+            search_radius: 8,
+            fit_lines: 3,
+            shadow_threshold: 10.0,
+            ..bytemuck::Zeroable::zeroed()
+        }
+    }
+
+    fn view(samples: &[u8], frames: u32) -> FrameView<'_> {
+        FrameView {
+            samples: Samples::U8(samples),
+            width: 4,
+            height: 2,
+            frames,
+            level_scale: 1.0,
+        }
+    }
+
+    fn input_error(r: Result<Vec<AxisDecode>, Error>) -> String {
+        match r {
+            Err(Error::Input(m)) => m,
+            other => panic!("expected an input error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn inputs_that_do_not_fit_are_named() {
+        let samples = vec![0u8; 4 * 2 * 12];
+        let short = input_error(decode_cpu(&view(&samples[..90], 12), &[gray_plan(10)], 1));
+        assert!(short.contains("holds 90 samples"), "{short}");
+        let beyond = input_error(decode_cpu(&view(&samples, 12), &[gray_plan(11)], 1));
+        assert!(beyond.contains("plan uses frame 12"), "{beyond}");
+        let samples = vec![0u8; 4 * 2 * 19];
+        let wide = input_error(decode_cpu(&view(&samples, 19), &[gray_plan(17)], 1));
+        assert!(wide.contains("17 Gray bits"), "{wide}");
+        assert!(decode_cpu(&view(&samples, 19), &[gray_plan(16)], 1).is_ok());
+    }
+}
