@@ -136,6 +136,13 @@ impl Reconstructor {
         self
     }
 
+    /// The reusable buffers (still good after a panic elsewhere: every use overwrites them).
+    fn scratch(&self) -> std::sync::MutexGuard<'_, Scratch> {
+        self.scratch
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
     /// The compute path, for reports.
     pub fn compute(&self) -> &Compute {
         &self.compute
@@ -222,18 +229,10 @@ impl Reconstructor {
         stack: &FrameStack,
         manifest: &CaptureManifest,
     ) -> Result<(usize, StageTimes)> {
-        let mut guard = self
-            .scratch
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut guard = self.scratch();
         let scratch = &mut *guard;
         let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
-        let (col, row) = column_and_row(&axes, &scratch.decoded)?;
-        let input = Decoded {
-            col: &col.coord,
-            col_quality: &col.quality,
-            row: row.map(|r| (&r.coord[..], &r.quality[..])),
-        };
+        let input = decoded_input(&axes, &scratch.decoded)?;
         let setup = setup_for(rig, camera)?;
         let t = Instant::now();
         if let Compute::Cpu { threads } = self.compute {
@@ -258,21 +257,13 @@ impl Reconstructor {
         stack: &FrameStack,
         manifest: &CaptureManifest,
     ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
-        let mut guard = self
-            .scratch
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut guard = self.scratch();
         let scratch = &mut *guard;
         let mut times = StageTimes::default();
 
         let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
         times.decode_s = decode_s;
-        let (col, row) = column_and_row(&axes, &scratch.decoded)?;
-        let input = Decoded {
-            col: &col.coord,
-            col_quality: &col.quality,
-            row: row.map(|r| (&r.coord[..], &r.quality[..])),
-        };
+        let input = decoded_input(&axes, &scratch.decoded)?;
         let t = Instant::now();
         let setup = setup_for(rig, camera)?;
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
@@ -280,8 +271,8 @@ impl Reconstructor {
             rec: self,
             width: stack.width as usize,
             fx: setup.camera.fx,
-            col_quality: &col.quality,
-            row_quality: row.map(|r| &r.quality[..]),
+            col_quality: input.col_quality,
+            row_quality: input.row.map(|(_, q)| q),
             t_scanner_cam,
             identity: t_scanner_cam == nalgebra::Isometry3::identity(),
             // The projector's centre in this camera's frame.
@@ -307,10 +298,10 @@ impl Reconstructor {
             times.normals_s = t.elapsed().as_secs_f64();
             points
         };
-        let valid = |d: &AxisDecode| d.quality.iter().filter(|q| **q > 0.0).count();
-        let mut decoded = vec![("columns".to_string(), valid(col))];
-        if let Some(r) = row {
-            decoded.push(("rows".to_string(), valid(r)));
+        let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
+        let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
+        if let Some((_, q)) = input.row {
+            decoded.push(("rows".to_string(), valid(q)));
         }
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),
@@ -467,17 +458,22 @@ fn ray_table<'a>(
     cache.as_ref().map(|(_, r)| &r[..]).unwrap_or_default()
 }
 
-/// The column decode and the row decode, if any, among `decoded` (in the order of `axes`).
-fn column_and_row<'a>(
-    axes: &[Axis],
-    decoded: &'a [AxisDecode],
-) -> Result<(&'a AxisDecode, Option<&'a AxisDecode>)> {
+/// The triangulation's input from `decoded` (in the order of `axes`): the column decode, and
+/// the row decode if there is one.
+fn decoded_input<'a>(axes: &[Axis], decoded: &'a [AxisDecode]) -> Result<Decoded<'a>> {
     let axis = |want: Axis| axes.iter().position(|a| *a == want).map(|i| &decoded[i]);
     let col = axis(Axis::Column).ok_or_else(|| {
         Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
     })?;
-    Ok((col, axis(Axis::Row)))
+    Ok(Decoded {
+        col: &col.coord,
+        col_quality: &col.quality,
+        row: axis(Axis::Row).map(|r| (&r.coord[..], &r.quality[..])),
+    })
 }
+
+/// Pixels per block whose decoded columns the packing tests at once (skipping unlit ones).
+const PACK_SKIP_BLOCK: usize = 32;
 
 /// Rows per band of the CPU path's fused triangulation and packing: a band's range image
 /// (and the row above and below it) stays in cache.
@@ -566,13 +562,13 @@ impl Packer<'_> {
         let mut out = Vec::with_capacity(quality.iter().filter(|q| **q > 0.0).count());
         for (dy, row) in quality.chunks(w).enumerate() {
             // Blocks of unlit pixels (most of an image) are passed whole.
-            for (b, block) in row.chunks(32).enumerate() {
+            for (b, block) in row.chunks(PACK_SKIP_BLOCK).enumerate() {
                 if !block.iter().any(|q| *q > 0.0) {
                     continue;
                 }
                 for (j, q) in block.iter().enumerate() {
                     if *q > 0.0 {
-                        let pixel = (32 * b + j, r0 + dy);
+                        let pixel = (PACK_SKIP_BLOCK * b + j, r0 + dy);
                         out.extend(self.point(image, first_row, pixel, &normal));
                     }
                 }

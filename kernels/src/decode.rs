@@ -841,7 +841,7 @@ pub fn decode_cpu_into(
     Ok(())
 }
 
-/// Output rows per band of the CPU mirror: small enough that a band's codes and crossings stay
+/// Output rows per band of the CPU mirror: small enough that a band's codes and line fits stay
 /// in cache, large enough that the halo (recomputed by both neighbours) costs little.
 fn band_rows(halo: usize) -> usize {
     (4 * halo).max(32)

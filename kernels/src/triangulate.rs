@@ -381,7 +381,7 @@ impl Geometry {
         undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist)
     }
 
-    /// [`Geometry::two_view_point`] for [`LANES`] rays at once (the same steps per lane, the
+    /// `two_view_point` in the shader for [`LANES`] rays at once (the same steps per lane, the
     /// lanes side by side so that their divisions overlap).
     fn two_view_points(&self, rays: &[V3; LANES], proj: &[[f32; 2]; LANES]) -> [[f32; 4]; LANES] {
         let pr = &self.setup.projector;
