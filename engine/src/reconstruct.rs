@@ -219,9 +219,11 @@ impl Reconstructor {
         ))
     }
 
-    /// The decode and triangulation kernels alone on one camera's view (the CPU mirror's dense
-    /// triangulation, or the GPU's), without normals or points: what the speed benchmark
-    /// times. The number of triangulated pixels, and the stage times.
+    /// The decode and triangulation kernels alone on one camera's view, without normals or
+    /// points: what the speed benchmark times. The CPU path triangulates as
+    /// [`Self::reconstruct_camera`] does, band by band into a band-sized range image; the GPU
+    /// path into the dense range image it reads back. The number of triangulated pixels, and
+    /// the stage times.
     pub fn decode_and_triangulate(
         &self,
         rig: &Rig,
@@ -235,18 +237,34 @@ impl Reconstructor {
         let input = decoded_input(&axes, &scratch.decoded)?;
         let setup = setup_for(rig, camera)?;
         let t = Instant::now();
-        if let Compute::Cpu { threads } = self.compute {
+        let banded = if let Compute::Cpu { threads } = self.compute {
+            // As `reconstruct_camera` triangulates: band by band into a band-sized range image
+            // (which its normals and packing then read while it is in cache).
             let rays = ray_table(&mut scratch.rays, &setup, threads);
-            tri::triangulate_cpu_into(&setup, &input, rays, threads, &mut scratch.points);
+            let (w, h) = (setup.width as usize, setup.height as usize);
+            let counts = par_bands(
+                h.div_ceil(PACK_BAND_ROWS),
+                threads,
+                Vec::new,
+                |band, image| {
+                    let r0 = band * PACK_BAND_ROWS;
+                    let r1 = (r0 + PACK_BAND_ROWS).min(h);
+                    image.resize((r1 - r0) * w, [0.0; 4]);
+                    vec![tri::triangulate_span(&setup, &input, rays, r0 * w, image)]
+                },
+            );
+            Some(counts.iter().sum())
         } else {
             self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
-        }
+            None
+        };
         let times = StageTimes {
             decode_s,
             triangulate_s: t.elapsed().as_secs_f64(),
             normals_s: 0.0,
         };
-        Ok((scratch.points.iter().filter(|p| p[3] > 0.0).count(), times))
+        let points = banded.unwrap_or_else(|| scratch.points.iter().filter(|p| p[3] > 0.0).count());
+        Ok((points, times))
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.

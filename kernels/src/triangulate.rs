@@ -488,20 +488,20 @@ pub fn triangulate_cpu_into(
     // not zeroed serially first.
     out.resize(decoded.col.len(), [0.0; 4]);
     par_chunks(out, 1, threads, |start, chunk| {
-        triangulate_span(setup, decoded, rays, start, chunk)
+        triangulate_span(setup, decoded, rays, start, chunk);
     });
 }
 
 /// The CPU mirror for the pixels `start..start + out.len()` on the calling thread (for a caller
 /// that works through the image in bands of its own); `rays` is the whole image's table from
-/// [`camera_rays`].
+/// [`camera_rays`]. Returns the number of valid points written.
 pub fn triangulate_span(
     setup: &TriangulateSetup,
     decoded: &Decoded,
     rays: &[[f32; 2]],
     start: usize,
     out: &mut [[f32; 4]],
-) {
+) -> usize {
     let g = Geometry { setup: *setup };
     let ray = |i: usize| {
         let r = rays[i];
@@ -513,31 +513,34 @@ pub fn triangulate_span(
         in_batches(out, start, wanted, |lane| {
             let proj = lane.map(|i| [decoded.col[i], row[i]]);
             g.two_view_points(&lane.map(ray), &proj)
-        });
+        })
     } else {
         // Columns only: Newton on the depth where a column was decoded.
         let wanted = |i: usize| decoded.col_quality[i] > 0.0;
         in_batches(out, start, wanted, |lane| {
             g.column_points(&lane.map(ray), &lane.map(|i| decoded.col[i]))
-        });
+        })
     }
 }
 
 /// `solve` over the pixels that `wanted` picks among those of `out` (pixel `start + k` at
 /// `out[k]`), [`LANES`] pixels at a time (a last, short batch repeats its first pixel); the
-/// other pixels are cleared, unlit blocks (most of an image) whole.
+/// other pixels are cleared, unlit blocks (most of an image) whole. Returns the number of
+/// valid points.
 fn in_batches(
     out: &mut [[f32; 4]],
     start: usize,
     wanted: impl Fn(usize) -> bool,
     solve: impl Fn([usize; LANES]) -> [[f32; 4]; LANES],
-) {
+) -> usize {
     let mut batch = [0usize; LANES];
     let mut filled = 0;
-    let flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
+    let mut valid = 0;
+    let mut flush = |out: &mut [[f32; 4]], batch: &[usize; LANES], filled: usize| {
         let lanes = std::array::from_fn(|l| start + batch[l.min(filled - 1)]);
         for (k, p) in batch[..filled].iter().zip(solve(lanes)) {
             out[*k] = p;
+            valid += usize::from(p[3] > 0.0);
         }
     };
     for first in (0..out.len()).step_by(SKIP_BLOCK) {
@@ -562,6 +565,7 @@ fn in_batches(
     if filled > 0 {
         flush(out, &batch, filled);
     }
+    valid
 }
 
 /// See `tangent` in the shader (squared distances against the squared step, no roots).
