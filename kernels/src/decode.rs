@@ -277,54 +277,70 @@ impl<T: Level> Mirror<'_, T> {
         self.samples[f as usize * self.pixels + self.base + p].level() * self.scale
     }
 
-    /// Frame `f` over the tile's first `n` pixels.
-    fn frame(&self, f: u32, n: usize) -> &[T] {
-        let start = f as usize * self.pixels + self.base;
+    /// Frame `f` over the tile's `n` pixels from `p`.
+    fn frame_from(&self, f: u32, p: usize, n: usize) -> &[T] {
+        let start = f as usize * self.pixels + self.base + p;
         &self.samples[start..start + n]
     }
 
-    /// `gray_stripe` for the first `codes.len()` pixels of the tile, plane by plane so that
-    /// the inner loops run over contiguous rows (and vectorise); `g` is scratch space.
+    /// `gray_stripe` for the first `codes.len()` pixels of the tile, in blocks of
+    /// [`CLASSIFY_BLOCK`] pixels: the references first, and the Gray planes only of a block
+    /// with a lit pixel (an unlit pixel's planes say nothing, and most of an image is unlit);
+    /// within a block plane by plane, so that the inner loops run over contiguous samples (and
+    /// vectorise).
     ///
     /// Codes of up to 16 bits ([`FrameView::check`]) are built in u16 lanes. The bits are
     /// compared on the stored integers, which gives the shader's f32 signs
     /// exactly: pattern − inverse keeps its sign under any positive scale (distinct products
     /// of integers below 2^16 by one f32 never round together), and without a scale
     /// pattern − (white + black)/2 > 0 is 2·pattern > white + black.
-    fn classify(&self, codes: &mut [u32], g: &mut [u16]) {
+    fn classify(&self, codes: &mut [u32]) {
         let plan = &self.plan;
-        let n = codes.len();
         let s = self.scale;
-        let (white, black) = (self.frame(plan.white, n), self.frame(plan.black, n));
-        g.fill(0);
-        for i in 0..plan.gray_bits {
-            if plan.gray_inverse == 1 {
-                let pat = self.frame(plan.gray_first + 2 * i, n);
-                let inv = self.frame(plan.gray_first + 2 * i + 1, n);
-                for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
-                    *g = (*g << 1) | u16::from(p > q);
-                }
-            } else if s == 1.0 {
-                let pat = self.frame(plan.gray_first + i, n);
-                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
-                    *g = (*g << 1) | u16::from(T::above_mid(*p, *w, *b));
-                }
-            } else {
-                let pat = self.frame(plan.gray_first + i, n);
-                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
-                    let mid = 0.5 * (w.level() * s + b.level() * s);
-                    *g = (*g << 1) | u16::from(p.level() * s - mid > 0.0);
+        for (b, codes) in codes.chunks_mut(CLASSIFY_BLOCK).enumerate() {
+            let (p0, n) = (b * CLASSIFY_BLOCK, codes.len());
+            let (white, black) = (
+                self.frame_from(plan.white, p0, n),
+                self.frame_from(plan.black, p0, n),
+            );
+            let mut lit = [false; CLASSIFY_BLOCK];
+            for ((l, w), b) in lit.iter_mut().zip(white).zip(black) {
+                *l = w.level() * s - b.level() * s > plan.shadow_threshold;
+            }
+            if !lit.iter().fold(false, |any, l| any | l) {
+                codes.fill(INVALID);
+                continue;
+            }
+            let mut g = [0u16; CLASSIFY_BLOCK];
+            let g = &mut g[..n];
+            for i in 0..plan.gray_bits {
+                if plan.gray_inverse == 1 {
+                    let pat = self.frame_from(plan.gray_first + 2 * i, p0, n);
+                    let inv = self.frame_from(plan.gray_first + 2 * i + 1, p0, n);
+                    for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
+                        *g = (*g << 1) | u16::from(p > q);
+                    }
+                } else if s == 1.0 {
+                    let pat = self.frame_from(plan.gray_first + i, p0, n);
+                    for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                        *g = (*g << 1) | u16::from(T::above_mid(*p, *w, *b));
+                    }
+                } else {
+                    let pat = self.frame_from(plan.gray_first + i, p0, n);
+                    for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                        let mid = 0.5 * (w.level() * s + b.level() * s);
+                        *g = (*g << 1) | u16::from(p.level() * s - mid > 0.0);
+                    }
                 }
             }
-        }
-        for (((c, g), w), b) in codes.iter_mut().zip(g.iter()).zip(white).zip(black) {
-            let k = gray_to_binary(u32::from(*g));
-            let lit = w.level() * s - b.level() * s > plan.shadow_threshold;
-            *c = if lit && k < plan.stripe_count {
-                k
-            } else {
-                INVALID
-            };
+            for ((c, g), lit) in codes.iter_mut().zip(g.iter()).zip(lit) {
+                let k = gray_to_binary(u32::from(*g));
+                *c = if lit && k < plan.stripe_count {
+                    k
+                } else {
+                    INVALID
+                };
+            }
         }
     }
 
@@ -692,6 +708,8 @@ fn take(out: &mut Scan, e: &Change, sign: i8, pos_a: f32) -> bool {
     usize::from(out.n) < FIT_EDGES
 }
 
+/// Pixels per block of the classification: 64 8-bit samples, one cache line of each frame.
+const CLASSIFY_BLOCK: usize = 64;
 /// Pixels per block of the change search along a row.
 const CHANGE_BLOCK: usize = 16;
 
@@ -900,7 +918,6 @@ fn decode_axis_cpu<T: Level>(
             s.spawn(move || {
                 let tile = (band + 2 * halo) * width;
                 let mut codes = vec![INVALID; tile];
-                let mut scratch = vec![0u16; tile];
                 let (mut positions, mut changes) = (Vec::new(), Vec::new());
                 let mut fits = vec![LineFit::default(); tile];
                 while let Some((r0, coord, quality)) = next() {
@@ -915,7 +932,7 @@ fn decode_axis_cpu<T: Level>(
                     let (t0, t1) = (r0.saturating_sub(halo), (r1 + halo).min(height));
                     let m = mirror(t0, t1);
                     let len = (t1 - t0) * width;
-                    m.classify(&mut codes[..len], &mut scratch[..len]);
+                    m.classify(&mut codes[..len]);
                     // Every valid pixel's own-line scans, once: each is used by its own fit and
                     // by the fits of the lines beside it. An invalid pixel's entry is never
                     // read (fits look only at valid pixels), so it is not written.
