@@ -416,7 +416,8 @@ impl Geometry {
 
 /// Rays triangulated side by side by the CPU mirror's column path.
 const LANES: usize = 8;
-/// Pixels per block whose decoded columns are tested at once (and skipped when none is).
+/// Pixels per block whose decoded columns are tested at once (and skipped when none is); the
+/// bits of a u32.
 const SKIP_BLOCK: usize = 32;
 
 fn packed(d: &Decoded, i: usize) -> [f32; 4] {
@@ -507,30 +508,41 @@ pub fn triangulate_span(
         let r = rays[i];
         [r[0], r[1], 1.0]
     };
+    let col_quality = &decoded.col_quality[start..start + out.len()];
     if let Some((row, row_quality)) = decoded.row {
         // Columns and rows: the two-view point where both were decoded.
-        let wanted = |i: usize| decoded.col_quality[i] > 0.0 && row_quality[i] > 0.0;
-        in_batches(out, start, wanted, |lane| {
-            let proj = lane.map(|i| [decoded.col[i], row[i]]);
-            g.two_view_points(&lane.map(ray), &proj)
+        let row_quality = &row_quality[start..start + out.len()];
+        in_batches(out, start, col_quality, Some(row_quality), |lane| {
+            let proj = gather(&lane, |i| [decoded.col[i], row[i]]);
+            g.two_view_points(&gather(&lane, ray), &proj)
         })
     } else {
         // Columns only: Newton on the depth where a column was decoded.
-        let wanted = |i: usize| decoded.col_quality[i] > 0.0;
-        in_batches(out, start, wanted, |lane| {
-            g.column_points(&lane.map(ray), &lane.map(|i| decoded.col[i]))
+        in_batches(out, start, col_quality, None, |lane| {
+            g.column_points(&gather(&lane, ray), &gather(&lane, |i| decoded.col[i]))
         })
     }
 }
 
-/// `solve` over the pixels that `wanted` picks among those of `out` (pixel `start + k` at
-/// `out[k]`), [`LANES`] pixels at a time (a last, short batch repeats its first pixel); the
-/// other pixels are cleared, unlit blocks (most of an image) whole. Returns the number of
-/// valid points.
+/// `f` of every lane's pixel (a plain loop, which inlines where `array::map` may not).
+#[inline(always)]
+fn gather<T: Copy + Default>(lane: &[usize; LANES], f: impl Fn(usize) -> T) -> [T; LANES] {
+    let mut out = [T::default(); LANES];
+    for (o, &i) in out.iter_mut().zip(lane) {
+        *o = f(i);
+    }
+    out
+}
+
+/// `solve` over the pixels of `out` (pixel `start + k` at `out[k]`) whose column (and row,
+/// when given) has a quality above 0 (`col_quality[k]`, `row_quality[k]`), [`LANES`] pixels at
+/// a time (a last, short batch repeats its first pixel); the other pixels are cleared, unlit
+/// blocks (most of an image) whole. Returns the number of valid points.
 fn in_batches(
     out: &mut [[f32; 4]],
     start: usize,
-    wanted: impl Fn(usize) -> bool,
+    col_quality: &[f32],
+    row_quality: Option<&[f32]>,
     solve: impl Fn([usize; LANES]) -> [[f32; 4]; LANES],
 ) -> usize {
     let mut batch = [0usize; LANES];
@@ -545,20 +557,30 @@ fn in_batches(
     };
     for first in (0..out.len()).step_by(SKIP_BLOCK) {
         let end = (first + SKIP_BLOCK).min(out.len());
-        if !(first..end).any(|k| wanted(start + k)) {
-            out[first..end].fill([0.0; 4]);
-            continue;
-        }
-        for k in first..end {
-            if wanted(start + k) {
-                batch[filled] = k;
-                filled += 1;
-                if filled == LANES {
-                    flush(out, &batch, filled);
-                    filled = 0;
+        // The block's wanted pixels as bits, from contiguous slices without a branch (so that
+        // the test vectorises).
+        let col = &col_quality[first..end];
+        let mut wanted = 0u32;
+        match row_quality {
+            Some(row) => {
+                for (j, (c, r)) in col.iter().zip(&row[first..end]).enumerate() {
+                    wanted |= u32::from((*c > 0.0) & (*r > 0.0)) << j;
                 }
-            } else {
-                out[k] = [0.0; 4];
+            }
+            None => {
+                for (j, c) in col.iter().enumerate() {
+                    wanted |= u32::from(*c > 0.0) << j;
+                }
+            }
+        }
+        out[first..end].fill([0.0; 4]);
+        while wanted != 0 {
+            batch[filled] = first + wanted.trailing_zeros() as usize;
+            wanted &= wanted - 1;
+            filled += 1;
+            if filled == LANES {
+                flush(out, &batch, filled);
+                filled = 0;
             }
         }
     }
