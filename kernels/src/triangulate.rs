@@ -327,9 +327,11 @@ impl Geometry {
     }
 
     /// One Gauss–Newton step of `two_view_point` in the shader on the reprojection error in
-    /// both devices (pixels) at `x`: the step to subtract, `None` for a singular system.
+    /// both devices (pixels) at `x`: the step to subtract, and whether the system was regular
+    /// (the step is meaningless otherwise). Without an early return, so that lanes side by
+    /// side run the same instructions.
     #[inline(always)]
-    fn two_view_step(&self, ray: V3, pn: [f32; 2], x: V3) -> Option<V3> {
+    fn two_view_step(&self, ray: V3, pn: [f32; 2], x: V3) -> (V3, bool) {
         let t = self.t();
         let cam = &self.setup.camera;
         let pr = &self.setup.projector;
@@ -363,14 +365,12 @@ impl Geometry {
             g = add(g, scale(*jr, r));
         }
         let dh = det3(h[0], h[1], h[2]);
-        if dh.abs() < 1e-20 {
-            return None;
-        }
-        Some([
+        let step = [
             det3(g, h[1], h[2]) / dh,
             det3(h[0], g, h[2]) / dh,
             det3(h[0], h[1], g) / dh,
-        ])
+        ];
+        (step, !(dh.abs() < 1e-20))
     }
 
     /// The shader's first step: the undistorted normalised ray of camera pixel `index`.
@@ -395,12 +395,11 @@ impl Geometry {
         let mut active: [bool; LANES] = std::array::from_fn(|l| start[l].is_some());
         for _ in 0..3 {
             for l in 0..LANES {
-                if active[l] {
-                    match self.two_view_step(rays[l], pn[l], x[l]) {
-                        Some(dx) => x[l] = sub(x[l], dx),
-                        None => active[l] = false,
-                    }
-                }
+                let (dx, regular) = self.two_view_step(rays[l], pn[l], x[l]);
+                let moving = active[l] & regular;
+                let moved = sub(x[l], dx);
+                x[l] = if moving { moved } else { x[l] };
+                active[l] = moving;
             }
         }
         std::array::from_fn(|l| {
