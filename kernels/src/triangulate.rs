@@ -289,11 +289,10 @@ impl Geometry {
                 let slope =
                     dx_da * (rd[l][0] - a * rd[l][2]) * iz + dx_db * (rd[l][1] - b * rd[l][2]) * iz;
                 let step = (x_d - goal[l]) / slope;
-                let moving = active[l] && slope != 0.0;
-                if moving {
-                    z[l] -= step;
-                }
-                active[l] = moving && !(step.abs() <= 1e-6 * z[l].abs());
+                let moving = active[l] & (slope != 0.0);
+                // A select rather than a branch, so that the lanes stay side by side.
+                z[l] = if moving { z[l] - step } else { z[l] };
+                active[l] = moving & !(step.abs() <= 1e-6 * z[l].abs());
             }
             if !active.contains(&true) {
                 break;
