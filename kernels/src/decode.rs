@@ -299,18 +299,15 @@ impl<T: Level> Mirror<'_, T> {
         let s = self.scale;
         for (b, codes) in codes.chunks_mut(CLASSIFY_BLOCK).enumerate() {
             let (p0, n) = (b * CLASSIFY_BLOCK, codes.len());
-            let (white, black) = (
-                self.frame_from(plan.white, p0, n),
-                self.frame_from(plan.black, p0, n),
-            );
-            let mut lit = [false; CLASSIFY_BLOCK];
-            for ((l, w), b) in lit.iter_mut().zip(white).zip(black) {
-                *l = w.level() * s - b.level() * s > plan.shadow_threshold;
-            }
+            let lit = self.lit_block(p0, n);
             if !lit.iter().fold(false, |any, l| any | l) {
                 codes.fill(INVALID);
                 continue;
             }
+            let (white, black) = (
+                self.frame_from(plan.white, p0, n),
+                self.frame_from(plan.black, p0, n),
+            );
             let mut g = [0u16; CLASSIFY_BLOCK];
             let g = &mut g[..n];
             for i in 0..plan.gray_bits {
@@ -340,6 +337,48 @@ impl<T: Level> Mirror<'_, T> {
                 } else {
                     INVALID
                 };
+            }
+        }
+    }
+
+    /// Whether each of the `n` ≤ [`CLASSIFY_BLOCK`] pixels from `p0` is lit: white − black
+    /// above the shadow threshold (the shader's test, in the same f32 arithmetic); false
+    /// beyond `n`.
+    fn lit_block(&self, p0: usize, n: usize) -> [bool; CLASSIFY_BLOCK] {
+        let (plan, s) = (&self.plan, self.scale);
+        let (white, black) = (
+            self.frame_from(plan.white, p0, n),
+            self.frame_from(plan.black, p0, n),
+        );
+        let mut lit = [false; CLASSIFY_BLOCK];
+        for ((l, w), b) in lit.iter_mut().zip(white).zip(black) {
+            *l = w.level() * s - b.level() * s > plan.shadow_threshold;
+        }
+        lit
+    }
+
+    /// [`Self::phase_pixel`] for the tile's pixels, in blocks of [`CLASSIFY_BLOCK`]: a Gray +
+    /// phase block without a lit pixel (which `phase_pixel` requires) is filled whole, its
+    /// phase frames unread.
+    fn phase_rows(&self, coord: &mut [f32], quality: &mut [f32]) {
+        let gray_phase = self.plan.kind == AxisKind::GrayPhase as u32;
+        let blocks = coord
+            .chunks_mut(CLASSIFY_BLOCK)
+            .zip(quality.chunks_mut(CLASSIFY_BLOCK));
+        for (b, (coord, quality)) in blocks.enumerate() {
+            let p0 = b * CLASSIFY_BLOCK;
+            if gray_phase
+                && !self
+                    .lit_block(p0, coord.len())
+                    .iter()
+                    .fold(false, |any, l| any | l)
+            {
+                coord.fill(f32::NAN);
+                quality.fill(0.0);
+                continue;
+            }
+            for (j, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
+                (*c, *q) = self.phase_pixel(p0 + j);
             }
         }
     }
@@ -923,10 +962,7 @@ fn decode_axis_cpu<T: Level>(
                 while let Some((r0, coord, quality)) = next() {
                     let r1 = (r0 + band).min(height);
                     if plan.kind != AxisKind::Gray as u32 {
-                        let m = mirror(r0, r1);
-                        for (p, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                            (*c, *q) = m.phase_pixel(p);
-                        }
+                        mirror(r0, r1).phase_rows(coord, quality);
                         continue;
                     }
                     let (t0, t1) = (r0.saturating_sub(halo), (r1 + halo).min(height));
