@@ -295,49 +295,55 @@ impl<T: Level> Mirror<'_, T> {
     /// of integers below 2^16 by one f32 never round together), and without a scale
     /// pattern − (white + black)/2 > 0 is 2·pattern > white + black.
     fn classify(&self, codes: &mut [u32]) {
-        let plan = &self.plan;
-        let s = self.scale;
         for (b, codes) in codes.chunks_mut(CLASSIFY_BLOCK).enumerate() {
-            let (p0, n) = (b * CLASSIFY_BLOCK, codes.len());
-            let lit = self.lit_block(p0, n);
-            if !lit.iter().fold(false, |any, l| any | l) {
+            let p0 = b * CLASSIFY_BLOCK;
+            let lit = self.lit_block(p0, codes.len());
+            if lit.iter().fold(false, |any, l| any | l) {
+                self.block_codes(p0, &lit, codes);
+            } else {
                 codes.fill(INVALID);
-                continue;
             }
-            let (white, black) = (
-                self.frame_from(plan.white, p0, n),
-                self.frame_from(plan.black, p0, n),
-            );
-            let mut g = [0u16; CLASSIFY_BLOCK];
-            let g = &mut g[..n];
-            for i in 0..plan.gray_bits {
-                if plan.gray_inverse == 1 {
-                    let pat = self.frame_from(plan.gray_first + 2 * i, p0, n);
-                    let inv = self.frame_from(plan.gray_first + 2 * i + 1, p0, n);
-                    for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
-                        *g = (*g << 1) | u16::from(p > q);
-                    }
-                } else if s == 1.0 {
-                    let pat = self.frame_from(plan.gray_first + i, p0, n);
-                    for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
-                        *g = (*g << 1) | u16::from(T::above_mid(*p, *w, *b));
-                    }
-                } else {
-                    let pat = self.frame_from(plan.gray_first + i, p0, n);
-                    for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
-                        let mid = 0.5 * (w.level() * s + b.level() * s);
-                        *g = (*g << 1) | u16::from(p.level() * s - mid > 0.0);
-                    }
+        }
+    }
+
+    /// `gray_stripe` of the `codes.len()` ≤ [`CLASSIFY_BLOCK`] pixels from `p0`, whose lit
+    /// tests are `lit`: plane by plane, so that the inner loops run over contiguous samples
+    /// (and vectorise).
+    fn block_codes(&self, p0: usize, lit: &[bool; CLASSIFY_BLOCK], codes: &mut [u32]) {
+        let (plan, s, n) = (&self.plan, self.scale, codes.len());
+        let (white, black) = (
+            self.frame_from(plan.white, p0, n),
+            self.frame_from(plan.black, p0, n),
+        );
+        let mut g = [0u16; CLASSIFY_BLOCK];
+        let g = &mut g[..n];
+        for i in 0..plan.gray_bits {
+            if plan.gray_inverse == 1 {
+                let pat = self.frame_from(plan.gray_first + 2 * i, p0, n);
+                let inv = self.frame_from(plan.gray_first + 2 * i + 1, p0, n);
+                for ((g, p), q) in g.iter_mut().zip(pat).zip(inv) {
+                    *g = (*g << 1) | u16::from(p > q);
+                }
+            } else if s == 1.0 {
+                let pat = self.frame_from(plan.gray_first + i, p0, n);
+                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                    *g = (*g << 1) | u16::from(T::above_mid(*p, *w, *b));
+                }
+            } else {
+                let pat = self.frame_from(plan.gray_first + i, p0, n);
+                for (((g, p), w), b) in g.iter_mut().zip(pat).zip(white).zip(black) {
+                    let mid = 0.5 * (w.level() * s + b.level() * s);
+                    *g = (*g << 1) | u16::from(p.level() * s - mid > 0.0);
                 }
             }
-            for ((c, g), lit) in codes.iter_mut().zip(g.iter()).zip(lit) {
-                let k = gray_to_binary(u32::from(*g));
-                *c = if lit && k < plan.stripe_count {
-                    k
-                } else {
-                    INVALID
-                };
-            }
+        }
+        for ((c, g), lit) in codes.iter_mut().zip(g.iter()).zip(lit) {
+            let k = gray_to_binary(u32::from(*g));
+            *c = if *lit && k < plan.stripe_count {
+                k
+            } else {
+                INVALID
+            };
         }
     }
 
@@ -357,28 +363,28 @@ impl<T: Level> Mirror<'_, T> {
         lit
     }
 
-    /// [`Self::phase_pixel`] for the tile's pixels, in blocks of [`CLASSIFY_BLOCK`]: a Gray +
-    /// phase block without a lit pixel (which `phase_pixel` requires) is filled whole, its
-    /// phase frames unread.
+    /// [`Self::phase_pixel`] for the tile's pixels, in blocks of [`CLASSIFY_BLOCK`]. Gray +
+    /// phase: a block without a lit pixel (which `phase_pixel` requires) is filled whole, its
+    /// phase frames unread; the stripes of the others are classified block by block.
     fn phase_rows(&self, coord: &mut [f32], quality: &mut [f32]) {
         let gray_phase = self.plan.kind == AxisKind::GrayPhase as u32;
         let blocks = coord
             .chunks_mut(CLASSIFY_BLOCK)
             .zip(quality.chunks_mut(CLASSIFY_BLOCK));
         for (b, (coord, quality)) in blocks.enumerate() {
-            let p0 = b * CLASSIFY_BLOCK;
-            if gray_phase
-                && !self
-                    .lit_block(p0, coord.len())
-                    .iter()
-                    .fold(false, |any, l| any | l)
-            {
-                coord.fill(f32::NAN);
-                quality.fill(0.0);
-                continue;
+            let (p0, n) = (b * CLASSIFY_BLOCK, coord.len());
+            let mut stripes = [INVALID; CLASSIFY_BLOCK];
+            if gray_phase {
+                let lit = self.lit_block(p0, n);
+                if !lit.iter().fold(false, |any, l| any | l) {
+                    coord.fill(f32::NAN);
+                    quality.fill(0.0);
+                    continue;
+                }
+                self.block_codes(p0, &lit, &mut stripes[..n]);
             }
             for (j, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                (*c, *q) = self.phase_pixel(p0 + j);
+                (*c, *q) = self.phase_pixel(p0 + j, stripes[j]);
             }
         }
     }
@@ -395,31 +401,6 @@ impl<T: Level> Mirror<'_, T> {
         s / (w - b).max(1.0)
     }
 
-    fn gray_stripe(&self, p: usize) -> u32 {
-        let plan = &self.plan;
-        let w = self.level(plan.white, p);
-        let b = self.level(plan.black, p);
-        if !(w - b > plan.shadow_threshold) {
-            return INVALID;
-        }
-        let mid = 0.5 * (w + b);
-        let mut g = 0u32;
-        for i in 0..plan.gray_bits {
-            let s = if plan.gray_inverse == 1 {
-                self.level(plan.gray_first + 2 * i, p) - self.level(plan.gray_first + 2 * i + 1, p)
-            } else {
-                self.level(plan.gray_first + i, p) - mid
-            };
-            g = (g << 1) | u32::from(s > 0.0);
-        }
-        let k = gray_to_binary(g);
-        if k >= plan.stripe_count {
-            INVALID
-        } else {
-            k
-        }
-    }
-
     /// The sums s = Σ v_j sin δ_j, c = Σ v_j cos δ_j of `phase_of` in the shader, and the
     /// amplitude 2/N·|(s, c)|; the phase itself is taken only where the amplitude passes
     /// ([`phase_angle`]), which spares the arctangent of every unlit pixel.
@@ -434,14 +415,14 @@ impl<T: Level> Mirror<'_, T> {
         (s, c, 2.0 / steps as f32 * (s * s + c * c).sqrt())
     }
 
-    /// (coordinate, quality); quality 0 when invalid.
-    fn phase_pixel(&self, p: usize) -> (f32, f32) {
+    /// (coordinate, quality) of pixel `p`; quality 0 when invalid. `stripe`: Gray + phase, the
+    /// pixel's `gray_stripe` in the shader (from [`Self::block_codes`]).
+    fn phase_pixel(&self, p: usize, stripe: u32) -> (f32, f32) {
         let plan = &self.plan;
         let (s, c, amp) = self.phase_sums(plan.phase_first, self.fine_trig, p);
         if !(amp >= plan.min_modulation) {
             return (f32::NAN, 0.0);
         }
-        let fine_px = phase_angle(s, c) / TAU * plan.phase_period;
         let gray_phase = plan.kind == AxisKind::GrayPhase as u32;
         let coarse_px = if gray_phase {
             let w = self.level(plan.white, p);
@@ -452,15 +433,15 @@ impl<T: Level> Mirror<'_, T> {
             if !(amp >= plan.min_modulation_ratio * 0.5 * (w - b)) {
                 return (f32::NAN, 0.0);
             }
-            let k = self.gray_stripe(p);
-            if k == INVALID {
+            if stripe == INVALID {
                 return (f32::NAN, 0.0);
             }
-            k as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
+            stripe as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
         } else {
             let (s, c, _) = self.phase_sums(plan.cue_first, self.cue_trig, p);
             phase_angle(s, c) / TAU * plan.cue_period
         };
+        let fine_px = phase_angle(s, c) / TAU * plan.phase_period;
         let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
         if u < -0.5 || u > plan.extent - 0.5 {
             return (f32::NAN, 0.0);
