@@ -71,6 +71,11 @@ struct Scratch {
     normals: Vec<[f32; 4]>,
     /// The CPU path's camera-ray table and the setup it was made for.
     rays: Option<(TriangulateSetup, Vec<[f32; 2]>)>,
+    /// The band workers of the packing (each with its band's range image), kept so that
+    /// their buffers are not allocated and page-faulted again for every view.
+    packers: Vec<BandWorker<Vec<[f32; 4]>, CloudPoint>>,
+    /// The band workers of [`Reconstructor::decode_and_triangulate`] (point counts).
+    counters: Vec<BandWorker<Vec<[f32; 4]>, usize>>,
 }
 
 /// How far, in pixel footprints (depth / focal length), a neighbouring pixel's point may lie
@@ -242,17 +247,13 @@ impl Reconstructor {
             // (which its normals and packing then read while it is in cache).
             let rays = ray_table(&mut scratch.rays, &setup, threads);
             let (w, h) = (setup.width as usize, setup.height as usize);
-            let counts = par_bands(
-                h.div_ceil(PACK_BAND_ROWS),
-                threads,
-                Vec::new,
-                |band, image| {
-                    let r0 = band * PACK_BAND_ROWS;
-                    let r1 = (r0 + PACK_BAND_ROWS).min(h);
-                    image.resize((r1 - r0) * w, [0.0; 4]);
-                    vec![tri::triangulate_span(&setup, &input, rays, r0 * w, image)]
-                },
-            );
+            let workers = workers(&mut scratch.counters, threads);
+            let counts = par_bands(h.div_ceil(PACK_BAND_ROWS), workers, |band, image, out| {
+                let r0 = band * PACK_BAND_ROWS;
+                let r1 = (r0 + PACK_BAND_ROWS).min(h);
+                image.resize((r1 - r0) * w, [0.0; 4]);
+                out.push(tri::triangulate_span(&setup, &input, rays, r0 * w, image));
+            });
             Some(counts.iter().sum())
         } else {
             self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
@@ -304,7 +305,8 @@ impl Reconstructor {
             // Triangulation, normals and packing in one pass over bands of rows, each band's
             // range image staying in cache.
             let rays = ray_table(&mut scratch.rays, &setup, threads);
-            let points = packer.cpu_bands(&setup, &input, rays, threads);
+            let workers = workers(&mut scratch.packers, threads);
+            let points = packer.cpu_bands(&setup, &input, rays, workers);
             times.triangulate_s = t.elapsed().as_secs_f64();
             points
         } else {
@@ -312,7 +314,8 @@ impl Reconstructor {
             times.triangulate_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
             self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
-            let points = packer.dense(&setup, &scratch.points, &scratch.normals, self.threads());
+            let workers = workers(&mut scratch.packers, self.threads());
+            let points = packer.dense(&setup, &scratch.points, &scratch.normals, workers);
             times.normals_s = t.elapsed().as_secs_f64();
             points
         };
@@ -574,10 +577,10 @@ impl Packer<'_> {
         first_row: usize,
         (r0, r1): (usize, usize),
         normal: impl Fn((usize, usize)) -> [f32; 4],
-    ) -> Vec<CloudPoint> {
+        out: &mut Vec<CloudPoint>,
+    ) {
         let w = self.width;
         let quality = &self.col_quality[r0 * w..r1 * w];
-        let mut out = Vec::with_capacity(quality.iter().filter(|q| **q > 0.0).count());
         for (dy, row) in quality.chunks(w).enumerate() {
             // Blocks of unlit pixels (most of an image) are passed whole.
             for (b, block) in row.chunks(PACK_SKIP_BLOCK).enumerate() {
@@ -592,7 +595,6 @@ impl Packer<'_> {
                 }
             }
         }
-        out
     }
 
     /// The GPU path: points from the whole range image and its dense normals.
@@ -601,20 +603,20 @@ impl Packer<'_> {
         setup: &TriangulateSetup,
         image: &[[f32; 4]],
         normals: &[[f32; 4]],
-        threads: usize,
+        workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
     ) -> Vec<CloudPoint> {
         let rows = setup.height as usize;
-        par_bands(
-            rows.div_ceil(PACK_BAND_ROWS),
-            threads,
-            || (),
-            |band, _| {
-                let r0 = band * PACK_BAND_ROWS;
-                self.rows(image, 0, (r0, (r0 + PACK_BAND_ROWS).min(rows)), |(x, y)| {
-                    normals[y * self.width + x]
-                })
-            },
-        )
+        par_bands(rows.div_ceil(PACK_BAND_ROWS), workers, |band, _, out| {
+            let r0 = band * PACK_BAND_ROWS;
+            let r1 = (r0 + PACK_BAND_ROWS).min(rows);
+            self.rows(
+                image,
+                0,
+                (r0, r1),
+                |(x, y)| normals[y * self.width + x],
+                out,
+            );
+        })
     }
 
     /// The CPU path: each band of rows triangulated (with the row above and below, which its
@@ -624,71 +626,95 @@ impl Packer<'_> {
         setup: &TriangulateSetup,
         decoded: &Decoded,
         rays: &[[f32; 2]],
-        threads: usize,
+        workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
     ) -> Vec<CloudPoint> {
         let (w, h) = (setup.width as usize, setup.height as usize);
-        par_bands(
-            h.div_ceil(PACK_BAND_ROWS),
-            threads,
-            Vec::new,
-            |band, image| {
-                let r0 = band * PACK_BAND_ROWS;
-                let r1 = (r0 + PACK_BAND_ROWS).min(h);
-                let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
-                image.resize((hi - lo) * w, [0.0; 4]);
-                tri::triangulate_span(setup, decoded, rays, lo * w, image);
-                let image_setup = TriangulateSetup {
-                    height: (hi - lo) as u32,
-                    ..*setup
-                };
-                self.rows(image, lo, (r0, r1), |pixel| {
-                    tri::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS)
-                })
-            },
-        )
+        par_bands(h.div_ceil(PACK_BAND_ROWS), workers, |band, image, out| {
+            let r0 = band * PACK_BAND_ROWS;
+            let r1 = (r0 + PACK_BAND_ROWS).min(h);
+            let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
+            image.resize((hi - lo) * w, [0.0; 4]);
+            tri::triangulate_span(setup, decoded, rays, lo * w, image);
+            let image_setup = TriangulateSetup {
+                height: (hi - lo) as u32,
+                ..*setup
+            };
+            let normal =
+                |pixel| tri::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS);
+            self.rows(image, lo, (r0, r1), normal, out);
+        })
     }
 }
 
-/// `f(band, state)` for every band in 0..bands on `threads` threads (each takes the next band
-/// from a shared counter, so that one that meets the lit part of the image does not hold the
-/// others up; `init` makes each thread's reusable state), the results concatenated in band
-/// order.
-fn par_bands<T: Send, S>(
-    bands: usize,
+/// One worker of [`par_bands`]: its scratch state, and the items of the bands it took, one band
+/// after another, with each band's index and range. Kept between calls, so that their memory
+/// is reused rather than allocated (and page-faulted) again.
+struct BandWorker<S, T> {
+    state: S,
+    items: Vec<T>,
+    bands: Vec<(usize, std::ops::Range<usize>)>,
+}
+
+impl<S: Default, T> Default for BandWorker<S, T> {
+    fn default() -> Self {
+        BandWorker {
+            state: S::default(),
+            items: Vec::new(),
+            bands: Vec::new(),
+        }
+    }
+}
+
+/// The first `threads` (at least one) of `pool`, made where missing.
+fn workers<S: Default, T>(
+    pool: &mut Vec<BandWorker<S, T>>,
     threads: usize,
-    init: impl Fn() -> S + Sync,
-    f: impl Fn(usize, &mut S) -> Vec<T> + Sync,
+) -> &mut [BandWorker<S, T>] {
+    let n = threads.max(1);
+    if pool.len() < n {
+        pool.resize_with(n, BandWorker::default);
+    }
+    &mut pool[..n]
+}
+
+/// `f(band, state, items)` for every band in 0..bands, one thread per worker (each takes the
+/// next band from a shared counter, so that one that meets the lit part of the image does not
+/// hold the others up); `f` appends the band's items. The items, concatenated in band order.
+fn par_bands<T: Send + Copy, S: Send>(
+    bands: usize,
+    workers: &mut [BandWorker<S, T>],
+    f: impl Fn(usize, &mut S, &mut Vec<T>) + Sync,
 ) -> Vec<T> {
     let counter = std::sync::atomic::AtomicUsize::new(0);
-    let mut parts: Vec<(usize, Vec<T>)> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads.max(1))
-            .map(|_| {
-                let (f, init, counter) = (&f, &init, &counter);
-                s.spawn(move || {
-                    let mut state = init();
-                    let mut done = Vec::new();
-                    loop {
-                        let b = counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if b >= bands {
-                            break done;
-                        }
-                        done.push((b, f(b, &mut state)));
+    std::thread::scope(|s| {
+        for w in workers.iter_mut() {
+            let (f, counter) = (&f, &counter);
+            s.spawn(move || {
+                w.items.clear();
+                w.bands.clear();
+                loop {
+                    let b = counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    if b >= bands {
+                        break;
                     }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|h| match h.join() {
-                Ok(parts) => parts,
-                Err(panic) => std::panic::resume_unwind(panic),
-            })
-            .collect()
+                    let start = w.items.len();
+                    f(b, &mut w.state, &mut w.items);
+                    w.bands.push((b, start..w.items.len()));
+                }
+            });
+        }
     });
-    parts.sort_by_key(|(b, _)| *b);
-    let mut out = Vec::with_capacity(parts.iter().map(|(_, v)| v.len()).sum());
-    for (_, v) in parts {
-        out.extend(v);
+    let mut order: Vec<(usize, usize)> = workers
+        .iter()
+        .enumerate()
+        .flat_map(|(k, w)| (0..w.bands.len()).map(move |j| (k, j)))
+        .collect();
+    order.sort_by_key(|&(k, j)| workers[k].bands[j].0);
+    let total = workers.iter().map(|w| w.items.len()).sum();
+    let mut out = Vec::with_capacity(total);
+    for (k, j) in order {
+        let w = &workers[k];
+        out.extend_from_slice(&w.items[w.bands[j].1.clone()]);
     }
     out
 }
