@@ -367,7 +367,8 @@ impl<T: Level> Mirror<'_, T> {
     /// phase: a block without a lit pixel (which `phase_pixel` requires) is filled whole, its
     /// phase frames unread; the stripes of the others are classified block by block.
     fn phase_rows(&self, coord: &mut [f32], quality: &mut [f32]) {
-        let gray_phase = self.plan.kind == AxisKind::GrayPhase as u32;
+        let plan = &self.plan;
+        let gray_phase = plan.kind == AxisKind::GrayPhase as u32;
         let blocks = coord
             .chunks_mut(CLASSIFY_BLOCK)
             .zip(quality.chunks_mut(CLASSIFY_BLOCK));
@@ -383,8 +384,16 @@ impl<T: Level> Mirror<'_, T> {
                 }
                 self.block_codes(p0, &lit, &mut stripes[..n]);
             }
+            let fine = self.phase_sums(plan.phase_first, self.fine_trig, p0, n);
+            let cue = if gray_phase {
+                None
+            } else {
+                Some(self.phase_sums(plan.cue_first, self.cue_trig, p0, n))
+            };
             for (j, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
-                (*c, *q) = self.phase_pixel(p0 + j, stripes[j]);
+                let cue = cue.as_ref().map_or((0.0, 0.0), |k| (k.s[j], k.c[j]));
+                let fine = (fine.s[j], fine.c[j], fine.amp[j]);
+                (*c, *q) = self.phase_pixel(p0 + j, stripes[j], fine, cue);
             }
         }
     }
@@ -402,24 +411,42 @@ impl<T: Level> Mirror<'_, T> {
     }
 
     /// The sums s = Σ v_j sin δ_j, c = Σ v_j cos δ_j of `phase_of` in the shader, and the
-    /// amplitude 2/N·|(s, c)|; the phase itself is taken only where the amplitude passes
-    /// ([`phase_angle`]), which spares the arctangent of every unlit pixel.
-    fn phase_sums(&self, first: u32, trig: &[(f32, f32)], p: usize) -> (f32, f32, f32) {
-        let steps = trig.len();
-        let (mut s, mut c) = (0.0f32, 0.0f32);
+    /// amplitude 2/N·|(s, c)|, of the `n` ≤ [`CLASSIFY_BLOCK`] pixels from `p0`: step by step
+    /// over contiguous samples (so that the loops vectorise), each pixel's sums taking the
+    /// shader's additions in its order. The phase itself is taken only where the amplitude
+    /// passes ([`phase_angle`]), which spares the arctangent of every unlit pixel.
+    fn phase_sums(&self, first: u32, trig: &[(f32, f32)], p0: usize, n: usize) -> PhaseSums {
+        let mut out = PhaseSums {
+            s: [0.0; CLASSIFY_BLOCK],
+            c: [0.0; CLASSIFY_BLOCK],
+            amp: [0.0; CLASSIFY_BLOCK],
+        };
         for (j, (sin, cos)) in trig.iter().enumerate() {
-            let v = self.level(first + j as u32, p);
-            s += v * sin;
-            c += v * cos;
+            let v = self.frame_from(first + j as u32, p0, n);
+            for ((s, c), v) in out.s.iter_mut().zip(out.c.iter_mut()).zip(v) {
+                let v = v.level() * self.scale;
+                *s += v * sin;
+                *c += v * cos;
+            }
         }
-        (s, c, 2.0 / steps as f32 * (s * s + c * c).sqrt())
+        let norm = 2.0 / trig.len() as f32;
+        for ((a, s), c) in out.amp.iter_mut().zip(&out.s).zip(&out.c) {
+            *a = norm * (s * s + c * c).sqrt();
+        }
+        out
     }
 
     /// (coordinate, quality) of pixel `p`; quality 0 when invalid. `stripe`: Gray + phase, the
-    /// pixel's `gray_stripe` in the shader (from [`Self::block_codes`]).
-    fn phase_pixel(&self, p: usize, stripe: u32) -> (f32, f32) {
+    /// pixel's `gray_stripe` in the shader (from [`Self::block_codes`]); `fine`, `cue`: the
+    /// pixel's phase sums and amplitude ([`Self::phase_sums`]; `cue` for two frequencies).
+    fn phase_pixel(
+        &self,
+        p: usize,
+        stripe: u32,
+        (s, c, amp): (f32, f32, f32),
+        cue: (f32, f32),
+    ) -> (f32, f32) {
         let plan = &self.plan;
-        let (s, c, amp) = self.phase_sums(plan.phase_first, self.fine_trig, p);
         if !(amp >= plan.min_modulation) {
             return (f32::NAN, 0.0);
         }
@@ -438,8 +465,7 @@ impl<T: Level> Mirror<'_, T> {
             }
             stripe as f32 * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)
         } else {
-            let (s, c, _) = self.phase_sums(plan.cue_first, self.cue_trig, p);
-            phase_angle(s, c) / TAU * plan.cue_period
+            phase_angle(cue.0, cue.1) / TAU * plan.cue_period
         };
         let fine_px = phase_angle(s, c) / TAU * plan.phase_period;
         let u = unwrap_px(fine_px, coarse_px, plan.phase_period);
@@ -726,6 +752,13 @@ fn take(out: &mut Scan, e: &Change, sign: i8, pos_a: f32) -> bool {
     }
     out.n += 1;
     usize::from(out.n) < FIT_EDGES
+}
+
+/// [`Mirror::phase_sums`] of a block of pixels.
+struct PhaseSums {
+    s: [f32; CLASSIFY_BLOCK],
+    c: [f32; CLASSIFY_BLOCK],
+    amp: [f32; CLASSIFY_BLOCK],
 }
 
 /// Pixels per block of the classification: 64 8-bit samples, one cache line of each frame.
