@@ -845,7 +845,8 @@ mod tests {
         };
         let image = tri::triangulate_cpu(&setup, &decoded, 2);
         let normals = tri::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
-        let dense = packer.dense(&setup, &image, &normals, 2);
+        let mut pool = Vec::new();
+        let dense = packer.dense(&setup, &image, &normals, workers(&mut pool, 2));
         let lit = quality.iter().filter(|q| **q > 0.0).count();
         // Most lit pixels give a point; the support and incidence tests drop some.
         assert!(
@@ -853,8 +854,9 @@ mod tests {
             "{} of {lit}",
             dense.len()
         );
-        for threads in [1, 3] {
-            let banded = packer.cpu_bands(&setup, &decoded, &rays, threads);
+        // Each pool size twice, so that reused workers are tested too.
+        for threads in [1, 3, 3, 1] {
+            let banded = packer.cpu_bands(&setup, &decoded, &rays, workers(&mut pool, threads));
             assert_eq!(banded, dense, "{threads} threads");
         }
     }
