@@ -248,9 +248,7 @@ impl Reconstructor {
             let rays = ray_table(&mut scratch.rays, &setup, threads);
             let (w, h) = (setup.width as usize, setup.height as usize);
             let workers = workers(&mut scratch.counters, threads);
-            let counts = par_bands(h.div_ceil(PACK_BAND_ROWS), workers, |band, image, out| {
-                let r0 = band * PACK_BAND_ROWS;
-                let r1 = (r0 + PACK_BAND_ROWS).min(h);
+            let counts = par_bands(h, workers, |(r0, r1), image, out| {
                 image.resize((r1 - r0) * w, [0.0; 4]);
                 out.push(tri::triangulate_span(&setup, &input, rays, r0 * w, image));
             });
@@ -605,10 +603,7 @@ impl Packer<'_> {
         normals: &[[f32; 4]],
         workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
     ) -> Vec<CloudPoint> {
-        let rows = setup.height as usize;
-        par_bands(rows.div_ceil(PACK_BAND_ROWS), workers, |band, _, out| {
-            let r0 = band * PACK_BAND_ROWS;
-            let r1 = (r0 + PACK_BAND_ROWS).min(rows);
+        par_bands(setup.height as usize, workers, |(r0, r1), _, out| {
             self.rows(
                 image,
                 0,
@@ -629,9 +624,7 @@ impl Packer<'_> {
         workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
     ) -> Vec<CloudPoint> {
         let (w, h) = (setup.width as usize, setup.height as usize);
-        par_bands(h.div_ceil(PACK_BAND_ROWS), workers, |band, image, out| {
-            let r0 = band * PACK_BAND_ROWS;
-            let r1 = (r0 + PACK_BAND_ROWS).min(h);
+        par_bands(h, workers, |(r0, r1), image, out| {
             let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
             image.resize((hi - lo) * w, [0.0; 4]);
             tri::triangulate_span(setup, decoded, rays, lo * w, image);
@@ -677,14 +670,16 @@ fn workers<S: Default, T>(
     &mut pool[..n]
 }
 
-/// `f(band, state, items)` for every band in 0..bands, one thread per worker (each takes the
-/// next band from a shared counter, so that one that meets the lit part of the image does not
-/// hold the others up); `f` appends the band's items. The items, concatenated in band order.
+/// `f((r0, r1), state, items)` for every band of [`PACK_BAND_ROWS`] rows `r0..r1` of an image
+/// of `rows` rows, one thread per worker (each takes the next band from a shared counter, so
+/// that one that meets the lit part of the image does not hold the others up); `f` appends
+/// the band's items. The items, concatenated in band order.
 fn par_bands<T: Send + Copy, S: Send>(
-    bands: usize,
+    rows: usize,
     workers: &mut [BandWorker<S, T>],
-    f: impl Fn(usize, &mut S, &mut Vec<T>) + Sync,
+    f: impl Fn((usize, usize), &mut S, &mut Vec<T>) + Sync,
 ) -> Vec<T> {
+    let bands = rows.div_ceil(PACK_BAND_ROWS);
     let counter = std::sync::atomic::AtomicUsize::new(0);
     std::thread::scope(|s| {
         for w in workers.iter_mut() {
@@ -698,7 +693,12 @@ fn par_bands<T: Send + Copy, S: Send>(
                         break;
                     }
                     let start = w.items.len();
-                    f(b, &mut w.state, &mut w.items);
+                    let r0 = b * PACK_BAND_ROWS;
+                    f(
+                        (r0, (r0 + PACK_BAND_ROWS).min(rows)),
+                        &mut w.state,
+                        &mut w.items,
+                    );
                     w.bands.push((b, start..w.items.len()));
                 }
             });

@@ -298,7 +298,7 @@ impl<T: Level> Mirror<'_, T> {
         for (b, codes) in codes.chunks_mut(CLASSIFY_BLOCK).enumerate() {
             let p0 = b * CLASSIFY_BLOCK;
             let lit = self.lit_block(p0, codes.len());
-            if lit.iter().fold(false, |any, l| any | l) {
+            if any(&lit) {
                 self.block_codes(p0, &lit, codes);
             } else {
                 codes.fill(INVALID);
@@ -377,7 +377,7 @@ impl<T: Level> Mirror<'_, T> {
             let mut stripes = [INVALID; CLASSIFY_BLOCK];
             if gray_phase {
                 let lit = self.lit_block(p0, n);
-                if !lit.iter().fold(false, |any, l| any | l) {
+                if !any(&lit) {
                     coord.fill(f32::NAN);
                     quality.fill(0.0);
                     continue;
@@ -847,6 +847,11 @@ impl LineFit {
 fn det3(a: [f32; 3], b: [f32; 3], c: [f32; 3]) -> f32 {
     a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
         + a[2] * (b[0] * c[1] - b[1] * c[0])
+}
+
+/// Whether any flag is set, without an early exit (so that the test vectorises).
+fn any(flags: &[bool]) -> bool {
+    flags.iter().fold(false, |any, f| any | f)
 }
 
 /// The prefix XOR of the bits from the top, in five shifts (no data-dependent loop, so that

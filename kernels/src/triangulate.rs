@@ -445,20 +445,18 @@ fn par_chunks<O: Send>(
     });
 }
 
-/// The CPU mirror of the `triangulate` entry point.
+/// The CPU mirror of the `triangulate` entry point, over the whole image (the reconstruction
+/// triangulates band by band with [`triangulate_span`] instead).
 pub fn triangulate_cpu(
     setup: &TriangulateSetup,
     decoded: &Decoded,
     threads: usize,
 ) -> Vec<[f32; 4]> {
-    let mut out = Vec::new();
-    triangulate_cpu_into(
-        setup,
-        decoded,
-        &camera_rays(setup, threads),
-        threads,
-        &mut out,
-    );
+    let rays = camera_rays(setup, threads);
+    let mut out = vec![[0.0; 4]; decoded.col.len()];
+    par_chunks(&mut out, 1, threads, |start, chunk| {
+        triangulate_span(setup, decoded, &rays, start, chunk);
+    });
     out
 }
 
@@ -473,22 +471,6 @@ pub fn camera_rays(setup: &TriangulateSetup, threads: usize) -> Vec<[f32; 2]> {
         }
     });
     rays
-}
-
-/// As [`triangulate_cpu`], with the table from [`camera_rays`] and reusing the buffer `out`.
-pub fn triangulate_cpu_into(
-    setup: &TriangulateSetup,
-    decoded: &Decoded,
-    rays: &[[f32; 2]],
-    threads: usize,
-    out: &mut Vec<[f32; 4]>,
-) {
-    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
-    // not zeroed serially first.
-    out.resize(decoded.col.len(), [0.0; 4]);
-    par_chunks(out, 1, threads, |start, chunk| {
-        triangulate_span(setup, decoded, rays, start, chunk);
-    });
 }
 
 /// The CPU mirror for the pixels `start..start + out.len()` on the calling thread (for a caller
@@ -613,31 +595,17 @@ pub fn normals_cpu(
     max_step_footprints: f32,
     threads: usize,
 ) -> Vec<[f32; 4]> {
-    let mut out = Vec::new();
-    normals_cpu_into(setup, points, max_step_footprints, threads, &mut out);
-    out
-}
-
-/// As [`normals_cpu`], reusing the buffer `out`.
-pub fn normals_cpu_into(
-    setup: &TriangulateSetup,
-    points: &[[f32; 4]],
-    max_step_footprints: f32,
-    threads: usize,
-    out: &mut Vec<[f32; 4]>,
-) {
-    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
-    // not zeroed serially first.
-    out.resize(points.len(), [0.0; 4]);
+    let mut out = vec![[0.0; 4]; points.len()];
     let w = setup.width as usize;
     // Chunks are whole rows, so that each pixel's column and row follow without a division.
-    par_chunks(out, w, threads, |start, chunk| {
+    par_chunks(&mut out, w, threads, |start, chunk| {
         for (r, row) in chunk.chunks_mut(w).enumerate() {
             for (x, o) in row.iter_mut().enumerate() {
                 *o = normal_at(setup, points, (x, start / w + r), max_step_footprints);
             }
         }
     });
+    out
 }
 
 /// The `normals` entry point at pixel (column, row) `(x, y)` of the range image `points`:
