@@ -686,7 +686,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         mb / 1e3 / floor_s
     );
     println!(
-        "decode + triangulate, the kernels alone (no normals, no points; the CPU triangulates band by band as a reconstruction does):\n{:<44} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "decode + triangulate, the kernels alone (no normals, no points; the CPU decodes and triangulates band by band, as a reconstruction does):\n{:<44} {:>9} {:>9} {:>9} {:>8} {:>9}",
         "path", "decode", "triang.", "d+t", "×floor", "points"
     );
     for r in &rows {

@@ -6,7 +6,9 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use arch3d_kernels::decode::{self, AxisDecode, AxisPlan, DecodeKernel, FrameView};
+use arch3d_kernels::decode::{
+    self, AxisDecode, AxisPlan, BandDecoder, BandScratch, DecodeKernel, FrameView,
+};
 use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateKernel, TriangulateSetup};
 use arch3d_kernels::Compute;
 use nalgebra::Point3;
@@ -37,10 +39,11 @@ pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
 /// Seconds spent in each stage of one view.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StageTimes {
-    /// Decoding every axis.
+    /// Decoding every axis. On the CPU path, which decodes, triangulates and packs each band
+    /// of rows in one pass, the pass's wall time in proportion to the threads' time decoding.
     pub decode_s: f64,
-    /// Triangulation (on the CPU path with the normals and the packing into points, which
-    /// run in the same pass over bands of rows).
+    /// Triangulation (on the CPU path the rest of the pass: with the normals and the packing
+    /// into points).
     pub triangulate_s: f64,
     /// Normals and packing into points (GPU path; 0 on the CPU path).
     pub normals_s: f64,
@@ -63,7 +66,7 @@ pub struct CameraCounts {
 /// (and page-faults) nothing after the first.
 #[derive(Default)]
 struct Scratch {
-    /// Per decoded axis, in codec order.
+    /// The GPU path's decode of a whole view: per axis, in codec order.
     decoded: Vec<AxisDecode>,
     /// Range image: (x, y, z, valid) per pixel.
     points: Vec<[f32; 4]>,
@@ -71,11 +74,11 @@ struct Scratch {
     normals: Vec<[f32; 4]>,
     /// The CPU path's camera-ray table and the setup it was made for.
     rays: Option<(TriangulateSetup, Vec<[f32; 2]>)>,
-    /// The band workers of the packing (each with its band's range image), kept so that
-    /// their buffers are not allocated and page-faulted again for every view.
-    packers: Vec<BandWorker<Vec<[f32; 4]>, CloudPoint>>,
+    /// The CPU path's band workers, kept so that their buffers are not allocated and
+    /// page-faulted again for every view.
+    packers: Vec<BandWorker<BandState, CloudPoint>>,
     /// The band workers of [`Reconstructor::decode_and_triangulate`] (point counts).
-    counters: Vec<BandWorker<Vec<[f32; 4]>, usize>>,
+    counters: Vec<BandWorker<BandState, usize>>,
 }
 
 /// How far, in pixel footprints (depth / focal length), a neighbouring pixel's point may lie
@@ -167,11 +170,10 @@ impl Reconstructor {
         plans: &[AxisPlan],
         out: &mut Vec<AxisDecode>,
     ) -> Result<()> {
-        match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((k, _))) => *out = k.run(ctx, view, plans)?,
-            (Compute::Cpu { threads }, _) => decode::decode_cpu_into(view, plans, *threads, out)?,
-            (c, _) => *out = decode::decode(c, view, plans)?,
-        }
+        *out = match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some((k, _))) => k.run(ctx, view, plans)?,
+            (c, _) => decode::decode(c, view, plans)?,
+        };
         Ok(())
     }
 
@@ -206,7 +208,8 @@ impl Reconstructor {
         Ok(())
     }
 
-    /// Decodes every axis of a view into `out`: the axes in codec order, and the seconds taken.
+    /// Decodes every axis of a whole view into `out` (the GPU path; the CPU path decodes band
+    /// by band): the axes in codec order, and the seconds taken.
     fn decode_view(
         &self,
         stack: &FrameStack,
@@ -225,10 +228,10 @@ impl Reconstructor {
     }
 
     /// The decode and triangulation kernels alone on one camera's view, without normals or
-    /// points: what the speed benchmark times. The CPU path triangulates as
-    /// [`Self::reconstruct_camera`] does, band by band into a band-sized range image; the GPU
-    /// path into the dense range image it reads back. The number of triangulated pixels, and
-    /// the stage times.
+    /// points: what the speed benchmark times. The CPU path decodes and triangulates as
+    /// [`Self::reconstruct_camera`] does, band by band into band-sized buffers; the GPU path
+    /// decodes the whole image and triangulates into the dense range image it reads back. The
+    /// number of triangulated pixels, and the stage times.
     pub fn decode_and_triangulate(
         &self,
         rig: &Rig,
@@ -238,32 +241,45 @@ impl Reconstructor {
     ) -> Result<(usize, StageTimes)> {
         let mut guard = self.scratch();
         let scratch = &mut *guard;
+        let setup = setup_for(rig, camera)?;
+        if let Compute::Cpu { threads } = self.compute {
+            // As `reconstruct_camera` runs: decoded and triangulated band by band.
+            let t = Instant::now();
+            let input = BandInput::new(stack, manifest, threads, &mut scratch.decoded)?;
+            let rays = ray_table(&mut scratch.rays, &setup, threads);
+            let w = setup.width as usize;
+            let workers = workers(&mut scratch.counters, threads);
+            begin_pass(workers);
+            let counts = par_bands(
+                setup.height as usize,
+                PACK_BAND_ROWS,
+                workers,
+                |rows, st, out| {
+                    let decoded = input.band(rows, &mut st.decode);
+                    st.image.resize((rows.1 - rows.0) * w, [0.0; 4]);
+                    let rays = &rays[rows.0 * w..rows.1 * w];
+                    out.push(tri::triangulate_span(
+                        &setup,
+                        &decoded,
+                        rays,
+                        0,
+                        &mut st.image,
+                    ));
+                },
+            );
+            let times = input.times(t.elapsed().as_secs_f64(), workers);
+            return Ok((counts.iter().sum(), times));
+        }
         let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
         let input = decoded_input(&axes, &scratch.decoded)?;
-        let setup = setup_for(rig, camera)?;
         let t = Instant::now();
-        let banded = if let Compute::Cpu { threads } = self.compute {
-            // As `reconstruct_camera` triangulates: band by band into a band-sized range image
-            // (which its normals and packing then read while it is in cache).
-            let rays = ray_table(&mut scratch.rays, &setup, threads);
-            let (w, h) = (setup.width as usize, setup.height as usize);
-            let workers = workers(&mut scratch.counters, threads);
-            let counts = par_bands(h, workers, |(r0, r1), image, out| {
-                image.resize((r1 - r0) * w, [0.0; 4]);
-                out.push(tri::triangulate_span(&setup, &input, rays, r0 * w, image));
-            });
-            Some(counts.iter().sum())
-        } else {
-            self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
-            None
-        };
+        self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
         let times = StageTimes {
             decode_s,
             triangulate_s: t.elapsed().as_secs_f64(),
             normals_s: 0.0,
         };
-        let points = banded.unwrap_or_else(|| scratch.points.iter().filter(|p| p[3] > 0.0).count());
-        Ok((points, times))
+        Ok((scratch.points.iter().filter(|p| p[3] > 0.0).count(), times))
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
@@ -276,20 +292,12 @@ impl Reconstructor {
     ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
         let mut guard = self.scratch();
         let scratch = &mut *guard;
-        let mut times = StageTimes::default();
-
-        let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
-        times.decode_s = decode_s;
-        let input = decoded_input(&axes, &scratch.decoded)?;
-        let t = Instant::now();
         let setup = setup_for(rig, camera)?;
         let t_scanner_cam = rig.cameras[camera].t_scanner_device;
         let packer = Packer {
             rec: self,
             width: stack.width as usize,
             fx: setup.camera.fx,
-            col_quality: input.col_quality,
-            row_quality: input.row.map(|(_, q)| q),
             t_scanner_cam,
             identity: t_scanner_cam == nalgebra::Isometry3::identity(),
             // The projector's centre in this camera's frame.
@@ -299,29 +307,46 @@ impl Reconstructor {
                 .unwrap_or_default(),
             camera: camera as u8,
         };
-        let points = if let Compute::Cpu { threads } = self.compute {
-            // Triangulation, normals and packing in one pass over bands of rows, each band's
-            // range image staying in cache.
+        let (points, decoded, times) = if let Compute::Cpu { threads } = self.compute {
+            // Decoding, triangulation, normals and packing in one pass over bands of rows,
+            // each band's decode and range image staying in cache.
+            let t = Instant::now();
+            let input = BandInput::new(stack, manifest, threads, &mut scratch.decoded)?;
             let rays = ray_table(&mut scratch.rays, &setup, threads);
             let workers = workers(&mut scratch.packers, threads);
             let points = packer.cpu_bands(&setup, &input, rays, workers);
-            times.triangulate_s = t.elapsed().as_secs_f64();
-            points
+            let times = input.times(t.elapsed().as_secs_f64(), workers);
+            let valid = |axis: usize| workers.iter().map(|w| w.state.valid[axis]).sum();
+            (
+                points,
+                input
+                    .axis_names()
+                    .map(|(axis, name)| (name, valid(axis)))
+                    .collect(),
+                times,
+            )
         } else {
+            let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
+            let input = decoded_input(&axes, &scratch.decoded)?;
+            let t = Instant::now();
             self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
-            times.triangulate_s = t.elapsed().as_secs_f64();
+            let triangulate_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
             self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
             let workers = workers(&mut scratch.packers, self.threads());
-            let points = packer.dense(&setup, &scratch.points, &scratch.normals, workers);
-            times.normals_s = t.elapsed().as_secs_f64();
-            points
+            let points = packer.dense(&setup, &input, &scratch.points, &scratch.normals, workers);
+            let times = StageTimes {
+                decode_s,
+                triangulate_s,
+                normals_s: t.elapsed().as_secs_f64(),
+            };
+            let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
+            let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
+            if let Some((_, q)) = input.row {
+                decoded.push(("rows".to_string(), valid(q)));
+            }
+            (points, decoded, times)
         };
-        let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
-        let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
-        if let Some((_, q)) = input.row {
-            decoded.push(("rows".to_string(), valid(q)));
-        }
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),
             pixels: stack.width as usize * stack.height as usize,
@@ -330,6 +355,149 @@ impl Reconstructor {
         };
         Ok((points, counts, times))
     }
+}
+
+/// Clears the workers' tallies of a previous pass.
+fn begin_pass<T>(workers: &mut [BandWorker<BandState, T>]) {
+    for w in workers {
+        (w.state.decode.seconds, w.state.valid) = (0.0, [0, 0]);
+    }
+}
+
+/// A CPU band worker's buffers and tallies: the band's decode and range image, and, summed
+/// over the bands of one pass, the pixels decoded per axis.
+#[derive(Default)]
+struct BandState {
+    decode: BandDecode,
+    image: Vec<[f32; 4]>,
+    valid: [usize; 2],
+}
+
+/// A band worker's decode: the decoder's scratch, the band's decoded axes, and the seconds
+/// spent decoding over the bands of one pass.
+#[derive(Default)]
+struct BandDecode {
+    scratch: BandScratch,
+    decoded: Vec<AxisDecode>,
+    seconds: f64,
+}
+
+/// Where the CPU path's bands take their decoded columns (and rows) from.
+enum BandInput<'a> {
+    /// Decoded band by band from the frames: the decoder, and the indices of the column and
+    /// the row axis among its plans.
+    Frames {
+        decoder: BandDecoder<'a>,
+        col: usize,
+        row: Option<usize>,
+    },
+    /// Decoded already, over the whole image `width` pixels wide, in `decode_s` seconds.
+    Whole {
+        decoded: Decoded<'a>,
+        width: usize,
+        decode_s: f64,
+    },
+}
+
+impl<'a> BandInput<'a> {
+    /// The bands' input for `stack` with the codec and decode options of `manifest`: decoded
+    /// band by band where a band holds the context rows that every plan reads around a row;
+    /// otherwise (Gray codes along the camera's columns, whose scans reach far up and down,
+    /// and whose bands would each decode several times their own rows) decoded whole first
+    /// into `whole`, on `threads` threads.
+    fn new(
+        stack: &'a FrameStack,
+        manifest: &CaptureManifest,
+        threads: usize,
+        whole: &'a mut Vec<AxisDecode>,
+    ) -> Result<Self> {
+        let (pw, ph) = manifest.projector_size;
+        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
+        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
+        let axes: Vec<Axis> = axes_plans.iter().map(|(a, _)| *a).collect();
+        let position = |want: Axis| axes.iter().position(|a| *a == want);
+        let col = position(Axis::Column).ok_or_else(no_columns)?;
+        let decoder = BandDecoder::new(&stack.view(), &plans)?;
+        if decoder.band_rows() <= PACK_BAND_ROWS {
+            return Ok(BandInput::Frames {
+                decoder,
+                col,
+                row: position(Axis::Row),
+            });
+        }
+        let t = Instant::now();
+        decode::decode_cpu_into(&stack.view(), &plans, threads, whole)?;
+        Ok(BandInput::Whole {
+            decoded: decoded_input(&axes, whole)?,
+            width: stack.width as usize,
+            decode_s: t.elapsed().as_secs_f64(),
+        })
+    }
+
+    /// The stage times of a pass over bands that took `wall_s` in all. Decoded band by band:
+    /// decoding, the workers' time decoding over their number (at most the pass), and
+    /// triangulation the rest (with the normals and the packing, so `normals_s` is 0).
+    /// Decoded whole: the decode's own time.
+    fn times<T>(&self, wall_s: f64, workers: &[BandWorker<BandState, T>]) -> StageTimes {
+        let decode_s = match self {
+            BandInput::Frames { .. } => {
+                let decoding: f64 = workers.iter().map(|w| w.state.decode.seconds).sum();
+                (decoding / workers.len().max(1) as f64).min(wall_s)
+            }
+            BandInput::Whole { decode_s, .. } => decode_s.min(wall_s),
+        };
+        StageTimes {
+            decode_s,
+            triangulate_s: wall_s - decode_s,
+            normals_s: 0.0,
+        }
+    }
+
+    /// The decoded axes and their names for reports, in the order of [`BandState::valid`].
+    fn axis_names(&self) -> impl Iterator<Item = (usize, String)> {
+        let rows = match self {
+            BandInput::Frames { row, .. } => row.is_some(),
+            BandInput::Whole { decoded, .. } => decoded.row.is_some(),
+        };
+        [(0, "columns".to_string()), (1, "rows".to_string())]
+            .into_iter()
+            .take(1 + usize::from(rows))
+    }
+
+    /// Rows `lo..hi` of the image, decoded (from the frames into `d`, which tallies the
+    /// seconds taken).
+    fn band<'s>(&'s self, (lo, hi): (usize, usize), d: &'s mut BandDecode) -> Decoded<'s> {
+        match self {
+            BandInput::Whole {
+                decoded: whole,
+                width,
+                ..
+            } => {
+                let rows = lo * width..hi * width;
+                Decoded {
+                    col: &whole.col[rows.clone()],
+                    col_quality: &whole.col_quality[rows.clone()],
+                    row: whole.row.map(|(r, q)| (&r[rows.clone()], &q[rows])),
+                }
+            }
+            BandInput::Frames { decoder, col, row } => {
+                let t = Instant::now();
+                decoder.decode_rows((lo, hi), &mut d.scratch, &mut d.decoded);
+                d.seconds += t.elapsed().as_secs_f64();
+                let decoded = &d.decoded;
+                Decoded {
+                    col: &decoded[*col].coord,
+                    col_quality: &decoded[*col].quality,
+                    row: row.map(|r| (&decoded[r].coord[..], &decoded[r].quality[..])),
+                }
+            }
+        }
+    }
+}
+
+/// The error of a codec without columns, which triangulation needs.
+fn no_columns() -> Error {
+    Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
 }
 
 /// The kernels' view of camera `camera` of `rig`.
@@ -481,9 +649,7 @@ fn ray_table<'a>(
 /// the row decode if there is one.
 fn decoded_input<'a>(axes: &[Axis], decoded: &'a [AxisDecode]) -> Result<Decoded<'a>> {
     let axis = |want: Axis| axes.iter().position(|a| *a == want).map(|i| &decoded[i]);
-    let col = axis(Axis::Column).ok_or_else(|| {
-        Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
-    })?;
+    let col = axis(Axis::Column).ok_or_else(no_columns)?;
     Ok(Decoded {
         col: &col.coord,
         col_quality: &col.quality,
@@ -505,8 +671,6 @@ struct Packer<'a> {
     width: usize,
     /// The camera's focal length along x, in pixels.
     fx: f32,
-    col_quality: &'a [f32],
-    row_quality: Option<&'a [f32]>,
     t_scanner_cam: nalgebra::Isometry3<f64>,
     identity: bool,
     proj_centre: nalgebra::Vector3<f32>,
@@ -515,17 +679,20 @@ struct Packer<'a> {
 
 impl Packer<'_> {
     /// The point of pixel (column, row) `(x, y)` from `image`, the range image of rows
-    /// `first_row..`, with `normal` the normal at a pixel of `image` (its own rows).
+    /// `first_row..` decoded as `decoded`, with `normal` the normal at a pixel of `image` (its
+    /// own rows).
     fn point(
         &self,
         image: &[[f32; 4]],
+        decoded: &Decoded,
         first_row: usize,
         (x, y): (usize, usize),
         normal: impl Fn((usize, usize)) -> [f32; 4],
     ) -> Option<CloudPoint> {
         let rec = self.rec;
-        let (i, local) = (y * self.width + x, (x, y - first_row));
-        let p = image[local.1 * self.width + x];
+        let local = (x, y - first_row);
+        let i = local.1 * self.width + x;
+        let p = image[i];
         if p[3] <= 0.0 || !(rec.depth_range_mm.0..=rec.depth_range_mm.1).contains(&p[2]) {
             return None;
         }
@@ -542,9 +709,9 @@ impl Packer<'_> {
                 return None;
             }
         }
-        let quality = match self.row_quality {
-            Some(r) => self.col_quality[i].min(r[i]),
-            None => self.col_quality[i],
+        let quality = match decoded.row {
+            Some((_, r)) => decoded.col_quality[i].min(r[i]),
+            None => decoded.col_quality[i],
         };
         let (position, normal) = if self.identity {
             ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
@@ -567,18 +734,18 @@ impl Packer<'_> {
         })
     }
 
-    /// The rows `r0..r1` of an image whose range image holds rows `first_row..`: only pixels
-    /// with a decoded column can hold a point, so only those are looked at.
+    /// The rows `r0..r1` of an image whose range image and decode hold rows `first_row..`:
+    /// only pixels with a decoded column can hold a point, so only those are looked at.
     fn rows(
         &self,
-        image: &[[f32; 4]],
+        (image, decoded): (&[[f32; 4]], &Decoded),
         first_row: usize,
         (r0, r1): (usize, usize),
         normal: impl Fn((usize, usize)) -> [f32; 4],
         out: &mut Vec<CloudPoint>,
     ) {
         let w = self.width;
-        let quality = &self.col_quality[r0 * w..r1 * w];
+        let quality = &decoded.col_quality[(r0 - first_row) * w..(r1 - first_row) * w];
         for (dy, row) in quality.chunks(w).enumerate() {
             // Blocks of unlit pixels (most of an image) are passed whole.
             for (b, block) in row.chunks(PACK_SKIP_BLOCK).enumerate() {
@@ -588,53 +755,73 @@ impl Packer<'_> {
                 for (j, q) in block.iter().enumerate() {
                     if *q > 0.0 {
                         let pixel = (PACK_SKIP_BLOCK * b + j, r0 + dy);
-                        out.extend(self.point(image, first_row, pixel, &normal));
+                        out.extend(self.point(image, decoded, first_row, pixel, &normal));
                     }
                 }
             }
         }
     }
 
-    /// The GPU path: points from the whole range image and its dense normals.
+    /// The GPU path: points from the whole decode, range image and dense normals.
     fn dense(
         &self,
         setup: &TriangulateSetup,
+        decoded: &Decoded,
         image: &[[f32; 4]],
         normals: &[[f32; 4]],
-        workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
+        workers: &mut [BandWorker<BandState, CloudPoint>],
     ) -> Vec<CloudPoint> {
-        par_bands(setup.height as usize, workers, |(r0, r1), _, out| {
-            self.rows(
-                image,
-                0,
-                (r0, r1),
-                |(x, y)| normals[y * self.width + x],
-                out,
-            );
-        })
+        par_bands(
+            setup.height as usize,
+            PACK_BAND_ROWS,
+            workers,
+            |(r0, r1), _, out| {
+                self.rows(
+                    (image, decoded),
+                    0,
+                    (r0, r1),
+                    |(x, y)| normals[y * self.width + x],
+                    out,
+                );
+            },
+        )
     }
 
-    /// The CPU path: each band of rows triangulated (with the row above and below, which its
-    /// normals and support read) into a band-sized range image, then packed.
+    /// The CPU path: each band of rows decoded and triangulated (with the row above and
+    /// below, which its normals and support read) into a band-sized range image, then packed.
+    /// Each worker tallies its bands' valid pixels per axis in [`BandState::valid`].
     fn cpu_bands(
         &self,
         setup: &TriangulateSetup,
-        decoded: &Decoded,
+        input: &BandInput,
         rays: &[[f32; 2]],
-        workers: &mut [BandWorker<Vec<[f32; 4]>, CloudPoint>],
+        workers: &mut [BandWorker<BandState, CloudPoint>],
     ) -> Vec<CloudPoint> {
         let (w, h) = (setup.width as usize, setup.height as usize);
-        par_bands(h, workers, |(r0, r1), image, out| {
+        begin_pass(workers);
+        par_bands(h, PACK_BAND_ROWS, workers, |(r0, r1), st, out| {
             let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
+            let decoded = input.band((lo, hi), &mut st.decode);
+            let image = &mut st.image;
             image.resize((hi - lo) * w, [0.0; 4]);
-            tri::triangulate_span(setup, decoded, rays, lo * w, image);
+            tri::triangulate_span(setup, &decoded, &rays[lo * w..hi * w], 0, image);
             let image_setup = TriangulateSetup {
                 height: (hi - lo) as u32,
                 ..*setup
             };
             let normal =
                 |pixel| tri::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS);
-            self.rows(image, lo, (r0, r1), normal, out);
+            self.rows((image, &decoded), lo, (r0, r1), normal, out);
+            // The band's own rows' decoded pixels, per axis.
+            let own = (r0 - lo) * w..(r1 - lo) * w;
+            let valid = |q: &[f32]| q[own.clone()].iter().filter(|q| **q > 0.0).count();
+            let counts = [
+                valid(decoded.col_quality),
+                decoded.row.map_or(0, |(_, q)| valid(q)),
+            ];
+            for (total, n) in st.valid.iter_mut().zip(counts) {
+                *total += n;
+            }
         })
     }
 }
@@ -670,16 +857,18 @@ fn workers<S: Default, T>(
     &mut pool[..n]
 }
 
-/// `f((r0, r1), state, items)` for every band of [`PACK_BAND_ROWS`] rows `r0..r1` of an image
-/// of `rows` rows, one thread per worker (each takes the next band from a shared counter, so
+/// `f((r0, r1), state, items)` for every band of `band_rows` rows `r0..r1` of an image of
+/// `rows` rows, one thread per worker (each takes the next band from a shared counter, so
 /// that one that meets the lit part of the image does not hold the others up); `f` appends
 /// the band's items. The items, concatenated in band order.
 fn par_bands<T: Send + Copy, S: Send>(
     rows: usize,
+    band_rows: usize,
     workers: &mut [BandWorker<S, T>],
     f: impl Fn((usize, usize), &mut S, &mut Vec<T>) + Sync,
 ) -> Vec<T> {
-    let bands = rows.div_ceil(PACK_BAND_ROWS);
+    let band_rows = band_rows.max(1);
+    let bands = rows.div_ceil(band_rows);
     let counter = std::sync::atomic::AtomicUsize::new(0);
     std::thread::scope(|s| {
         for w in workers.iter_mut() {
@@ -693,12 +882,8 @@ fn par_bands<T: Send + Copy, S: Send>(
                         break;
                     }
                     let start = w.items.len();
-                    let r0 = b * PACK_BAND_ROWS;
-                    f(
-                        (r0, (r0 + PACK_BAND_ROWS).min(rows)),
-                        &mut w.state,
-                        &mut w.items,
-                    );
+                    let r0 = b * band_rows;
+                    f((r0, (r0 + band_rows).min(rows)), &mut w.state, &mut w.items);
                     w.bands.push((b, start..w.items.len()));
                 }
             });
@@ -836,8 +1021,6 @@ mod tests {
             rec: &rec,
             width: W,
             fx: setup.camera.fx,
-            col_quality: &quality,
-            row_quality: None,
             t_scanner_cam: nalgebra::Isometry3::translation(1.0, 2.0, 3.0),
             identity: false,
             proj_centre: nalgebra::Vector3::new(60.0, 0.0, 10.0),
@@ -846,7 +1029,7 @@ mod tests {
         let image = tri::triangulate_cpu(&setup, &decoded, 2);
         let normals = tri::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
         let mut pool = Vec::new();
-        let dense = packer.dense(&setup, &image, &normals, workers(&mut pool, 2));
+        let dense = packer.dense(&setup, &decoded, &image, &normals, workers(&mut pool, 2));
         let lit = quality.iter().filter(|q| **q > 0.0).count();
         // Most lit pixels give a point; the support and incidence tests drop some.
         assert!(
@@ -855,9 +1038,17 @@ mod tests {
             dense.len()
         );
         // Each pool size twice, so that reused workers are tested too.
+        let input = BandInput::Whole {
+            decoded,
+            width: W,
+            decode_s: 0.0,
+        };
         for threads in [1, 3, 3, 1] {
-            let banded = packer.cpu_bands(&setup, &decoded, &rays, workers(&mut pool, threads));
+            let workers = workers(&mut pool, threads);
+            let banded = packer.cpu_bands(&setup, &input, &rays, workers);
             assert_eq!(banded, dense, "{threads} threads");
+            let tallied: usize = workers.iter().map(|w| w.state.valid[0]).sum();
+            assert_eq!(tallied, lit, "{threads} threads");
         }
     }
 }

@@ -262,7 +262,7 @@ struct Mirror<'a, T> {
     cue_trig: &'a [(f32, f32)],
 }
 
-fn step_trig(steps: u32) -> Vec<(f32, f32)> {
+fn step_trig(steps: u32) -> StepTrig {
     (0..steps)
         .map(|j| {
             let d = TAU * j as f32 / steps as f32;
@@ -946,19 +946,26 @@ pub fn decode_cpu_into(
     threads: usize,
     out: &mut Vec<AxisDecode>,
 ) -> Result<(), Error> {
-    view.check(plans)?;
-    out.truncate(plans.len());
-    out.resize_with(plans.len(), || AxisDecode {
+    let decoder = BandDecoder::new(view, plans)?;
+    resize_outputs(out, plans.len(), view.pixels());
+    for (k, o) in out.iter_mut().enumerate() {
+        decoder.decode_axis(k, threads, o);
+    }
+    Ok(())
+}
+
+/// `out` as `axes` decodes of `pixels` pixels each. Every element is then written by the
+/// decoder, so a reused buffer is only resized (shrunk or grown), not refilled first.
+fn resize_outputs(out: &mut Vec<AxisDecode>, axes: usize, pixels: usize) {
+    out.truncate(axes);
+    out.resize_with(axes, || AxisDecode {
         coord: Vec::new(),
         quality: Vec::new(),
     });
-    for (plan, o) in plans.iter().zip(out.iter_mut()) {
-        match view.samples {
-            Samples::U8(s) => decode_axis_cpu(view, s, *plan, threads, o),
-            Samples::U16(s) => decode_axis_cpu(view, s, *plan, threads, o),
-        }
+    for o in out.iter_mut() {
+        o.coord.resize(pixels, f32::NAN);
+        o.quality.resize(pixels, 0.0);
     }
-    Ok(())
 }
 
 /// Output rows per band of the CPU mirror: small enough that a band's codes and line fits stay
@@ -967,99 +974,176 @@ fn band_rows(halo: usize) -> usize {
     (4 * halo).max(32)
 }
 
+/// The CPU mirror band by band: every plan decoded over any rows of an image, for a caller
+/// that works through the image in bands of its own (the reconstruction decodes, triangulates
+/// and packs each band while it is in cache) as well as for [`decode_cpu`].
+pub struct BandDecoder<'a> {
+    view: FrameView<'a>,
+    plans: Vec<AxisPlan>,
+    /// Per plan, sin and cos of the fine and of the cue phase steps.
+    trig: Vec<(StepTrig, StepTrig)>,
+}
+
+/// sin and cos of 2πj/steps for each phase step j ([`step_trig`]).
+type StepTrig = Vec<(f32, f32)>;
+
+/// One worker's reusable buffers for [`BandDecoder::decode_rows`].
+#[derive(Default)]
+pub struct BandScratch {
+    codes: Vec<u32>,
+    fits: Vec<LineFit>,
+    positions: Vec<u32>,
+    changes: Vec<Change>,
+}
+
+impl<'a> BandDecoder<'a> {
+    /// A decoder of `plans` over the frames `view`, or the error of a stack that does not
+    /// hold what the plans read.
+    pub fn new(view: &FrameView<'a>, plans: &[AxisPlan]) -> Result<Self, Error> {
+        view.check(plans)?;
+        Ok(BandDecoder {
+            view: *view,
+            plans: plans.to_vec(),
+            trig: plans
+                .iter()
+                .map(|p| (step_trig(p.phase_steps), step_trig(p.cue_steps)))
+                .collect(),
+        })
+    }
+
+    /// Rows per band that suit every plan: the largest of their bands (see [`band_rows`]).
+    pub fn band_rows(&self) -> usize {
+        let halo = self.plans.iter().map(|p| p.halo_rows() as usize).max();
+        band_rows(halo.unwrap_or(0))
+    }
+
+    /// Decodes rows `r0..r1` of every plan into `out` (one entry per plan, each resized to the
+    /// rows' pixels), reading the rows of context the plans need around them.
+    pub fn decode_rows(
+        &self,
+        (r0, r1): (usize, usize),
+        scratch: &mut BandScratch,
+        out: &mut Vec<AxisDecode>,
+    ) {
+        let r1 = r1.min(self.view.height as usize).max(r0);
+        resize_outputs(out, self.plans.len(), (r1 - r0) * self.view.width as usize);
+        for (k, o) in out.iter_mut().enumerate() {
+            self.decode_band(k, r0, scratch, &mut o.coord, &mut o.quality);
+        }
+    }
+
+    /// Plan `k` over the whole image into `out` (of the image's size), on `threads` threads.
+    fn decode_axis(&self, k: usize, threads: usize, out: &mut AxisDecode) {
+        let width = self.view.width as usize;
+        let band = band_rows(self.plans[k].halo_rows() as usize);
+        // Workers take the next band from a queue, so that one that meets the lit part of the
+        // image does not hold the others up.
+        let bands: Vec<Band> = out
+            .coord
+            .chunks_mut(band * width)
+            .zip(out.quality.chunks_mut(band * width))
+            .enumerate()
+            .map(|(i, (c, q))| (i * band, c, q))
+            .collect();
+        let queue = std::sync::Mutex::new(bands.into_iter());
+        let next = || {
+            queue
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+                .next()
+        };
+        std::thread::scope(|s| {
+            for _ in 0..threads.max(1) {
+                let next = &next;
+                s.spawn(move || {
+                    let mut scratch = BandScratch::default();
+                    while let Some((r0, coord, quality)) = next() {
+                        self.decode_band(k, r0, &mut scratch, coord, quality);
+                    }
+                });
+            }
+        });
+    }
+
+    /// Plan `k` over the rows from `r0` that `coord` and `quality` hold.
+    fn decode_band(
+        &self,
+        k: usize,
+        r0: usize,
+        scratch: &mut BandScratch,
+        coord: &mut [f32],
+        quality: &mut [f32],
+    ) {
+        match self.view.samples {
+            Samples::U8(s) => self.decode_band_of(s, k, r0, scratch, coord, quality),
+            Samples::U16(s) => self.decode_band_of(s, k, r0, scratch, coord, quality),
+        }
+    }
+
+    fn decode_band_of<T: Level>(
+        &self,
+        samples: &[T],
+        k: usize,
+        r0: usize,
+        scratch: &mut BandScratch,
+        coord: &mut [f32],
+        quality: &mut [f32],
+    ) {
+        let (width, height) = (self.view.width as usize, self.view.height as usize);
+        let plan = self.plans[k];
+        let r1 = r0 + coord.len() / width;
+        let mirror = |t0: usize, t1: usize| Mirror {
+            samples,
+            pixels: self.view.pixels(),
+            base: t0 * width,
+            width,
+            height: t1 - t0,
+            scale: self.view.level_scale,
+            plan,
+            fine_trig: &self.trig[k].0,
+            cue_trig: &self.trig[k].1,
+        };
+        if plan.kind != AxisKind::Gray as u32 {
+            mirror(r0, r1).phase_rows(coord, quality);
+            return;
+        }
+        let halo = plan.halo_rows() as usize;
+        let (t0, t1) = (r0.saturating_sub(halo), (r1 + halo).min(height));
+        let m = mirror(t0, t1);
+        let len = (t1 - t0) * width;
+        let BandScratch {
+            codes,
+            fits,
+            positions,
+            changes,
+        } = scratch;
+        codes.resize(len, INVALID);
+        fits.resize(len, LineFit::default());
+        let (codes, fits) = (&mut codes[..len], &mut fits[..len]);
+        m.classify(codes);
+        // Every valid pixel's own-line scans, once: each is used by its own fit and by the
+        // fits of the lines beside it. An invalid pixel's entry is never read (fits look only
+        // at valid pixels), so it is not written.
+        m.all_line_scans(codes, fits, positions, changes);
+        let first = (r0 - t0) * width;
+        let own = codes[first..].iter();
+        for (p, ((c, q), code)) in coord
+            .iter_mut()
+            .zip(quality.iter_mut())
+            .zip(own)
+            .enumerate()
+        {
+            (*c, *q) = if *code == INVALID {
+                (f32::NAN, 0.0)
+            } else {
+                m.refine(codes, fits, first + p)
+            };
+        }
+    }
+}
+
 /// One band of output rows for a worker: first row, coordinates, qualities.
 type Band<'a> = (usize, &'a mut [f32], &'a mut [f32]);
-
-fn decode_axis_cpu<T: Level>(
-    view: &FrameView,
-    samples: &[T],
-    plan: AxisPlan,
-    threads: usize,
-    out: &mut AxisDecode,
-) {
-    let (width, height) = (view.width as usize, view.height as usize);
-    let n = view.pixels();
-    // Every element is written below, so a reused buffer is only resized (shrunk or grown),
-    // not refilled serially first.
-    out.coord.resize(n, f32::NAN);
-    out.quality.resize(n, 0.0);
-    let (coord, quality) = (&mut out.coord, &mut out.quality);
-    let halo = plan.halo_rows() as usize;
-    let band = band_rows(halo);
-    let fine_trig = step_trig(plan.phase_steps);
-    let cue_trig = step_trig(plan.cue_steps);
-    let mirror = |t0: usize, t1: usize| Mirror {
-        samples,
-        pixels: n,
-        base: t0 * width,
-        width,
-        height: t1 - t0,
-        scale: view.level_scale,
-        plan,
-        fine_trig: &fine_trig,
-        cue_trig: &cue_trig,
-    };
-    // Workers take the next band from a queue, so that one that meets the lit part of the
-    // image does not hold the others up.
-    let bands: Vec<Band> = coord
-        .chunks_mut(band * width)
-        .zip(quality.chunks_mut(band * width))
-        .enumerate()
-        .map(|(i, (c, q))| (i * band, c, q))
-        .collect();
-    let queue = std::sync::Mutex::new(bands.into_iter());
-    let next = || {
-        queue
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-            .next()
-    };
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            let (mirror, next) = (&mirror, &next);
-            s.spawn(move || {
-                let tile = (band + 2 * halo) * width;
-                let mut codes = vec![INVALID; tile];
-                let (mut positions, mut changes) = (Vec::new(), Vec::new());
-                let mut fits = vec![LineFit::default(); tile];
-                while let Some((r0, coord, quality)) = next() {
-                    let r1 = (r0 + band).min(height);
-                    if plan.kind != AxisKind::Gray as u32 {
-                        mirror(r0, r1).phase_rows(coord, quality);
-                        continue;
-                    }
-                    let (t0, t1) = (r0.saturating_sub(halo), (r1 + halo).min(height));
-                    let m = mirror(t0, t1);
-                    let len = (t1 - t0) * width;
-                    m.classify(&mut codes[..len]);
-                    // Every valid pixel's own-line scans, once: each is used by its own fit and
-                    // by the fits of the lines beside it. An invalid pixel's entry is never
-                    // read (fits look only at valid pixels), so it is not written.
-                    m.all_line_scans(
-                        &codes[..len],
-                        &mut fits[..len],
-                        &mut positions,
-                        &mut changes,
-                    );
-                    let first = (r0 - t0) * width;
-                    let own = codes[first..].iter();
-                    for (p, ((c, q), code)) in coord
-                        .iter_mut()
-                        .zip(quality.iter_mut())
-                        .zip(own)
-                        .enumerate()
-                    {
-                        (*c, *q) = if *code == INVALID {
-                            (f32::NAN, 0.0)
-                        } else {
-                            m.refine(&codes[..len], &fits[..len], first + p)
-                        };
-                    }
-                }
-            });
-        }
-    });
-}
 
 // ---------------------------------------------------------------------------------------------
 // GPU dispatch
@@ -1418,6 +1502,83 @@ mod tests {
             Err(Error::Input(m)) => m,
             other => panic!("expected an input error, got {other:?}"),
         }
+    }
+
+    /// Gray-coded frames (white, black, `bits` planes) of a W × H camera that sees projector
+    /// column 2.3·x + 0.7·y + 5·sin(y / 9) at pixel (x, y), with an unlit corner.
+    fn wavy_gray_frames(bits: u32) -> (Vec<u8>, u32, u32) {
+        const W: usize = 150;
+        const H: usize = 200;
+        let frames = 2 + bits as usize;
+        let mut samples = vec![0u8; frames * W * H];
+        for y in 0..H {
+            for x in 0..W {
+                let i = y * W + x;
+                if x + y < 40 {
+                    continue;
+                }
+                let u = 2.3 * x as f32 + 0.7 * y as f32 + 5.0 * (y as f32 / 9.0).sin();
+                let code = binary_to_gray(u.max(0.0) as u32);
+                samples[i] = 230;
+                samples[W * H + i] = 20;
+                for b in 0..bits as usize {
+                    let bit = (code >> (bits as usize - 1 - b)) & 1;
+                    // A soft edge: the level follows the column's distance into its stripe.
+                    let frac = u - u.floor();
+                    let level = if bit == 1 {
+                        200.0 - 60.0 * frac
+                    } else {
+                        50.0 + 60.0 * frac
+                    };
+                    samples[(2 + b) * W * H + i] = level as u8;
+                }
+            }
+        }
+        (samples, W as u32, H as u32)
+    }
+
+    #[test]
+    fn bands_decode_as_the_whole_image() {
+        let (samples, width, height) = wavy_gray_frames(10);
+        let view = FrameView {
+            samples: Samples::U8(&samples),
+            width,
+            height,
+            frames: 12,
+            level_scale: 1.0,
+        };
+        // Codes along rows (one line of context) and along columns (the search radius).
+        let rows_plan = AxisPlan {
+            scan_axis: 1,
+            ..gray_plan(10)
+        };
+        let plans = [gray_plan(10), rows_plan];
+        let whole = decode_cpu(&view, &plans, 2).expect("decode");
+        let decoder = BandDecoder::new(&view, &plans).expect("decoder");
+        let mut scratch = BandScratch::default();
+        let mut band = Vec::new();
+        let w = width as usize;
+        let mut fitted = 0;
+        // Bands that match no band height of the decoder's own, the last one short.
+        for (r0, r1) in [(0, 37), (37, 101), (101, 102), (102, 200)] {
+            decoder.decode_rows((r0, r1), &mut scratch, &mut band);
+            for (k, (b, whole)) in band.iter().zip(&whole).enumerate() {
+                let rows = r0 * w..r1 * w;
+                let same =
+                    |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(
+                    same(&b.coord, &whole.coord[rows.clone()]),
+                    "axis {k}, rows {r0}..{r1}"
+                );
+                assert!(
+                    same(&b.quality, &whole.quality[rows]),
+                    "axis {k}, rows {r0}..{r1}"
+                );
+                fitted += b.quality.iter().filter(|q| **q > 0.5).count();
+            }
+        }
+        // Most lit pixels got a subpixel fit (quality above the stripe centre's half).
+        assert!(fitted > width as usize * height as usize / 2, "{fitted}");
     }
 
     #[test]
