@@ -535,7 +535,11 @@ impl<T: Level> Mirror<'_, T> {
                 if stride == 1 {
                     let here = &codes[at(a)..at(a) + block];
                     let next = &codes[at(a) + 1..at(a) + block + 1];
-                    if here.iter().zip(next).fold(true, |same, (x, y)| same & (x == y)) {
+                    if here
+                        .iter()
+                        .zip(next)
+                        .fold(true, |same, (x, y)| same & (x == y))
+                    {
                         a += block;
                         continue;
                     }

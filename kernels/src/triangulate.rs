@@ -274,20 +274,26 @@ impl Geometry {
     /// lanes run side by side so that their division chains overlap (and vectorise).
     fn column_points(&self, rays: &[V3; LANES], cols: &[f32; LANES]) -> [[f32; 4]; LANES] {
         let p = &self.setup.projector;
-        let t = self.t();
-        let rd: [V3; LANES] = std::array::from_fn(|l| self.rot(rays[l]));
-        let goal: [f32; LANES] = std::array::from_fn(|l| (cols[l] - p.cx) / p.fx);
-        let mut z: [f32; LANES] =
-            std::array::from_fn(|l| -(t[0] - goal[l] * t[2]) / (rd[l][0] - goal[l] * rd[l][2]));
+        let (t, k) = (self.t(), &p.dist);
+        // One array per coordinate, so that each step is a plain loop over the lanes.
+        let r = &self.setup.r_proj_cam;
+        let (mut rd, mut goal, mut z) = ([[0.0f32; LANES]; 3], [0.0f32; LANES], [0.0f32; LANES]);
+        for l in 0..LANES {
+            for c in 0..3 {
+                rd[c][l] = dot(r[c], rays[l]);
+            }
+            goal[l] = (cols[l] - p.cx) / p.fx;
+            z[l] = -(t[0] - goal[l] * t[2]) / (rd[0][l] - goal[l] * rd[2][l]);
+        }
         let mut active = [true; LANES];
         for _ in 0..6 {
             for l in 0..LANES {
-                let xp = add(scale(rd[l], z[l]), t);
+                let (d0, d1, d2) = (rd[0][l], rd[1][l], rd[2][l]);
+                let xp = [d0 * z[l] + t[0], d1 * z[l] + t[1], d2 * z[l] + t[2]];
                 let iz = 1.0 / xp[2];
                 let (a, b) = (xp[0] * iz, xp[1] * iz);
-                let [x_d, dx_da, dx_db] = distort_x_grad(a, b, &p.dist);
-                let slope =
-                    dx_da * (rd[l][0] - a * rd[l][2]) * iz + dx_db * (rd[l][1] - b * rd[l][2]) * iz;
+                let [x_d, dx_da, dx_db] = distort_x_grad(a, b, k);
+                let slope = dx_da * (d0 - a * d2) * iz + dx_db * (d1 - b * d2) * iz;
                 let step = (x_d - goal[l]) / slope;
                 let moving = active[l] & (slope != 0.0);
                 // A select rather than a branch, so that the lanes stay side by side.
@@ -299,8 +305,8 @@ impl Geometry {
             }
         }
         std::array::from_fn(|l| {
-            let xp = add(scale(rd[l], z[l]), t);
-            let ok = z[l] > 0.0 && xp[2] > 0.0 && z[l].abs() < 1e30;
+            let xp2 = rd[2][l] * z[l] + t[2];
+            let ok = z[l] > 0.0 && xp2 > 0.0 && z[l].abs() < 1e30;
             let x = scale(rays[l], z[l]);
             [x[0], x[1], x[2], if ok { 1.0 } else { 0.0 }]
         })
