@@ -567,8 +567,8 @@ fn reconstruct_cmd(a: ReconstructArgs) -> Result<()> {
         load_s += t.elapsed().as_secs_f64();
         reconstruct::check_frame_size(&stack, &a.rig, &rig, rig_index, &cam_frames.files[0])?;
         bar.set_message(format!("{}: decoding and triangulating", cam_frames.name));
-        let (p, c, times) = rec.reconstruct_camera(&rig, rig_index, &stack, &manifest)?;
-        points.extend(p);
+        let (c, times) =
+            rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut points)?;
         counts.push(c);
         total.decode_s += times.decode_s;
         total.triangulate_s += times.triangulate_s;

@@ -303,10 +303,10 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
         let mut count = 0;
         for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
             let stack = FrameStack::load(&frames.files, manifest.bit_depth, threads)?;
-            let (mut points, _, _) = rec.reconstruct_camera(&rig, rig_index, &stack, &manifest)?;
-            reconstruct::transform_points(&mut points, &t_arch_scanner);
-            count += points.len();
-            merged.extend(points);
+            let start = merged.len();
+            rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut merged)?;
+            reconstruct::transform_points(&mut merged[start..], &t_arch_scanner);
+            count += merged.len() - start;
         }
         per_view.push(json!({"manifest": view.manifest, "stage_steps": steps, "points": count}));
         bar.inc(1);

@@ -84,16 +84,19 @@ pub fn time_path(
     let (mut kernel_runs, mut view_runs) = (Vec::new(), Vec::new());
     let mut floor_s = f64::INFINITY;
     let (mut kernel_points, mut points) = (0, 0);
+    // One cloud buffer for every view, as a scanner reconstructing view after view keeps.
+    let mut cloud = Vec::new();
     for i in 0..=repeats.max(1) {
         for _ in 0..FLOOR_PASSES {
             floor_s = floor_s.min(memory_floor(stack, floor_threads, 1).0);
         }
         let (n, times) = rec.decode_and_triangulate(rig, 0, stack, manifest)?;
         kernel_points = n;
+        cloud.clear();
         let t = Instant::now();
-        let (p, _, view_times) = rec.reconstruct_camera(rig, 0, stack, manifest)?;
+        let (_, view_times) = rec.reconstruct_camera_into(rig, 0, stack, manifest, &mut cloud)?;
         let total = t.elapsed().as_secs_f64();
-        points = p.len();
+        points = cloud.len();
         if i > 0 {
             kernel_runs.push(times);
             view_runs.push((view_times, total));

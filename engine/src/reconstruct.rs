@@ -250,7 +250,8 @@ impl Reconstructor {
             let w = setup.width as usize;
             let workers = workers(&mut scratch.counters, threads);
             begin_pass(workers);
-            let counts = par_bands(
+            let mut counts = Vec::new();
+            par_bands(
                 setup.height as usize,
                 PACK_BAND_ROWS,
                 workers,
@@ -266,6 +267,7 @@ impl Reconstructor {
                         &mut st.image,
                     ));
                 },
+                &mut counts,
             );
             let times = input.times(t.elapsed().as_secs_f64(), workers);
             return Ok((counts.iter().sum(), times));
@@ -290,6 +292,24 @@ impl Reconstructor {
         stack: &FrameStack,
         manifest: &CaptureManifest,
     ) -> Result<(Vec<CloudPoint>, CameraCounts, StageTimes)> {
+        let mut points = Vec::new();
+        let (counts, times) =
+            self.reconstruct_camera_into(rig, camera, stack, manifest, &mut points)?;
+        Ok((points, counts, times))
+    }
+
+    /// As [`Self::reconstruct_camera`], appending the points to `points`: a caller that
+    /// gathers view after view into one cloud (or reuses one buffer) then allocates, and
+    /// page-faults, no fresh cloud per view.
+    pub fn reconstruct_camera_into(
+        &self,
+        rig: &Rig,
+        camera: usize,
+        stack: &FrameStack,
+        manifest: &CaptureManifest,
+        points: &mut Vec<CloudPoint>,
+    ) -> Result<(CameraCounts, StageTimes)> {
+        let start = points.len();
         let mut guard = self.scratch();
         let scratch = &mut *guard;
         let setup = setup_for(rig, camera)?;
@@ -307,18 +327,17 @@ impl Reconstructor {
                 .unwrap_or_default(),
             camera: camera as u8,
         };
-        let (points, decoded, times) = if let Compute::Cpu { threads } = self.compute {
+        let (decoded, times) = if let Compute::Cpu { threads } = self.compute {
             // Decoding, triangulation, normals and packing in one pass over bands of rows,
             // each band's decode and range image staying in cache.
             let t = Instant::now();
             let input = BandInput::new(stack, manifest, threads, &mut scratch.decoded)?;
             let rays = ray_table(&mut scratch.rays, &setup, threads);
             let workers = workers(&mut scratch.packers, threads);
-            let points = packer.cpu_bands(&setup, &input, rays, workers);
+            packer.cpu_bands((&setup, rays), &input, workers, points);
             let times = input.times(t.elapsed().as_secs_f64(), workers);
             let valid = |axis: usize| workers.iter().map(|w| w.state.valid[axis]).sum();
             (
-                points,
                 input
                     .axis_names()
                     .map(|(axis, name)| (name, valid(axis)))
@@ -334,7 +353,8 @@ impl Reconstructor {
             let t = Instant::now();
             self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
             let workers = workers(&mut scratch.packers, self.threads());
-            let points = packer.dense(&setup, &input, &scratch.points, &scratch.normals, workers);
+            let dense = (&input, &scratch.points[..], &scratch.normals[..]);
+            packer.dense(&setup, dense, workers, points);
             let times = StageTimes {
                 decode_s,
                 triangulate_s,
@@ -345,15 +365,15 @@ impl Reconstructor {
             if let Some((_, q)) = input.row {
                 decoded.push(("rows".to_string(), valid(q)));
             }
-            (points, decoded, times)
+            (decoded, times)
         };
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),
             pixels: stack.width as usize * stack.height as usize,
             decoded,
-            points: points.len(),
+            points: points.len() - start,
         };
-        Ok((points, counts, times))
+        Ok((counts, times))
     }
 }
 
@@ -762,15 +782,15 @@ impl Packer<'_> {
         }
     }
 
-    /// The GPU path: points from the whole decode, range image and dense normals.
+    /// The GPU path: points from the whole decode, range image and dense normals, appended
+    /// to `out`.
     fn dense(
         &self,
         setup: &TriangulateSetup,
-        decoded: &Decoded,
-        image: &[[f32; 4]],
-        normals: &[[f32; 4]],
+        (decoded, image, normals): (&Decoded, &[[f32; 4]], &[[f32; 4]]),
         workers: &mut [BandWorker<BandState, CloudPoint>],
-    ) -> Vec<CloudPoint> {
+        out: &mut Vec<CloudPoint>,
+    ) {
         par_bands(
             setup.height as usize,
             PACK_BAND_ROWS,
@@ -784,22 +804,24 @@ impl Packer<'_> {
                     out,
                 );
             },
-        )
+            out,
+        );
     }
 
     /// The CPU path: each band of rows decoded and triangulated (with the row above and
-    /// below, which its normals and support read) into a band-sized range image, then packed.
-    /// Each worker tallies its bands' valid pixels per axis in [`BandState::valid`].
+    /// below, which its normals and support read) into a band-sized range image, then packed;
+    /// the points appended to `points`. Each worker tallies its bands' valid pixels per axis in
+    /// [`BandState::valid`].
     fn cpu_bands(
         &self,
-        setup: &TriangulateSetup,
+        (setup, rays): (&TriangulateSetup, &[[f32; 2]]),
         input: &BandInput,
-        rays: &[[f32; 2]],
         workers: &mut [BandWorker<BandState, CloudPoint>],
-    ) -> Vec<CloudPoint> {
+        points: &mut Vec<CloudPoint>,
+    ) {
         let (w, h) = (setup.width as usize, setup.height as usize);
         begin_pass(workers);
-        par_bands(h, PACK_BAND_ROWS, workers, |(r0, r1), st, out| {
+        let band = |(r0, r1): (usize, usize), st: &mut BandState, out: &mut Vec<CloudPoint>| {
             let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
             let decoded = input.band((lo, hi), &mut st.decode);
             let image = &mut st.image;
@@ -822,7 +844,8 @@ impl Packer<'_> {
             for (total, n) in st.valid.iter_mut().zip(counts) {
                 *total += n;
             }
-        })
+        };
+        par_bands(h, PACK_BAND_ROWS, workers, band, points);
     }
 }
 
@@ -860,13 +883,14 @@ fn workers<S: Default, T>(
 /// `f((r0, r1), state, items)` for every band of `band_rows` rows `r0..r1` of an image of
 /// `rows` rows, one thread per worker (each takes the next band from a shared counter, so
 /// that one that meets the lit part of the image does not hold the others up); `f` appends
-/// the band's items. The items, concatenated in band order.
+/// the band's items. The items, appended to `out` in band order.
 fn par_bands<T: Send + Copy, S: Send>(
     rows: usize,
     band_rows: usize,
     workers: &mut [BandWorker<S, T>],
     f: impl Fn((usize, usize), &mut S, &mut Vec<T>) + Sync,
-) -> Vec<T> {
+    out: &mut Vec<T>,
+) {
     let band_rows = band_rows.max(1);
     let bands = rows.div_ceil(band_rows);
     let counter = std::sync::atomic::AtomicUsize::new(0);
@@ -895,13 +919,11 @@ fn par_bands<T: Send + Copy, S: Send>(
         .flat_map(|(k, w)| (0..w.bands.len()).map(move |j| (k, j)))
         .collect();
     order.sort_by_key(|&(k, j)| workers[k].bands[j].0);
-    let total = workers.iter().map(|w| w.items.len()).sum();
-    let mut out = Vec::with_capacity(total);
+    out.reserve(workers.iter().map(|w| w.items.len()).sum());
     for (k, j) in order {
         let w = &workers[k];
         out.extend_from_slice(&w.items[w.bands[j].1.clone()]);
     }
-    out
 }
 
 /// How many of the 8 neighbours of pixel (column, row) `(x, y)` of the range image `points`
@@ -1029,7 +1051,9 @@ mod tests {
         let image = tri::triangulate_cpu(&setup, &decoded, 2);
         let normals = tri::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
         let mut pool = Vec::new();
-        let dense = packer.dense(&setup, &decoded, &image, &normals, workers(&mut pool, 2));
+        let mut dense = Vec::new();
+        let whole = (&decoded, &image[..], &normals[..]);
+        packer.dense(&setup, whole, workers(&mut pool, 2), &mut dense);
         let lit = quality.iter().filter(|q| **q > 0.0).count();
         // Most lit pixels give a point; the support and incidence tests drop some.
         assert!(
@@ -1045,8 +1069,11 @@ mod tests {
         };
         for threads in [1, 3, 3, 1] {
             let workers = workers(&mut pool, threads);
-            let banded = packer.cpu_bands(&setup, &input, &rays, workers);
-            assert_eq!(banded, dense, "{threads} threads");
+            // Appended after what the buffer holds already.
+            let mut banded = dense[..3].to_vec();
+            packer.cpu_bands((&setup, &rays), &input, workers, &mut banded);
+            assert_eq!(banded[..3], dense[..3], "{threads} threads");
+            assert_eq!(banded[3..], dense, "{threads} threads");
             let tallied: usize = workers.iter().map(|w| w.state.valid[0]).sum();
             assert_eq!(tallied, lit, "{threads} threads");
         }
