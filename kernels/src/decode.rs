@@ -1022,14 +1022,17 @@ impl<'a> BandDecoder<'a> {
     }
 
     /// Decodes rows `r0..r1` of every plan into `out` (one entry per plan, each resized to the
-    /// rows' pixels), reading the rows of context the plans need around them.
+    /// rows' pixels), reading the rows of context the plans need around them. Rows beyond the
+    /// image are left out.
     pub fn decode_rows(
         &self,
         (r0, r1): (usize, usize),
         scratch: &mut BandScratch,
         out: &mut Vec<AxisDecode>,
     ) {
-        let r1 = r1.min(self.view.height as usize).max(r0);
+        let height = self.view.height as usize;
+        let (r0, r1) = (r0.min(height), r1.min(height));
+        let r1 = r1.max(r0);
         resize_outputs(out, self.plans.len(), (r1 - r0) * self.view.width as usize);
         for (k, o) in out.iter_mut().enumerate() {
             self.decode_band(k, r0, scratch, &mut o.coord, &mut o.quality);
@@ -1583,6 +1586,11 @@ mod tests {
         }
         // Most lit pixels got a subpixel fit (quality above the stripe centre's half).
         assert!(fitted > width as usize * height as usize / 2, "{fitted}");
+        // Rows beyond the image are left out.
+        decoder.decode_rows((190, 260), &mut scratch, &mut band);
+        assert_eq!(band[0].coord.len(), 10 * w);
+        decoder.decode_rows((250, 260), &mut scratch, &mut band);
+        assert!(band.iter().all(|b| b.coord.is_empty()));
     }
 
     #[test]
