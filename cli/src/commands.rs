@@ -653,14 +653,13 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         Compute::Cpu { threads } => threads,
         Compute::Gpu(_) => 1,
     };
-    let (_, checksum) = bench::memory_floor(&stack, threads, 1);
-    let turns = (a.repeats, threads);
+    let (floor_s, checksum) = bench::memory_floor(&stack, threads, a.repeats.max(3) * 3);
     let mut rows = vec![bench::time_path(
         &Reconstructor::new(cpu)?,
         &rig,
         &stack,
         &manifest,
-        turns,
+        a.repeats,
     )?];
     if a.cpu_only {
         println!("GPU path skipped (--cpu-only)");
@@ -671,7 +670,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
                 &rig,
                 &stack,
                 &manifest,
-                turns,
+                a.repeats,
             )?),
             Err(e) => println!("no GPU path: {e}"),
         }
@@ -681,17 +680,11 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         "frames in memory: {} x {}x{} = {mb:.1} MB (checksum {checksum})",
         stack.frames, stack.width, stack.height
     );
-    for r in &rows {
-        println!(
-            "memory floor beside {} (read every frame byte once, {threads} threads; the fastest \
-             of {} passes, {} before each run): {:.2} ms = {:.1} GB/s",
-            r.device,
-            (a.repeats.max(1) + 1) * bench::FLOOR_PASSES,
-            bench::FLOOR_PASSES,
-            r.floor_s * 1e3,
-            mb / 1e3 / r.floor_s
-        );
-    }
+    println!(
+        "memory floor (read every frame byte once, {threads} threads): {:.2} ms = {:.1} GB/s",
+        floor_s * 1e3,
+        mb / 1e3 / floor_s
+    );
     println!(
         "decode + triangulate, the kernels alone (no normals, no points; the CPU decodes and triangulates band by band, as a reconstruction does):\n{:<44} {:>9} {:>9} {:>9} {:>8} {:>9}",
         "path", "decode", "triang.", "d+t", "×floor", "points"
@@ -704,7 +697,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
             k.decode_s * 1e3,
             k.triangulate_s * 1e3,
             (k.decode_s + k.triangulate_s) * 1e3,
-            (k.decode_s + k.triangulate_s) / r.floor_s,
+            (k.decode_s + k.triangulate_s) / floor_s,
             r.kernel_points
         );
     }
@@ -722,32 +715,29 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
             v.triangulate_s * 1e3,
             v.normals_s * 1e3,
             r.view_total_s * 1e3,
-            r.view_total_s / r.floor_s,
+            r.view_total_s / floor_s,
             r.points
         );
     }
-    println!(
-        "medians over {} runs, ×floor against the fastest floor pass",
-        a.repeats.max(1)
-    );
+    println!("medians over {} runs", a.repeats.max(1));
     if let Some(path) = &a.json {
         let v = json!({
             "format": "arch3d-bench-reconstruct/1",
             "capture": manifest.path.display().to_string(),
             "frame_bytes": stack.byte_len(),
+            "floor_s": floor_s,
             "floor_threads": threads,
             "paths": rows.iter().map(|r| json!({
                 "device": r.device,
-                "floor_s": r.floor_s,
                 "kernels": {
                     "decode_s": r.kernels.decode_s, "triangulate_s": r.kernels.triangulate_s,
-                    "ratio_to_floor": (r.kernels.decode_s + r.kernels.triangulate_s) / r.floor_s,
+                    "ratio_to_floor": (r.kernels.decode_s + r.kernels.triangulate_s) / floor_s,
                     "points": r.kernel_points,
                 },
                 "view": {
                     "decode_s": r.view.decode_s, "triangulate_s": r.view.triangulate_s,
                     "normals_s": r.view.normals_s, "total_s": r.view_total_s,
-                    "ratio_to_floor": r.view_total_s / r.floor_s, "points": r.points,
+                    "ratio_to_floor": r.view_total_s / floor_s, "points": r.points,
                 },
             })).collect::<Vec<_>>(),
         });

@@ -1,8 +1,5 @@
 //! Benchmark of decode + triangulate with the frames already in memory, beside the
-//! memory-bandwidth floor: one plain pass that reads every frame byte once. The floor is
-//! measured again before every timed run and the fastest pass of all is kept: on a machine
-//! whose memory speed drifts (other tenants), the floor of its quietest moment, against which
-//! the runs' medians give the least flattering ratios.
+//! memory-bandwidth floor: one plain pass that reads every frame byte once.
 
 use std::time::Instant;
 
@@ -29,12 +26,7 @@ pub struct PathTiming {
     pub view_total_s: f64,
     /// Points of the view (to show both paths did the same work).
     pub points: usize,
-    /// The floor beside the runs: the fastest of the passes measured before each.
-    pub floor_s: f64,
 }
-
-/// Floor passes before each timed turn.
-pub const FLOOR_PASSES: usize = 3;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -71,25 +63,20 @@ fn parallel_sum<T: Sync>(s: &[T], threads: usize, f: impl Fn(&[T]) -> u64 + Sync
     })
 }
 
-/// Times camera 0 on `rec`, the kernels alone and the whole reconstruction taking turns, each
-/// turn after [`FLOOR_PASSES`] passes of the floor on `floor_threads` threads: one warm-up,
-/// then the medians of `repeats` turns, and the fastest floor pass.
+/// Times camera 0 on `rec`, the kernels alone and the whole reconstruction taking turns: one
+/// warm-up each, then the median of `repeats` runs.
 pub fn time_path(
     rec: &Reconstructor,
     rig: &Rig,
     stack: &FrameStack,
     manifest: &CaptureManifest,
-    (repeats, floor_threads): (usize, usize),
+    repeats: usize,
 ) -> Result<PathTiming> {
     let (mut kernel_runs, mut view_runs) = (Vec::new(), Vec::new());
-    let mut floor_s = f64::INFINITY;
     let (mut kernel_points, mut points) = (0, 0);
     // One cloud buffer for every view, as a scanner reconstructing view after view keeps.
     let mut cloud = Vec::new();
     for i in 0..=repeats.max(1) {
-        for _ in 0..FLOOR_PASSES {
-            floor_s = floor_s.min(memory_floor(stack, floor_threads, 1).0);
-        }
         let (n, times) = rec.decode_and_triangulate(rig, 0, stack, manifest)?;
         kernel_points = n;
         cloud.clear();
@@ -114,6 +101,5 @@ pub fn time_path(
         view: medians(view_runs.iter().map(|r| r.0).collect()),
         view_total_s: median(view_runs.iter().map(|r| r.1).collect()),
         points,
-        floor_s,
     })
 }
