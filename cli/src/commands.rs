@@ -653,7 +653,10 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         Compute::Cpu { threads } => threads,
         Compute::Gpu(_) => 1,
     };
-    let (floor_s, checksum) = bench::memory_floor(&stack, threads, a.repeats.max(3) * 3);
+    // The floor back to back, before the runs and again after them: a machine whose memory
+    // speed drifts (other tenants) gives the faster of the two.
+    let floor_passes = a.repeats.max(3) * 3;
+    let (floor_before_s, checksum) = bench::memory_floor(&stack, threads, floor_passes);
     let mut rows = vec![bench::time_path(
         &Reconstructor::new(cpu)?,
         &rig,
@@ -675,13 +678,15 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
             Err(e) => println!("no GPU path: {e}"),
         }
     }
+    let floor_s = floor_before_s.min(bench::memory_floor(&stack, threads, floor_passes).0);
     let mb = stack.byte_len() as f64 / 1e6;
     println!(
         "frames in memory: {} x {}x{} = {mb:.1} MB (checksum {checksum})",
         stack.frames, stack.width, stack.height
     );
     println!(
-        "memory floor (read every frame byte once, {threads} threads): {:.2} ms = {:.1} GB/s",
+        "memory floor (read every frame byte once, {threads} threads; the faster median of \
+         {floor_passes} passes before and after the runs): {:.2} ms = {:.1} GB/s",
         floor_s * 1e3,
         mb / 1e3 / floor_s
     );
