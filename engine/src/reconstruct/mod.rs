@@ -165,7 +165,8 @@ impl Reconstructor {
         }
     }
 
-    fn decode_into(
+    /// The GPU path's decode of every plan of a whole view into `out`.
+    fn gpu_decode_into(
         &self,
         view: &FrameView,
         plans: &[AxisPlan],
@@ -221,7 +222,7 @@ impl Reconstructor {
         let (pw, ph) = manifest.projector_size;
         let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
         let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
-        self.decode_into(&stack.view(), &plans, out)?;
+        self.gpu_decode_into(&stack.view(), &plans, out)?;
         Ok((
             axes_plans.iter().map(|(a, _)| *a).collect(),
             t.elapsed().as_secs_f64(),
