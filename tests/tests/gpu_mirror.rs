@@ -10,7 +10,8 @@ use arch3d_engine::kernels::triangulate::{
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
-use arch3d_engine::reconstruct::{load_rig, setup_for};
+use arch3d_engine::ply::CloudPoint;
+use arch3d_engine::reconstruct::{load_rig, setup_for, Reconstructor};
 use arch3d_tests::*;
 
 /// Projector coordinates may differ by float rounding (atan2, division order): the issue's bound.
@@ -223,5 +224,87 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         // depth, amplified by the Newton and Gauss–Newton steps; 1e-5 of the depth is 2 µm at 200 mm.
         assert!(worst <= 1e-5, "{name}: relative point difference {worst}");
         assert!(worst_n <= 1e-3, "{name}: normal difference {worst_n}");
+    }
+}
+
+/// The CPU reconstruction (decoding, triangulation, normals and packing fused over bands of
+/// rows, or decoded whole first for codes along columns) against the GPU path's (each stage
+/// over the whole image), point by point: the same pixels kept, the same positions and normals
+/// to the kernels' own bounds above.
+#[test]
+fn cpu_reconstruction_matches_the_gpu_path() {
+    let Some(gpu) = gpu_or_skip("cpu_reconstruction_matches_the_gpu_path") else {
+        return;
+    };
+    let on_gpu = Reconstructor::new(gpu).expect("gpu reconstructor");
+    let on_cpu = Reconstructor::new(Compute::Cpu { threads: 2 }).expect("cpu reconstructor");
+    let cases = [
+        (
+            "skull_gray.capture.json",
+            "data/structured-light/slstudio-skull/calibration.xml",
+        ),
+        (
+            "skull_2x3.capture.json",
+            "data/structured-light/slstudio-skull/calibration.xml",
+        ),
+        (
+            "kamino410_capture0.capture.json",
+            "data/structured-light/kamino410-procam-capture0/calibration_result.xml",
+        ),
+    ];
+    for (name, rig_path) in cases {
+        let m = CaptureManifest::load(&manifest(name), &shared_root()).expect("manifest");
+        let stack = FrameStack::load(&m.cameras[0].files, m.bit_depth, 2).expect("frames");
+        let sizes = SizeOverrides {
+            camera: None,
+            projector: Some(m.projector_size),
+        };
+        let rig = load_rig(&shared(rig_path), sizes).expect("rig");
+        let (c, c_counts, _) = on_cpu.reconstruct_camera(&rig, 0, &stack, &m).expect("cpu");
+        let (g, g_counts, _) = on_gpu.reconstruct_camera(&rig, 0, &stack, &m).expect("gpu");
+        assert_eq!(
+            c_counts.decoded, g_counts.decoded,
+            "{name}: decoded pixels per axis"
+        );
+        let key = |p: &CloudPoint| (p.v as usize) * stack.width as usize + p.u as usize;
+        let mut at = vec![None; stack.width as usize * stack.height as usize];
+        for p in &g {
+            at[key(p)] = Some(*p);
+        }
+        let (mut matched, mut worst, mut worst_n, mut off_n) = (0usize, 0.0f32, 0.0f32, 0usize);
+        for p in &c {
+            let Some(q) = at[key(p)] else { continue };
+            matched += 1;
+            let d = (0..3)
+                .map(|k| (p.position[k] - q.position[k]).powi(2))
+                .sum::<f32>();
+            worst = worst.max(d.sqrt() / p.position[2].abs());
+            let dn = (0..3).map(|k| (p.normal[k] - q.normal[k]).abs());
+            let dn = dn.fold(0.0, f32::max);
+            worst_n = worst_n.max(dn);
+            off_n += usize::from(dn > 1e-3);
+        }
+        let share = matched as f64 / c.len().max(g.len()) as f64;
+        eprintln!(
+            "{name}: cpu {} points, gpu {}, {:.4} % at the same pixels, max |Δp|/z {worst:.2e}, \
+             |Δn| > 1e-3 at {off_n} (max {worst_n:.2e})",
+            c.len(),
+            g.len(),
+            100.0 * share
+        );
+        // Validity as the kernels' (the filters on depth, support and incidence may tip a point
+        // at their edges) and positions as the kernels' bound above. The normals come from two
+        // range images that differ by that rounding, which at a depth step can tip a neighbour
+        // across the tangent's step limit (another tangent, another normal): the kernels'
+        // bound on all but one point in a thousand.
+        assert!(
+            share >= 0.999,
+            "{name}: {share} of the points at the same pixels"
+        );
+        assert!(worst <= 1e-5, "{name}: relative point difference {worst}");
+        assert!(
+            off_n as f64 <= 1e-3 * matched as f64,
+            "{name}: normals differ by more than 1e-3 at {off_n} of {matched} points"
+        );
     }
 }
