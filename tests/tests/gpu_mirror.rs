@@ -12,6 +12,7 @@ use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
 use arch3d_engine::ply::CloudPoint;
 use arch3d_engine::reconstruct::{load_rig, setup_for, Reconstructor};
+use arch3d_engine::rig::Rig;
 use arch3d_tests::*;
 
 /// Projector coordinates may differ by float rounding (atan2, division order): the bound.
@@ -149,6 +150,36 @@ fn decode_matches_cpu_mirror_on_random_frames() {
     }
 }
 
+/// The real captures held against their calibrations: manifest name, rig file under the
+/// shared data root.
+const REAL_CAPTURES: [(&str, &str); 3] = [
+    (
+        "skull_gray.capture.json",
+        "data/structured-light/slstudio-skull/calibration.xml",
+    ),
+    (
+        "skull_2x3.capture.json",
+        "data/structured-light/slstudio-skull/calibration.xml",
+    ),
+    (
+        "kamino410_capture0.capture.json",
+        "data/structured-light/kamino410-procam-capture0/calibration_result.xml",
+    ),
+];
+
+/// The manifest, camera 0's frames and the rig (sized to the capture's projector) of one of
+/// [`REAL_CAPTURES`].
+fn real_capture(name: &str, rig_path: &str) -> (CaptureManifest, FrameStack, Rig) {
+    let m = CaptureManifest::load(&manifest(name), &shared_root()).expect("manifest");
+    let stack = FrameStack::load(&m.cameras[0].files, m.bit_depth, 2).expect("frames");
+    let sizes = SizeOverrides {
+        camera: None,
+        projector: Some(m.projector_size),
+    };
+    let rig = load_rig(&shared(rig_path), sizes).expect("rig");
+    (m, stack, rig)
+}
+
 #[test]
 fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
     let Some(Compute::Gpu(ctx)) =
@@ -158,36 +189,13 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
     };
     let decode = DecodeKernel::new(&ctx).expect("decode kernel");
     let tri = TriangulateKernel::new(&ctx).expect("triangulate kernel");
-    let cases = [
-        (
-            "skull_gray.capture.json",
-            "data/structured-light/slstudio-skull/calibration.xml",
-        ),
-        (
-            "skull_2x3.capture.json",
-            "data/structured-light/slstudio-skull/calibration.xml",
-        ),
-        (
-            "kamino410_capture0.capture.json",
-            "data/structured-light/kamino410-procam-capture0/calibration_result.xml",
-        ),
-    ];
-    for (name, rig_path) in cases {
-        let m = CaptureManifest::load(&manifest(name), &shared_root()).expect("manifest");
-        let stack = FrameStack::load(&m.cameras[0].files, m.bit_depth, 2).expect("frames");
+    for (name, rig_path) in REAL_CAPTURES {
+        let (m, stack, rig) = real_capture(name, rig_path);
         let p = plans(&m.codec, m.projector_size, &m.decode);
         let cpu = decode_cpu(&stack.view(), &p, 2).expect("cpu");
         let gpu = decode.run(&ctx, &stack.view(), &p).expect("gpu");
         compare(name, &cpu, &gpu);
 
-        let rig = load_rig(
-            &shared(rig_path),
-            SizeOverrides {
-                camera: None,
-                projector: Some(m.projector_size),
-            },
-        )
-        .expect("rig");
         let setup = setup_for(&rig, 0).expect("rig with a projector");
         let input = Decoded {
             col: &cpu[0].coord,
@@ -238,28 +246,8 @@ fn cpu_reconstruction_matches_the_gpu_path() {
     };
     let on_gpu = Reconstructor::new(gpu).expect("gpu reconstructor");
     let on_cpu = Reconstructor::new(Compute::Cpu { threads: 2 }).expect("cpu reconstructor");
-    let cases = [
-        (
-            "skull_gray.capture.json",
-            "data/structured-light/slstudio-skull/calibration.xml",
-        ),
-        (
-            "skull_2x3.capture.json",
-            "data/structured-light/slstudio-skull/calibration.xml",
-        ),
-        (
-            "kamino410_capture0.capture.json",
-            "data/structured-light/kamino410-procam-capture0/calibration_result.xml",
-        ),
-    ];
-    for (name, rig_path) in cases {
-        let m = CaptureManifest::load(&manifest(name), &shared_root()).expect("manifest");
-        let stack = FrameStack::load(&m.cameras[0].files, m.bit_depth, 2).expect("frames");
-        let sizes = SizeOverrides {
-            camera: None,
-            projector: Some(m.projector_size),
-        };
-        let rig = load_rig(&shared(rig_path), sizes).expect("rig");
+    for (name, rig_path) in REAL_CAPTURES {
+        let (m, stack, rig) = real_capture(name, rig_path);
         let (c, c_counts, _) = on_cpu.reconstruct_camera(&rig, 0, &stack, &m).expect("cpu");
         let (g, g_counts, _) = on_gpu.reconstruct_camera(&rig, 0, &stack, &m).expect("gpu");
         assert_eq!(
