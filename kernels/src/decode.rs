@@ -643,9 +643,10 @@ impl<T: Level> Mirror<'_, T> {
         let own = &fits[p];
         let contrast = ((self.level(plan.white, p) - self.level(plan.black, p)) / 255.0).min(1.0);
         if own.state == FitState::Usable {
-            let mut m = [[0.0f32; 3]; 3];
-            let mut r = [0.0f32; 3];
-            accumulate(&mut m, &mut r, &own.moments, 0.0);
+            let mut sums = FitSums {
+                m: own.moments,
+                ..FitSums::default()
+            };
             let mut lines = 0;
             for k in 1..=(plan.fit_lines / 2) as usize {
                 for side in 0..2 {
@@ -669,18 +670,12 @@ impl<T: Level> Mirror<'_, T> {
                     if line.state != FitState::Usable || line.back_sign != own.back_sign {
                         continue;
                     }
-                    accumulate(&mut m, &mut r, &line.moments, off);
+                    sums.add(&line.moments, off);
                     lines += 1;
                 }
             }
-            if lines == 0 {
-                m[2] = [0.0, 0.0, 1.0];
-                m[0][2] = 0.0;
-                m[1][2] = 0.0;
-            }
-            let det = det3(m[0], m[1], m[2]);
-            if det.abs() > 1e-9 {
-                return (det3(r, m[1], m[2]) / det, contrast);
+            if let Some(coord) = sums.solve(lines > 0) {
+                return (coord, contrast);
             }
         }
         if own.state == FitState::Broken {
@@ -693,23 +688,48 @@ impl<T: Level> Mirror<'_, T> {
     }
 }
 
-/// Adds a scan's boundaries to the normal equations of coord = c0 + c1·along + c2·across
-/// (`m` holds columns, as the shader's mat3x3): every boundary has the regressors
-/// (1, pos, across), so the scan's moments give its share.
-fn accumulate(m: &mut [[f32; 3]; 3], r: &mut [f32; 3], sc: &Moments, across: f32) {
-    let a = across;
-    let add = [
-        [sc.w, sc.wp, a * sc.w],
-        [sc.wp, sc.wpp, a * sc.wp],
-        [a * sc.w, a * sc.wp, a * a * sc.w],
-    ];
-    for (col, add) in m.iter_mut().zip(add) {
-        for (e, x) in col.iter_mut().zip(add) {
-            *e += x;
-        }
+/// The normal equations of coord = c0 + c1·along + c2·across over the lines of a fit, by
+/// their distinct entries: every boundary has the regressors (1, pos, across), so a line at
+/// offset a across adds its moments, a·(w, wp, we) and a²·w. These are the sums `accumulate`
+/// in the shader forms (its matrix holds each off-diagonal sum twice), term for term in the
+/// same order, so the two solve the same system.
+#[derive(Default)]
+struct FitSums {
+    m: Moments,
+    a_w: f32,
+    a_wp: f32,
+    a_we: f32,
+    aa_w: f32,
+}
+
+impl FitSums {
+    /// Adds the line with moments `sc` at offset `a` across (the own line, at 0, starts the
+    /// sums: its a-terms are zeros).
+    fn add(&mut self, sc: &Moments, a: f32) {
+        let m = &mut self.m;
+        m.w += sc.w;
+        m.wp += sc.wp;
+        m.wpp += sc.wpp;
+        m.we += sc.we;
+        m.wpe += sc.wpe;
+        self.a_w += a * sc.w;
+        self.a_wp += a * sc.wp;
+        self.a_we += a * sc.we;
+        self.aa_w += a * a * sc.w;
     }
-    for (e, x) in r.iter_mut().zip([sc.we, sc.wpe, a * sc.we]) {
-        *e += x;
+
+    /// c0 by Cramer's rule, or `None` for a singular system. Without `across` lines (one
+    /// line only) the across term is undetermined and fixed at zero, as in the shader.
+    fn solve(&self, across: bool) -> Option<f32> {
+        let m = &self.m;
+        let (a_w, a_wp, aa_w) = if across {
+            (self.a_w, self.a_wp, self.aa_w)
+        } else {
+            (0.0, 0.0, 1.0)
+        };
+        let (m0, m1, m2) = ([m.w, m.wp, a_w], [m.wp, m.wpp, a_wp], [a_w, a_wp, aa_w]);
+        let det = det3(m0, m1, m2);
+        (det.abs() > 1e-9).then(|| det3([m.we, m.wpe, self.a_we], m1, m2) / det)
     }
 }
 
@@ -1133,18 +1153,24 @@ impl<'a> BandDecoder<'a> {
         // at valid pixels), so it is not written.
         m.all_line_scans(codes, fits, positions, changes);
         let first = (r0 - t0) * width;
-        let own = codes[first..].iter();
-        for (p, ((c, q), code)) in coord
-            .iter_mut()
-            .zip(quality.iter_mut())
-            .zip(own)
-            .enumerate()
-        {
-            (*c, *q) = if *code == INVALID {
-                (f32::NAN, 0.0)
-            } else {
-                m.refine(codes, fits, first + p)
-            };
+        let own = &codes[first..first + coord.len()];
+        let blocks = coord
+            .chunks_mut(CLASSIFY_BLOCK)
+            .zip(quality.chunks_mut(CLASSIFY_BLOCK))
+            .zip(own.chunks(CLASSIFY_BLOCK));
+        // Block by block: most of an image is unlit, and its blocks are filled whole.
+        for (b, ((coord, quality), own)) in blocks.enumerate() {
+            coord.fill(f32::NAN);
+            quality.fill(0.0);
+            if !own.iter().fold(false, |lit, &c| lit | (c != INVALID)) {
+                continue;
+            }
+            let p0 = first + b * CLASSIFY_BLOCK;
+            for (j, code) in own.iter().enumerate() {
+                if *code != INVALID {
+                    (coord[j], quality[j]) = m.refine(codes, fits, p0 + j);
+                }
+            }
         }
     }
 }
