@@ -543,10 +543,15 @@ impl<T: Level> Mirror<'_, T> {
                         a += block;
                         continue;
                     }
-                }
-                for b in a..a + block {
-                    positions[n] = b as u32;
-                    n += usize::from(codes[at(b)] != codes[at(b + 1)]);
+                    for (b, (x, y)) in (a..).zip(here.iter().zip(next)) {
+                        positions[n] = b as u32;
+                        n += usize::from(x != y);
+                    }
+                } else {
+                    for b in a..a + block {
+                        positions[n] = b as u32;
+                        n += usize::from(codes[at(b)] != codes[at(b + 1)]);
+                    }
                 }
                 a += block;
             }
@@ -574,11 +579,11 @@ impl<T: Level> Mirror<'_, T> {
             // Stripe by stripe: the pixels after change k − 1 up to change k share a code and
             // have changes[..k] before them; unlit stripes are skipped whole.
             let mut start = 0;
-            for k in 0..=changes.len() {
+            for k in 0..changes.len() + 1 {
                 let end = changes.get(k).map_or(len.saturating_sub(1), |e| e.at);
                 let c = codes[at(start)];
                 if c != INVALID {
-                    for a in start..=end {
+                    for a in start..end + 1 {
                         fits[at(a)] = LineFit::of(
                             &self.scan_back(&changes[..k], a),
                             &self.scan_ahead(&changes[k..], a),
