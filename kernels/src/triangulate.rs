@@ -189,38 +189,10 @@ fn distort_x_grad(x: f32, y: f32, k: &[f32; 5]) -> [f32; 3] {
     ]
 }
 
-/// Undistorts a normalised point by Newton steps (f32, as the shader: at most 8, stopping once
-/// the residual is below 1e-7).
-pub fn undistort_f32(target: [f32; 2], k: &[f32; 5]) -> [f32; 2] {
-    let mut p = target;
-    for _ in 0..8 {
-        let (x, y) = (p[0], p[1]);
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
-        let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
-        let d = distort_f32(p, k);
-        let e = [d[0] - target[0], d[1] - target[1]];
-        if e[0].abs().max(e[1].abs()) < 1e-7 {
-            break;
-        }
-        let a = radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x;
-        let b = 2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y;
-        let c = b;
-        let dd = radial + 2.0 * y * y * dr + 6.0 * k[2] * y + 2.0 * k[3] * x;
-        let det = a * dd - b * c;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        p = [
-            p[0] - (dd * e[0] - b * e[1]) / det,
-            p[1] - (-c * e[0] + a * e[1]) / det,
-        ];
-    }
-    p
-}
-
-/// [`undistort_f32`] for [`LANES`] points at once: each lane takes the same steps and stops
-/// where it stops, the lanes side by side so that their divisions overlap.
+/// Undistorts [`LANES`] normalised points by Newton steps (f32, as the shader: at most 8, a
+/// point stopping once its residual is below 1e-7 or its system is singular). Each lane takes
+/// the shader's steps and stops where it stops, the lanes side by side so that their
+/// divisions overlap.
 fn undistort_lanes(target: &[[f32; 2]; LANES], k: &[f32; 5]) -> [[f32; 2]; LANES] {
     let mut p = *target;
     let mut active = [true; LANES];
@@ -378,12 +350,13 @@ impl Geometry {
         (step, !(dh.abs() < 1e-20))
     }
 
-    /// The shader's first step: the undistorted normalised ray of camera pixel `index`.
-    fn ray(&self, index: usize) -> [f32; 2] {
+    /// The distorted normalised point of camera pixel `index`, whose undistortion is the
+    /// shader's first step (the pixel's ray).
+    fn normalised(&self, index: usize) -> [f32; 2] {
         let w = self.setup.width as usize;
         let (u, v) = ((index % w) as f32, (index / w) as f32);
         let cam = &self.setup.camera;
-        undistort_f32([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy], &cam.dist)
+        [(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy]
     }
 
     /// `two_view_point` in the shader for [`LANES`] rays at once (the same steps per lane, the
@@ -472,8 +445,13 @@ pub fn camera_rays(setup: &TriangulateSetup, threads: usize) -> Vec<[f32; 2]> {
     let g = Geometry { setup: *setup };
     let mut rays = vec![[0.0f32; 2]; setup.width as usize * setup.height as usize];
     par_chunks(&mut rays, setup.width as usize, threads, |start, chunk| {
-        for (k, r) in chunk.iter_mut().enumerate() {
-            *r = g.ray(start + k);
+        // LANES pixels at a time (a last, short group repeats its last pixel).
+        for (b, group) in chunk.chunks_mut(LANES).enumerate() {
+            let first = start + b * LANES;
+            let last = group.len() - 1;
+            let goal = std::array::from_fn(|l| g.normalised(first + l.min(last)));
+            let ray = undistort_lanes(&goal, &setup.camera.dist);
+            group.copy_from_slice(&ray[..group.len()]);
         }
     });
     rays
