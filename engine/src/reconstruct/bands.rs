@@ -3,10 +3,10 @@
 
 use std::time::Instant;
 
-use arch3d_kernels::decode::{self, AxisDecode, AxisPlan, BandDecoder, BandScratch};
+use arch3d_kernels::decode::{self, AxisDecode, BandDecoder, BandScratch};
 use arch3d_kernels::triangulate::Decoded;
 
-use super::{decoded_input, no_columns, StageTimes, PACK_BAND_ROWS};
+use super::{axes_and_plans, decoded_input, no_columns, StageTimes, PACK_BAND_ROWS};
 use crate::capture::{CaptureManifest, FrameStack};
 use crate::error::Result;
 use crate::patterns::Axis;
@@ -65,10 +65,7 @@ impl<'a> BandInput<'a> {
         threads: usize,
         whole: &'a mut Vec<AxisDecode>,
     ) -> Result<Self> {
-        let (pw, ph) = manifest.projector_size;
-        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
-        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
-        let axes: Vec<Axis> = axes_plans.iter().map(|(a, _)| *a).collect();
+        let (axes, plans) = axes_and_plans(manifest);
         let position = |want: Axis| axes.iter().position(|a| *a == want);
         let col = position(Axis::Column).ok_or_else(no_columns)?;
         let decoder = BandDecoder::new(&stack.view(), &plans)?;

@@ -219,14 +219,9 @@ impl Reconstructor {
         out: &mut Vec<AxisDecode>,
     ) -> Result<(Vec<Axis>, f64)> {
         let t = Instant::now();
-        let (pw, ph) = manifest.projector_size;
-        let axes_plans = manifest.codec.plans(pw, ph, &manifest.decode);
-        let plans: Vec<AxisPlan> = axes_plans.iter().map(|(_, p)| *p).collect();
+        let (axes, plans) = axes_and_plans(manifest);
         self.gpu_decode_into(&stack.view(), &plans, out)?;
-        Ok((
-            axes_plans.iter().map(|(a, _)| *a).collect(),
-            t.elapsed().as_secs_f64(),
-        ))
+        Ok((axes, t.elapsed().as_secs_f64()))
     }
 
     /// The decode and triangulation kernels alone on one camera's view, without normals or
@@ -380,6 +375,17 @@ impl Reconstructor {
 }
 
 /// The error of a codec without columns, which triangulation needs.
+/// The decode plans of `manifest`'s codec for its projector, and the axis each decodes, in
+/// codec order.
+fn axes_and_plans(manifest: &CaptureManifest) -> (Vec<Axis>, Vec<AxisPlan>) {
+    let (pw, ph) = manifest.projector_size;
+    manifest
+        .codec
+        .plans(pw, ph, &manifest.decode)
+        .into_iter()
+        .unzip()
+}
+
 fn no_columns() -> Error {
     Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
 }
