@@ -685,7 +685,7 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         stack.frames, stack.width, stack.height
     );
     println!(
-        "memory floor (read every frame byte once, {threads} threads; the faster median of \
+        "memory floor (read every frame byte once as 8-byte words, {threads} threads; the faster median of \
          {floor_passes} passes before and after the runs): {:.2} ms = {:.1} GB/s",
         floor_s * 1e3,
         mb / 1e3 / floor_s

@@ -33,33 +33,48 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
-/// Seconds of one pass reading every sample of `stack` once on `threads` threads (median of
-/// `repeats`), and the checksum it computed (so the pass cannot be optimised away).
+/// Seconds of one pass reading every byte of `stack`'s samples once on `threads` threads
+/// (median of `repeats`), and the checksum it computed (so the pass cannot be optimised away).
 pub fn memory_floor(stack: &FrameStack, threads: usize, repeats: usize) -> (f64, u64) {
+    let bytes: &[u8] = match &stack.samples {
+        Pixels::U8(s) => s,
+        Pixels::U16(s) => bytemuck::cast_slice(s),
+    };
     let mut times = Vec::new();
     let mut sum = 0u64;
     for _ in 0..repeats.max(1) {
         let t = Instant::now();
-        sum = match &stack.samples {
-            Pixels::U8(s) => parallel_sum(s, threads, |c| c.iter().map(|&b| u64::from(b)).sum()),
-            Pixels::U16(s) => parallel_sum(s, threads, |c| c.iter().map(|&b| u64::from(b)).sum()),
-        };
+        sum = parallel_sum(bytes, threads);
         times.push(t.elapsed().as_secs_f64());
     }
     (median(times), sum)
 }
 
-fn parallel_sum<T: Sync>(s: &[T], threads: usize, f: impl Fn(&[T]) -> u64 + Sync) -> u64 {
-    let chunk = s.len().div_ceil(threads.max(1)).max(1);
+/// [`word_sum`] of `bytes` in `threads` contiguous parts, one thread each.
+fn parallel_sum(bytes: &[u8], threads: usize) -> u64 {
+    // Parts of whole words, so that every part but the last reads aligned-size words.
+    let part = bytes.len().div_ceil(threads.max(1)).div_ceil(8).max(1) * 8;
     std::thread::scope(|sc| {
-        let hs: Vec<_> = s
-            .chunks(chunk)
-            .map(|c| {
-                let f = &f;
-                sc.spawn(move || f(std::hint::black_box(c)))
-            })
+        let hs: Vec<_> = bytes
+            .chunks(part)
+            .map(|c| sc.spawn(move || word_sum(std::hint::black_box(c))))
             .collect();
-        hs.into_iter().map(|h| h.join().unwrap_or(0)).sum()
+        hs.into_iter()
+            .fold(0u64, |acc, h| acc.wrapping_add(h.join().unwrap_or(0)))
+    })
+}
+
+/// Wrapping sum of `bytes` read as little-endian 8-byte words (a last partial word padded
+/// with zeros). One vector load and one add per 16 bytes: the pass is bound by memory, not by
+/// arithmetic, as a floor must be (a byte-by-byte sum widened to u64 takes several
+/// instructions per byte and ran at a quarter of this speed).
+fn word_sum(bytes: &[u8]) -> u64 {
+    let words = bytes.chunks_exact(8);
+    let mut last = [0u8; 8];
+    last[..words.remainder().len()].copy_from_slice(words.remainder());
+    words.fold(u64::from_le_bytes(last), |acc, w| {
+        let word: [u8; 8] = std::array::from_fn(|i| w[i]);
+        acc.wrapping_add(u64::from_le_bytes(word))
     })
 }
 
@@ -102,4 +117,32 @@ pub fn time_path(
         view_total_s: median(view_runs.iter().map(|r| r.1).collect()),
         points,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The floor reads every byte exactly once: its sum is the sum of the buffer's
+    /// little-endian words (the last one zero-padded), on any number of threads, and a change
+    /// to any one byte changes it.
+    #[test]
+    fn floor_pass_reads_every_byte_once() {
+        let bytes: Vec<u8> = (0..100_003u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        let expected = bytes.chunks(8).fold(0u64, |acc, w| {
+            let mut word = [0u8; 8];
+            word[..w.len()].copy_from_slice(w);
+            acc.wrapping_add(u64::from_le_bytes(word))
+        });
+        for threads in 1..=5 {
+            assert_eq!(parallel_sum(&bytes, threads), expected, "{threads} threads");
+        }
+        for at in [0, 7, 8, 50_000, bytes.len() - 1] {
+            let mut changed = bytes.clone();
+            changed[at] ^= 1;
+            assert_ne!(word_sum(&changed), expected, "byte {at}");
+        }
+    }
 }
