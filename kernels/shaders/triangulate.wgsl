@@ -24,12 +24,18 @@ struct NormalParams {
 }
 
 @group(0) @binding(0) var<uniform> tp: TriParams;
-@group(0) @binding(1) var<storage, read> decoded: array<vec4<f32>>;   // col, q_col, row, q_row
-@group(0) @binding(2) var<storage, read_write> points: array<vec4<f32>>;
+// The decoded axes of the tile's pixels, as the decode kernel writes them (so that a decode on
+// the device feeds this kernel without a trip to the host); the rows are read only with
+// info.w = 1.
+@group(0) @binding(1) var<storage, read> col_coord: array<f32>;
+@group(0) @binding(2) var<storage, read> col_quality: array<f32>;
+@group(0) @binding(3) var<storage, read> row_coord: array<f32>;
+@group(0) @binding(4) var<storage, read> row_quality: array<f32>;
+@group(0) @binding(5) var<storage, read_write> points: array<vec4<f32>>;
 
-@group(0) @binding(3) var<uniform> np: NormalParams;
-@group(0) @binding(4) var<storage, read> range_points: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read_write> normals_out: array<vec4<f32>>;
+@group(0) @binding(6) var<uniform> np: NormalParams;
+@group(0) @binding(7) var<storage, read> range_points: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> normals_out: array<vec4<f32>>;
 
 fn distort(p: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
     let x = p.x;
@@ -177,20 +183,18 @@ fn two_view_point(ray: vec3<f32>, proj_pixel: vec2<f32>) -> vec4<f32> {
 fn triangulate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
     let i = id.x + id.y * n.x * 64u;
     if (i >= tp.info.z) { return; }
-    let d = decoded[i];
     let pixel_index = tp.info.y + i;
     let u = f32(pixel_index % tp.info.x);
     let v = f32(pixel_index / tp.info.x);
     var out = vec4<f32>(0.0);
-    let have_col = d.y > 0.0;
-    let have_row = d.w > 0.0;
-    if (have_col && (tp.info.w == 0u || have_row)) {
+    let use_rows = tp.info.w == 1u;
+    if (col_quality[i] > 0.0 && (!use_rows || row_quality[i] > 0.0)) {
         let cn = (vec2<f32>(u, v) - tp.cam_k.zw) / tp.cam_k.xy;
         let ray = vec3<f32>(undistort(cn, tp.cam_d, tp.cam_d2.x), 1.0);
-        if (tp.info.w == 1u) {
-            out = two_view_point(ray, vec2<f32>(d.x, d.z));
+        if (use_rows) {
+            out = two_view_point(ray, vec2<f32>(col_coord[i], row_coord[i]));
         } else {
-            out = column_point(ray, d.x);
+            out = column_point(ray, col_coord[i]);
         }
     }
     points[i] = out;

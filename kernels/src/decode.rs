@@ -1269,18 +1269,45 @@ impl DecodeKernel {
         plans: &[AxisPlan],
         budget_bytes: u64,
     ) -> Result<Vec<AxisDecode>, Error> {
+        let pixels = view.pixels();
+        let mut results: Vec<AxisDecode> = plans
+            .iter()
+            .map(|_| AxisDecode {
+                coord: vec![f32::NAN; pixels],
+                quality: vec![0.0; pixels],
+            })
+            .collect();
+        let width = view.width as usize;
         ctx.checked("decoding on the GPU", || {
-            self.run_tiles(ctx, view, plans, budget_bytes)
-        })?
+            self.for_each_tile(ctx, view, plans, budget_bytes, 4, |tile| {
+                let at = tile.first_row * width;
+                let n = tile.rows * width;
+                for ((coord, quality), result) in tile.axes.iter().zip(results.iter_mut()) {
+                    let c: Vec<f32> = gpu::read_back(ctx, coord, n)?;
+                    let q: Vec<f32> = gpu::read_back(ctx, quality, n)?;
+                    result.coord[at..at + n].copy_from_slice(&c);
+                    result.quality[at..at + n].copy_from_slice(&q);
+                }
+                Ok(())
+            })
+        })??;
+        Ok(results)
     }
 
-    fn run_tiles(
+    /// Decodes every plan in row tiles and hands each tile, its decode submitted but still on
+    /// the device, to `on_tile` (which may read it back, or run further kernels on it). Tiles
+    /// hold as many rows as fit `budget_bytes` per binding: the frames with the plans' halo
+    /// rows, and `out_bytes_per_pixel` per output pixel for what `on_tile` makes of a tile (4
+    /// for a coordinate; 16 for a point).
+    pub fn for_each_tile(
         &self,
         ctx: &GpuContext,
         view: &FrameView,
         plans: &[AxisPlan],
         budget_bytes: u64,
-    ) -> Result<Vec<AxisDecode>, Error> {
+        out_bytes_per_pixel: u64,
+        mut on_tile: impl FnMut(&DeviceTile) -> Result<(), Error>,
+    ) -> Result<(), Error> {
         view.check(plans)?;
         let width = view.width as usize;
         let height = view.height as usize;
@@ -1292,7 +1319,11 @@ impl DecodeKernel {
         // Samples per frame in the tile, rounded so every frame starts on a 4-byte boundary.
         let row_bytes = (width * bytes_per_sample * view.frames as usize) as u64;
         let max_tile_rows = (budget_bytes / row_bytes.max(1)).saturating_sub(1) as usize;
-        let out_rows_per_tile = max_tile_rows.saturating_sub(2 * halo).min(height);
+        let out_row_bytes = (width as u64 * out_bytes_per_pixel.max(4)).max(1);
+        let out_rows_per_tile = max_tile_rows
+            .saturating_sub(2 * halo)
+            .min((budget_bytes / out_row_bytes) as usize)
+            .min(height);
         if out_rows_per_tile == 0 {
             return Err(Error::TooLarge(format!(
                 "one row of {} frames of width {width} with a halo of {halo} rows exceeds the \
@@ -1300,49 +1331,36 @@ impl DecodeKernel {
                 view.frames
             )));
         }
-        let mut results: Vec<AxisDecode> = plans
-            .iter()
-            .map(|_| AxisDecode {
-                coord: vec![f32::NAN; width * height],
-                quality: vec![0.0; width * height],
-            })
-            .collect();
         let mut row = 0usize;
         while row < height {
             let out_rows = out_rows_per_tile.min(height - row);
             let tile_row0 = row.saturating_sub(halo);
             let tile_end = (row + out_rows + halo).min(height);
-            self.run_tile(
+            let tile = self.run_tile(
                 ctx,
                 view,
                 plans,
-                tile_row0,
-                tile_end - tile_row0,
-                row - tile_row0,
-                out_rows,
+                (tile_row0, tile_end - tile_row0),
+                (row, out_rows),
                 sample_bits,
-                &mut results,
-                row,
-            )?;
+            );
+            on_tile(&tile)?;
             row += out_rows;
         }
-        Ok(results)
+        Ok(())
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// Submits the decode of every plan over the image rows `tile_row0..+tile_rows`, for the
+    /// output rows `first_out_row..+out_rows` within them.
     fn run_tile(
         &self,
         ctx: &GpuContext,
         view: &FrameView,
         plans: &[AxisPlan],
-        tile_row0: usize,
-        tile_rows: usize,
-        out_row0: usize,
-        out_rows: usize,
+        (tile_row0, tile_rows): (usize, usize),
+        (first_out_row, out_rows): (usize, usize),
         sample_bits: u32,
-        results: &mut [AxisDecode],
-        first_out_row: usize,
-    ) -> Result<(), Error> {
+    ) -> DeviceTile {
         let width = view.width as usize;
         let tile_pixels = width * tile_rows;
         let samples_per_word = (32 / sample_bits) as usize;
@@ -1370,7 +1388,7 @@ impl DecodeKernel {
         let geometry = Geometry {
             width: view.width,
             tile_rows: tile_rows as u32,
-            out_row0: out_row0 as u32,
+            out_row0: (first_out_row - tile_row0) as u32,
             out_rows: out_rows as u32,
             frame_stride: frame_stride as u32,
             sample_bits,
@@ -1381,45 +1399,35 @@ impl DecodeKernel {
         let codes = gpu::storage(ctx, (tile_pixels * 4) as u64, "codes");
         let crossing = gpu::storage(ctx, (tile_pixels * 8) as u64, "crossing");
         let out_pixels = out_rows * width;
-        let coord = gpu::storage(ctx, (out_pixels * 4) as u64, "coord");
-        let quality = gpu::storage(ctx, (out_pixels * 4) as u64, "quality");
-        for (plan, result) in plans.iter().zip(results.iter_mut()) {
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        let mut axes = Vec::with_capacity(plans.len());
+        for plan in plans {
+            let coord = gpu::storage(ctx, (out_pixels * 4) as u64, "coord");
+            let quality = gpu::storage(ctx, (out_pixels * 4) as u64, "quality");
             let plan_buf = gpu::uniform(ctx, plan, "plan");
+            let buffers = [
+                &geo_buf,
+                &plan_buf,
+                &frames_buf,
+                &codes,
+                &coord,
+                &quality,
+                &crossing,
+            ];
+            let entries: Vec<_> = buffers
+                .iter()
+                .enumerate()
+                .map(|(binding, b)| wgpu::BindGroupEntry {
+                    binding: binding as u32,
+                    resource: b.as_entire_binding(),
+                })
+                .collect();
             let bind = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("decode"),
                 layout: &self.layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: geo_buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: plan_buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: frames_buf.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: codes.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 4,
-                        resource: coord.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 5,
-                        resource: quality.as_entire_binding(),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 6,
-                        resource: crossing.as_entire_binding(),
-                    },
-                ],
+                entries: &entries,
             });
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
+            // The plans share the codes and crossings scratch: their passes run in order.
             gpu::dispatch(ctx, &mut encoder, &self.classify, &bind, tile_pixels as u32);
             if plan.kind == AxisKind::Gray as u32 {
                 gpu::dispatch(
@@ -1431,15 +1439,27 @@ impl DecodeKernel {
                 );
                 gpu::dispatch(ctx, &mut encoder, &self.refine, &bind, out_pixels as u32);
             }
-            ctx.queue.submit([encoder.finish()]);
-            let c: Vec<f32> = gpu::read_back(ctx, &coord, out_pixels)?;
-            let q: Vec<f32> = gpu::read_back(ctx, &quality, out_pixels)?;
-            let at = first_out_row * width;
-            result.coord[at..at + out_pixels].copy_from_slice(&c);
-            result.quality[at..at + out_pixels].copy_from_slice(&q);
+            axes.push((coord, quality));
         }
-        Ok(())
+        ctx.queue.submit([encoder.finish()]);
+        DeviceTile {
+            first_row: first_out_row,
+            rows: out_rows,
+            axes,
+        }
     }
+}
+
+/// One row tile decoded on the device ([`DecodeKernel::for_each_tile`]): `rows` output rows
+/// from image row `first_row`, and per plan its coordinate and quality buffers (`rows` × width
+/// f32 each, row-major).
+pub struct DeviceTile {
+    /// First image row of the tile's output.
+    pub first_row: usize,
+    /// Output rows.
+    pub rows: usize,
+    /// Per plan, in plan order: coordinates and qualities.
+    pub axes: Vec<(wgpu::Buffer, wgpu::Buffer)>,
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ pub mod context;
 pub mod decode;
 mod gpu;
 pub mod triangulate;
+pub mod view;
 
 pub use context::{Compute, ComputeMode, GpuContext};
 

@@ -57,6 +57,16 @@ pub struct Decoded<'a> {
     pub row: Option<(&'a [f32], &'a [f32])>,
 }
 
+/// Decoded axes already on the device, as the decode kernel leaves them: per axis a coordinate
+/// and a quality buffer of one f32 per pixel.
+#[derive(Clone, Copy)]
+pub struct DeviceDecoded<'a> {
+    /// Projector columns and their quality.
+    pub col: (&'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Projector rows and their quality, when decoded (then the two-view point is used).
+    pub row: Option<(&'a wgpu::Buffer, &'a wgpu::Buffer)>,
+}
+
 #[repr(C)]
 #[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct TriParams {
@@ -397,13 +407,6 @@ const LANES: usize = 8;
 /// bits of a u32.
 const SKIP_BLOCK: usize = 32;
 
-fn packed(d: &Decoded, i: usize) -> [f32; 4] {
-    match d.row {
-        Some((r, q)) => [d.col[i], d.col_quality[i], r[i], q[i]],
-        None => [d.col[i], d.col_quality[i], 0.0, 0.0],
-    }
-}
-
 fn par_chunks<O: Send>(
     out: &mut [O],
     chunk: usize,
@@ -659,19 +662,24 @@ impl TriangulateKernel {
                     include_str!("../shaders/triangulate.wgsl").into(),
                 ),
             });
-        let make_layout = |first: u32| {
+        // Bindings from `first`: a uniform, `inputs` read-only buffers, one output.
+        let make_layout = |first: u32, inputs: u32| {
+            let mut entries = vec![gpu::layout_entry(first, B::Uniform)];
+            entries.extend(
+                (1..=inputs).map(|k| gpu::layout_entry(first + k, B::Storage { read_only: true })),
+            );
+            entries.push(gpu::layout_entry(
+                first + inputs + 1,
+                B::Storage { read_only: false },
+            ));
             ctx.device
                 .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                     label: Some("triangulate"),
-                    entries: &[
-                        gpu::layout_entry(first, B::Uniform),
-                        gpu::layout_entry(first + 1, B::Storage { read_only: true }),
-                        gpu::layout_entry(first + 2, B::Storage { read_only: false }),
-                    ],
+                    entries: &entries,
                 })
         };
-        let tri_layout = make_layout(0);
-        let normal_layout = make_layout(3);
+        let tri_layout = make_layout(0, 4);
+        let normal_layout = make_layout(6, 1);
         let pipeline_for = |layout: &wgpu::BindGroupLayout, entry: &str| {
             let pl = ctx
                 .device
@@ -695,7 +703,7 @@ impl TriangulateKernel {
         ctx: &GpuContext,
         layout: &wgpu::BindGroupLayout,
         first: u32,
-        bufs: [&wgpu::Buffer; 3],
+        bufs: &[&wgpu::Buffer],
     ) -> wgpu::BindGroup {
         let entries: Vec<_> = bufs
             .iter()
@@ -739,19 +747,58 @@ impl TriangulateKernel {
         let mut start = 0usize;
         while start < n {
             let count = per_tile.min(n - start);
-            let input: Vec<[f32; 4]> = (start..start + count).map(|i| packed(decoded, i)).collect();
-            let params = setup.params(start as u32, count as u32, decoded.row.is_some());
-            let ubuf = gpu::uniform(ctx, &params, "triangulate params");
-            let ibuf = gpu::storage_init(ctx, bytemuck::cast_slice(&input), "decoded");
-            let obuf = gpu::storage(ctx, (count * 16) as u64, "points");
-            let bind = self.bind(ctx, &self.tri_layout, 0, [&ubuf, &ibuf, &obuf]);
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            gpu::dispatch(ctx, &mut encoder, &self.triangulate, &bind, count as u32);
-            ctx.queue.submit([encoder.finish()]);
-            out.extend(gpu::read_back::<[f32; 4]>(ctx, &obuf, count)?);
+            let range = start..start + count;
+            let upload = |v: &[f32], label| {
+                gpu::storage_init(ctx, bytemuck::cast_slice(&v[range.clone()]), label)
+            };
+            let col = (
+                upload(decoded.col, "columns"),
+                upload(decoded.col_quality, "column quality"),
+            );
+            let row = decoded
+                .row
+                .map(|(r, q)| (upload(r, "rows"), upload(q, "row quality")));
+            let inputs = DeviceDecoded {
+                col: (&col.0, &col.1),
+                row: row.as_ref().map(|(r, q)| (r, q)),
+            };
+            let points = self.triangulate_on_device(ctx, setup, inputs, start, count);
+            out.extend(gpu::read_back::<[f32; 4]>(ctx, &points, count)?);
             start += count;
         }
         Ok(out)
+    }
+
+    /// Submits the triangulation of the `count` pixels from image pixel `first_pixel`, whose
+    /// decoded axes are already on the device (one f32 per pixel, from `first_pixel`), and
+    /// returns the buffer the points go to (`count` × (x, y, z, valid)). `count` × 16 bytes
+    /// must fit the device's binding limit.
+    pub fn triangulate_on_device(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        decoded: DeviceDecoded,
+        first_pixel: usize,
+        count: usize,
+    ) -> wgpu::Buffer {
+        let params = setup.params(first_pixel as u32, count as u32, decoded.row.is_some());
+        let ubuf = gpu::uniform(ctx, &params, "triangulate params");
+        let points = gpu::storage(ctx, (count * 16) as u64, "points");
+        // Without rows the row bindings repeat the columns (the kernel does not read them).
+        let (row, row_quality) = decoded.row.unwrap_or(decoded.col);
+        let bufs = [
+            &ubuf,
+            decoded.col.0,
+            decoded.col.1,
+            row,
+            row_quality,
+            &points,
+        ];
+        let bind = self.bind(ctx, &self.tri_layout, 0, &bufs);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        gpu::dispatch(ctx, &mut encoder, &self.triangulate, &bind, count as u32);
+        ctx.queue.submit([encoder.finish()]);
+        points
     }
 
     /// GPU version of [`normals_cpu`], in row tiles with one row of halo.
@@ -802,7 +849,7 @@ impl TriangulateKernel {
                 "range points",
             );
             let obuf = gpu::storage(ctx, (rows * w * 16) as u64, "normals");
-            let bind = self.bind(ctx, &self.normal_layout, 3, [&ubuf, &ibuf, &obuf]);
+            let bind = self.bind(ctx, &self.normal_layout, 6, &[&ubuf, &ibuf, &obuf]);
             let mut encoder = ctx.device.create_command_encoder(&Default::default());
             gpu::dispatch(ctx, &mut encoder, &self.normals, &bind, (rows * w) as u32);
             ctx.queue.submit([encoder.finish()]);

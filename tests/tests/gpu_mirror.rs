@@ -7,6 +7,7 @@ use arch3d_engine::kernels::decode::{decode_cpu, AxisDecode, AxisPlan, DecodeKer
 use arch3d_engine::kernels::triangulate::{
     normals_cpu, triangulate_cpu, Decoded, TriangulateKernel,
 };
+use arch3d_engine::kernels::view::decode_and_triangulate;
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
@@ -206,6 +207,48 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         let pg = tri
             .triangulate(&ctx, &setup, &input)
             .expect("gpu triangulate");
+        // Decode and triangulation chained on the device (whole image, and in tiles of a
+        // third of the frames): the same bits as the two kernels run with a trip to the host.
+        let gpu_input = Decoded {
+            col: &gpu[0].coord,
+            col_quality: &gpu[0].quality,
+            row: gpu.get(1).map(|r| (&r.coord[..], &r.quality[..])),
+        };
+        let separate = tri
+            .triangulate(&ctx, &setup, &gpu_input)
+            .expect("gpu triangulate of the gpu decode");
+        let row = (p.len() > 1).then_some(1);
+        for budget in [ctx.max_binding_bytes(), (stack.byte_len() / 3) as u64] {
+            let chained = decode_and_triangulate(
+                &ctx,
+                (&decode, &tri),
+                &stack.view(),
+                &p,
+                (0, row),
+                &setup,
+                true,
+                budget,
+            )
+            .expect("chained decode and triangulation");
+            let bits =
+                |v: &[[f32; 4]]| -> Vec<u32> { v.iter().flatten().map(|x| x.to_bits()).collect() };
+            assert!(
+                bits(&chained.points) == bits(&separate),
+                "{name}: chained points differ (budget {budget})"
+            );
+            for (k, (a, b)) in chained.decoded.iter().zip(&gpu).enumerate() {
+                let same = a
+                    .coord
+                    .iter()
+                    .zip(&b.coord)
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+                    && a.quality == b.quality;
+                assert!(
+                    same,
+                    "{name}: chained decode of axis {k} differs (budget {budget})"
+                );
+            }
+        }
         let nc = normals_cpu(&setup, &pc, 8.0, 2);
         let ng = tri.normals(&ctx, &setup, &pc, 8.0).expect("gpu normals");
         let (mut same, mut worst, mut worst_n, mut both) = (0usize, 0.0f32, 0.0f32, 0usize);

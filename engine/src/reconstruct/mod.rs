@@ -6,8 +6,10 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use arch3d_kernels::decode::{self, AxisDecode, AxisPlan, DecodeKernel, FrameView};
+use arch3d_kernels::context::GpuContext;
+use arch3d_kernels::decode::{AxisDecode, AxisPlan, DecodeKernel};
 use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateKernel, TriangulateSetup};
+use arch3d_kernels::view as kernel_view;
 use arch3d_kernels::Compute;
 use nalgebra::Point3;
 use serde_json::{json, Value};
@@ -165,32 +167,47 @@ impl Reconstructor {
         }
     }
 
-    /// The GPU path's decode of every plan of a whole view into `out`.
-    fn gpu_decode_into(
+    /// The GPU path's decode and triangulation of camera `setup`'s view `stack`, chained on the
+    /// device: the dense range image into `scratch.points`, and with `keep_decoded` the decoded
+    /// axes (codec order) into `scratch.decoded`. The axes decoded, in codec order, and the
+    /// stage times.
+    fn gpu_view(
         &self,
-        view: &FrameView,
-        plans: &[AxisPlan],
-        out: &mut Vec<AxisDecode>,
-    ) -> Result<()> {
-        *out = match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((k, _))) => k.run(ctx, view, plans)?,
-            (c, _) => decode::decode(c, view, plans)?,
+        (ctx, kernels): (&GpuContext, &(DecodeKernel, TriangulateKernel)),
+        stack: &FrameStack,
+        manifest: &CaptureManifest,
+        setup: &TriangulateSetup,
+        scratch: &mut Scratch,
+        keep_decoded: bool,
+    ) -> Result<(Vec<Axis>, StageTimes)> {
+        let (axes, plans) = axes_and_plans(manifest);
+        let position = |want: Axis| axes.iter().position(|a| *a == want);
+        let col = position(Axis::Column).ok_or_else(no_columns)?;
+        let view = kernel_view::decode_and_triangulate(
+            ctx,
+            (&kernels.0, &kernels.1),
+            &stack.view(),
+            &plans,
+            (col, position(Axis::Row)),
+            setup,
+            keep_decoded,
+            ctx.max_binding_bytes(),
+        )?;
+        (scratch.points, scratch.decoded) = (view.points, view.decoded);
+        let times = StageTimes {
+            decode_s: view.decode_s,
+            triangulate_s: view.triangulate_s,
+            normals_s: 0.0,
         };
-        Ok(())
+        Ok((axes, times))
     }
 
-    /// The GPU path's dense range image into `out`.
-    fn gpu_triangulate_into(
-        &self,
-        setup: &TriangulateSetup,
-        input: &Decoded,
-        out: &mut Vec<[f32; 4]>,
-    ) -> Result<()> {
-        *out = match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((_, k))) => k.triangulate(ctx, setup, input)?,
-            (c, _) => tri::triangulate(c, setup, input)?,
-        };
-        Ok(())
+    /// The GPU path's device and kernels (`None` on the CPU path).
+    fn gpu(&self) -> Option<(&GpuContext, &(DecodeKernel, TriangulateKernel))> {
+        match (&self.compute, &self.gpu) {
+            (Compute::Gpu(ctx), Some(kernels)) => Some((ctx, kernels)),
+            _ => None,
+        }
     }
 
     /// Dense normals for the range image `points` (the GPU path; the CPU path computes each
@@ -210,25 +227,11 @@ impl Reconstructor {
         Ok(())
     }
 
-    /// Decodes every axis of a whole view into `out` (the GPU path; the CPU path decodes band
-    /// by band): the axes in codec order, and the seconds taken.
-    fn decode_view(
-        &self,
-        stack: &FrameStack,
-        manifest: &CaptureManifest,
-        out: &mut Vec<AxisDecode>,
-    ) -> Result<(Vec<Axis>, f64)> {
-        let t = Instant::now();
-        let (axes, plans) = axes_and_plans(manifest);
-        self.gpu_decode_into(&stack.view(), &plans, out)?;
-        Ok((axes, t.elapsed().as_secs_f64()))
-    }
-
     /// The decode and triangulation kernels alone on one camera's view, without normals or
     /// points: what the speed benchmark times. The CPU path decodes and triangulates as
     /// [`Self::reconstruct_camera`] does, band by band into band-sized buffers; the GPU path
-    /// decodes the whole image and triangulates into the dense range image it reads back. The
-    /// number of triangulated pixels, and the stage times.
+    /// decodes and triangulates tile by tile on the device and reads back the dense range
+    /// image (not the decoded axes). The number of triangulated pixels, and the stage times.
     pub fn decode_and_triangulate(
         &self,
         rig: &Rig,
@@ -239,46 +242,40 @@ impl Reconstructor {
         let mut guard = self.scratch();
         let scratch = &mut *guard;
         let setup = setup_for(rig, camera)?;
-        if let Compute::Cpu { threads } = self.compute {
-            // As `reconstruct_camera` runs: decoded and triangulated band by band.
-            let t = Instant::now();
-            let input = BandInput::new(stack, manifest, threads, &mut scratch.decoded)?;
-            let rays = ray_table(&mut scratch.rays, &setup, threads);
-            let w = setup.width as usize;
-            let workers = workers(&mut scratch.counters, threads);
-            begin_pass(workers);
-            let mut counts = Vec::new();
-            par_bands(
-                setup.height as usize,
-                PACK_BAND_ROWS,
-                workers,
-                |rows, st, out| {
-                    let decoded = input.band(rows, &mut st.decode);
-                    st.image.resize((rows.1 - rows.0) * w, [0.0; 4]);
-                    let rays = &rays[rows.0 * w..rows.1 * w];
-                    out.push(tri::triangulate_span(
-                        &setup,
-                        &decoded,
-                        rays,
-                        0,
-                        &mut st.image,
-                    ));
-                },
-                &mut counts,
-            );
-            let times = input.times(t.elapsed().as_secs_f64(), workers);
-            return Ok((counts.iter().sum(), times));
+        if let Some(gpu) = self.gpu() {
+            let (_, times) = self.gpu_view(gpu, stack, manifest, &setup, scratch, false)?;
+            let points = scratch.points.iter().filter(|p| p[3] > 0.0).count();
+            return Ok((points, times));
         }
-        let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
-        let input = decoded_input(&axes, &scratch.decoded)?;
+        // As `reconstruct_camera` runs: decoded and triangulated band by band.
+        let threads = self.threads();
         let t = Instant::now();
-        self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
-        let times = StageTimes {
-            decode_s,
-            triangulate_s: t.elapsed().as_secs_f64(),
-            normals_s: 0.0,
-        };
-        Ok((scratch.points.iter().filter(|p| p[3] > 0.0).count(), times))
+        let input = BandInput::new(stack, manifest, threads, &mut scratch.decoded)?;
+        let rays = ray_table(&mut scratch.rays, &setup, threads);
+        let w = setup.width as usize;
+        let workers = workers(&mut scratch.counters, threads);
+        begin_pass(workers);
+        let mut counts = Vec::new();
+        par_bands(
+            setup.height as usize,
+            PACK_BAND_ROWS,
+            workers,
+            |rows, st, out| {
+                let decoded = input.band(rows, &mut st.decode);
+                st.image.resize((rows.1 - rows.0) * w, [0.0; 4]);
+                let rays = &rays[rows.0 * w..rows.1 * w];
+                out.push(tri::triangulate_span(
+                    &setup,
+                    &decoded,
+                    rays,
+                    0,
+                    &mut st.image,
+                ));
+            },
+            &mut counts,
+        );
+        let times = input.times(t.elapsed().as_secs_f64(), workers);
+        Ok((counts.iter().sum(), times))
     }
 
     /// Decodes, triangulates and packs one camera's view into points in the scanner frame.
@@ -324,7 +321,23 @@ impl Reconstructor {
                 .unwrap_or_default(),
             camera: camera as u8,
         };
-        let (decoded, times) = if let Compute::Cpu { threads } = self.compute {
+        let (decoded, times) = if let Some(gpu) = self.gpu() {
+            let (axes, mut times) = self.gpu_view(gpu, stack, manifest, &setup, scratch, true)?;
+            let input = decoded_input(&axes, &scratch.decoded)?;
+            let t = Instant::now();
+            self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
+            let workers = workers(&mut scratch.packers, self.threads());
+            let dense = (&input, &scratch.points[..], &scratch.normals[..]);
+            packer.dense(&setup, dense, workers, points);
+            times.normals_s = t.elapsed().as_secs_f64();
+            let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
+            let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
+            if let Some((_, q)) = input.row {
+                decoded.push(("rows".to_string(), valid(q)));
+            }
+            (decoded, times)
+        } else {
+            let threads = self.threads();
             // Decoding, triangulation, normals and packing in one pass over bands of rows,
             // each band's decode and range image staying in cache.
             let t = Instant::now();
@@ -341,28 +354,6 @@ impl Reconstructor {
                     .collect(),
                 times,
             )
-        } else {
-            let (axes, decode_s) = self.decode_view(stack, manifest, &mut scratch.decoded)?;
-            let input = decoded_input(&axes, &scratch.decoded)?;
-            let t = Instant::now();
-            self.gpu_triangulate_into(&setup, &input, &mut scratch.points)?;
-            let triangulate_s = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
-            let workers = workers(&mut scratch.packers, self.threads());
-            let dense = (&input, &scratch.points[..], &scratch.normals[..]);
-            packer.dense(&setup, dense, workers, points);
-            let times = StageTimes {
-                decode_s,
-                triangulate_s,
-                normals_s: t.elapsed().as_secs_f64(),
-            };
-            let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
-            let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
-            if let Some((_, q)) = input.row {
-                decoded.push(("rows".to_string(), valid(q)));
-            }
-            (decoded, times)
         };
         let counts = CameraCounts {
             name: rig.cameras[camera].name.clone(),

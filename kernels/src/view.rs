@@ -1,0 +1,118 @@
+//! The GPU path over one camera's view: the decode kernel and the triangulation kernel chained
+//! on the device, tile by tile, so that the decoded axes never travel to the host and back
+//! (on a discrete GPU those trips, not the kernels, set the time). The CPU path decodes and
+//! triangulates band by band instead (see the engine's reconstruction).
+
+use std::time::Instant;
+
+use crate::context::GpuContext;
+use crate::decode::{AxisDecode, AxisPlan, DecodeKernel, FrameView};
+use crate::gpu;
+use crate::triangulate::{DeviceDecoded, TriangulateKernel, TriangulateSetup};
+use crate::Error;
+
+/// What [`decode_and_triangulate`] gives for a view.
+pub struct ViewOnDevice {
+    /// Per plan, the decoded coordinates and qualities over the whole image, when asked for
+    /// (else empty).
+    pub decoded: Vec<AxisDecode>,
+    /// The dense range image: per pixel (x, y, z, 1) for a point, zeros for none.
+    pub points: Vec<[f32; 4]>,
+    /// Seconds spent decoding: the frames' upload, the decode kernels, and the decoded axes'
+    /// read-back when asked for.
+    pub decode_s: f64,
+    /// Seconds spent triangulating: the kernel and the points' read-back.
+    pub triangulate_s: f64,
+}
+
+/// Decodes `plans` over `view` and triangulates with `setup` on the device, tile by tile:
+/// the columns from plan `col`, and the rows from plan `row` when given (the two-view point).
+/// The decoded axes are read back only with `keep_decoded`. Tiles fit bindings of
+/// `budget_bytes` (the device's limit, [`GpuContext::max_binding_bytes`], or less to test the
+/// tiling). The same results as [`DecodeKernel::run`] followed by
+/// [`TriangulateKernel::triangulate`] on what it read back.
+#[allow(clippy::too_many_arguments)]
+pub fn decode_and_triangulate(
+    ctx: &GpuContext,
+    (decoder, triangulator): (&DecodeKernel, &TriangulateKernel),
+    view: &FrameView,
+    plans: &[AxisPlan],
+    (col, row): (usize, Option<usize>),
+    setup: &TriangulateSetup,
+    keep_decoded: bool,
+    budget_bytes: u64,
+) -> Result<ViewOnDevice, Error> {
+    if (setup.width, setup.height) != (view.width, view.height) {
+        return Err(Error::Input(format!(
+            "frames of {}x{} for a camera of {}x{}",
+            view.width, view.height, setup.width, setup.height
+        )));
+    }
+    if let Some(bad) = [Some(col), row]
+        .into_iter()
+        .flatten()
+        .find(|&k| k >= plans.len())
+    {
+        return Err(Error::Input(format!(
+            "axis {bad} of {} decode plans",
+            plans.len()
+        )));
+    }
+    let (width, pixels) = (
+        view.width as usize,
+        view.width as usize * view.height as usize,
+    );
+    let mut out = ViewOnDevice {
+        decoded: Vec::new(),
+        points: Vec::with_capacity(pixels),
+        decode_s: 0.0,
+        triangulate_s: 0.0,
+    };
+    if keep_decoded {
+        out.decoded = plans
+            .iter()
+            .map(|_| AxisDecode {
+                coord: vec![f32::NAN; pixels],
+                quality: vec![0.0; pixels],
+            })
+            .collect();
+    }
+    ctx.checked("decoding and triangulating on the GPU", || {
+        let mut t = Instant::now();
+        // A tile's points take 16 bytes a pixel, the largest of its outputs.
+        decoder.for_each_tile(ctx, view, plans, budget_bytes, 16, |tile| {
+            let (at, n) = (tile.first_row * width, tile.rows * width);
+            if keep_decoded {
+                for ((coord, quality), axis) in tile.axes.iter().zip(out.decoded.iter_mut()) {
+                    axis.coord[at..at + n].copy_from_slice(&gpu::read_back::<f32>(ctx, coord, n)?);
+                    axis.quality[at..at + n]
+                        .copy_from_slice(&gpu::read_back::<f32>(ctx, quality, n)?);
+                }
+            } else {
+                wait(ctx)?;
+            }
+            out.decode_s += t.elapsed().as_secs_f64();
+            t = Instant::now();
+            let pair = |k: usize| (&tile.axes[k].0, &tile.axes[k].1);
+            let decoded = DeviceDecoded {
+                col: pair(col),
+                row: row.map(pair),
+            };
+            let points = triangulator.triangulate_on_device(ctx, setup, decoded, at, n);
+            out.points
+                .extend(gpu::read_back::<[f32; 4]>(ctx, &points, n)?);
+            out.triangulate_s += t.elapsed().as_secs_f64();
+            t = Instant::now();
+            Ok(())
+        })
+    })??;
+    Ok(out)
+}
+
+/// Waits until the device has finished the work submitted so far.
+fn wait(ctx: &GpuContext) -> Result<(), Error> {
+    ctx.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map(|_| ())
+        .map_err(|e| Error::Device(e.to_string()))
+}
