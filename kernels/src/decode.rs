@@ -161,7 +161,8 @@ pub enum Samples<'a> {
 }
 
 impl FrameView<'_> {
-    fn pixels(&self) -> usize {
+    /// Pixels per frame.
+    pub(crate) fn pixels(&self) -> usize {
         self.width as usize * self.height as usize
     }
 
@@ -985,7 +986,7 @@ pub fn decode_cpu_into(
 
 /// `out` as `axes` decodes of `pixels` pixels each. Every element is then written by the
 /// decoder, so a reused buffer is only resized (shrunk or grown), not refilled first.
-fn resize_outputs(out: &mut Vec<AxisDecode>, axes: usize, pixels: usize) {
+pub(crate) fn resize_outputs(out: &mut Vec<AxisDecode>, axes: usize, pixels: usize) {
     out.truncate(axes);
     out.resize_with(axes, || AxisDecode {
         coord: Vec::new(),
@@ -1269,26 +1270,11 @@ impl DecodeKernel {
         plans: &[AxisPlan],
         budget_bytes: u64,
     ) -> Result<Vec<AxisDecode>, Error> {
-        let pixels = view.pixels();
-        let mut results: Vec<AxisDecode> = plans
-            .iter()
-            .map(|_| AxisDecode {
-                coord: vec![f32::NAN; pixels],
-                quality: vec![0.0; pixels],
-            })
-            .collect();
-        let width = view.width as usize;
+        let mut results = Vec::new();
+        resize_outputs(&mut results, plans.len(), view.pixels());
         ctx.checked("decoding on the GPU", || {
             self.for_each_tile(ctx, view, plans, budget_bytes, 4, |tile| {
-                let at = tile.first_row * width;
-                let n = tile.rows * width;
-                for ((coord, quality), result) in tile.axes.iter().zip(results.iter_mut()) {
-                    let c: Vec<f32> = gpu::read_back(ctx, coord, n)?;
-                    let q: Vec<f32> = gpu::read_back(ctx, quality, n)?;
-                    result.coord[at..at + n].copy_from_slice(&c);
-                    result.quality[at..at + n].copy_from_slice(&q);
-                }
-                Ok(())
+                tile.read_back_into(ctx, view.width as usize, &mut results)
             })
         })??;
         Ok(results)
@@ -1460,6 +1446,24 @@ pub struct DeviceTile {
     pub rows: usize,
     /// Per plan, in plan order: coordinates and qualities.
     pub axes: Vec<(wgpu::Buffer, wgpu::Buffer)>,
+}
+
+impl DeviceTile {
+    /// Reads the tile's decoded axes back into their rows of `out`, one whole-image output
+    /// per plan (`width` pixels a row).
+    pub fn read_back_into(
+        &self,
+        ctx: &GpuContext,
+        width: usize,
+        out: &mut [AxisDecode],
+    ) -> Result<(), Error> {
+        let (at, n) = (self.first_row * width, self.rows * width);
+        for ((coord, quality), axis) in self.axes.iter().zip(out.iter_mut()) {
+            axis.coord[at..at + n].copy_from_slice(&gpu::read_back::<f32>(ctx, coord, n)?);
+            axis.quality[at..at + n].copy_from_slice(&gpu::read_back::<f32>(ctx, quality, n)?);
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

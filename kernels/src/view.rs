@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use crate::context::GpuContext;
-use crate::decode::{AxisDecode, AxisPlan, DecodeKernel, FrameView};
+use crate::decode::{resize_outputs, AxisDecode, AxisPlan, DecodeKernel, FrameView};
 use crate::gpu;
 use crate::triangulate::{DeviceDecoded, TriangulateKernel, TriangulateSetup};
 use crate::Error;
@@ -58,10 +58,7 @@ pub fn decode_and_triangulate(
             plans.len()
         )));
     }
-    let (width, pixels) = (
-        view.width as usize,
-        view.width as usize * view.height as usize,
-    );
+    let (width, pixels) = (view.width as usize, view.pixels());
     let mut out = ViewOnDevice {
         decoded: Vec::new(),
         points: Vec::with_capacity(pixels),
@@ -69,13 +66,7 @@ pub fn decode_and_triangulate(
         triangulate_s: 0.0,
     };
     if keep_decoded {
-        out.decoded = plans
-            .iter()
-            .map(|_| AxisDecode {
-                coord: vec![f32::NAN; pixels],
-                quality: vec![0.0; pixels],
-            })
-            .collect();
+        resize_outputs(&mut out.decoded, plans.len(), pixels);
     }
     ctx.checked("decoding and triangulating on the GPU", || {
         let mut t = Instant::now();
@@ -83,12 +74,10 @@ pub fn decode_and_triangulate(
         decoder.for_each_tile(ctx, view, plans, budget_bytes, 16, |tile| {
             let (at, n) = (tile.first_row * width, tile.rows * width);
             if keep_decoded {
-                for ((coord, quality), axis) in tile.axes.iter().zip(out.decoded.iter_mut()) {
-                    axis.coord[at..at + n].copy_from_slice(&gpu::read_back::<f32>(ctx, coord, n)?);
-                    axis.quality[at..at + n]
-                        .copy_from_slice(&gpu::read_back::<f32>(ctx, quality, n)?);
-                }
+                tile.read_back_into(ctx, width, &mut out.decoded)?;
             } else {
+                // Only so that the decode's time is the decode's: the triangulation would wait
+                // for it anyway.
                 wait(ctx)?;
             }
             out.decode_s += t.elapsed().as_secs_f64();
