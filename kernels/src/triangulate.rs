@@ -826,36 +826,75 @@ impl TriangulateKernel {
         let max_rows = (ctx.max_binding_bytes() as usize / (16 * w.max(1)))
             .saturating_sub(2)
             .max(1);
-        let focal = 0.5 * (setup.camera.fx + setup.camera.fy);
         let mut out = Vec::with_capacity(points.len());
         let mut row = 0usize;
         while row < h {
             let rows = max_rows.min(h - row);
             let t0 = row.saturating_sub(1);
             let t1 = (row + rows + 1).min(h);
-            let params = NormalParams {
-                info: [
-                    setup.width,
-                    (t1 - t0) as u32,
-                    (row - t0) as u32,
-                    rows as u32,
-                ],
-                limits: [max_step_footprints, focal, 0.0, 0.0],
-            };
-            let ubuf = gpu::uniform(ctx, &params, "normal params");
             let ibuf = gpu::storage_init(
                 ctx,
                 bytemuck::cast_slice(&points[t0 * w..t1 * w]),
                 "range points",
             );
-            let obuf = gpu::storage(ctx, (rows * w * 16) as u64, "normals");
-            let bind = self.bind(ctx, &self.normal_layout, 6, &[&ubuf, &ibuf, &obuf]);
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            gpu::dispatch(ctx, &mut encoder, &self.normals, &bind, (rows * w) as u32);
-            ctx.queue.submit([encoder.finish()]);
+            let tile = (t1 - t0, row - t0, rows);
+            let obuf = self.normals_of(ctx, setup, &ibuf, tile, max_step_footprints);
             out.extend(gpu::read_back::<[f32; 4]>(ctx, &obuf, rows * w)?);
             row += rows;
         }
         Ok(out)
+    }
+
+    /// Submits the normals of the whole range image `points`, already on the device (one
+    /// binding), and returns the buffer they go to (one (nx, ny, nz, valid) per pixel).
+    pub fn normals_on_device(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        points: &wgpu::Buffer,
+        max_step_footprints: f32,
+    ) -> wgpu::Buffer {
+        let h = setup.height as usize;
+        self.normals_of(ctx, setup, points, (h, 0, h), max_step_footprints)
+    }
+
+    /// Submits the normals of `out_rows` rows from row `first_out_row` of a range-image tile of
+    /// `tile_rows` rows in `points`, and returns the buffer they go to.
+    fn normals_of(
+        &self,
+        ctx: &GpuContext,
+        setup: &TriangulateSetup,
+        points: &wgpu::Buffer,
+        (tile_rows, first_out_row, out_rows): (usize, usize, usize),
+        max_step_footprints: f32,
+    ) -> wgpu::Buffer {
+        let w = setup.width as usize;
+        let params = NormalParams {
+            info: [
+                setup.width,
+                tile_rows as u32,
+                first_out_row as u32,
+                out_rows as u32,
+            ],
+            limits: [
+                max_step_footprints,
+                0.5 * (setup.camera.fx + setup.camera.fy),
+                0.0,
+                0.0,
+            ],
+        };
+        let ubuf = gpu::uniform(ctx, &params, "normal params");
+        let obuf = gpu::storage(ctx, (out_rows * w * 16) as u64, "normals");
+        let bind = self.bind(ctx, &self.normal_layout, 6, &[&ubuf, points, &obuf]);
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        gpu::dispatch(
+            ctx,
+            &mut encoder,
+            &self.normals,
+            &bind,
+            (out_rows * w) as u32,
+        );
+        ctx.queue.submit([encoder.finish()]);
+        obuf
     }
 }

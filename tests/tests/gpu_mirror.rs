@@ -7,7 +7,7 @@ use arch3d_engine::kernels::decode::{decode_cpu, AxisDecode, AxisPlan, DecodeKer
 use arch3d_engine::kernels::triangulate::{
     normals_cpu, triangulate_cpu, Decoded, TriangulateKernel,
 };
-use arch3d_engine::kernels::view::decode_and_triangulate;
+use arch3d_engine::kernels::view::{decode_and_triangulate, Extras};
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
@@ -207,8 +207,9 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         let pg = tri
             .triangulate(&ctx, &setup, &input)
             .expect("gpu triangulate");
-        // Decode and triangulation chained on the device (whole image, and in tiles of a
-        // third of the frames): the same bits as the two kernels run with a trip to the host.
+        // Decode, triangulation and normals chained on the device (whole image, and in tiles
+        // of a third of the frames, whose normals come from the range image read back): the
+        // same bits as the kernels run one by one with a trip to the host.
         let gpu_input = Decoded {
             col: &gpu[0].coord,
             col_quality: &gpu[0].quality,
@@ -217,6 +218,9 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         let separate = tri
             .triangulate(&ctx, &setup, &gpu_input)
             .expect("gpu triangulate of the gpu decode");
+        let separate_normals = tri
+            .normals(&ctx, &setup, &separate, 8.0)
+            .expect("gpu normals of the gpu points");
         let row = (p.len() > 1).then_some(1);
         for budget in [ctx.max_binding_bytes(), (stack.byte_len() / 3) as u64] {
             let chained = decode_and_triangulate(
@@ -226,7 +230,10 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
                 &p,
                 (0, row),
                 &setup,
-                true,
+                Extras {
+                    decoded: true,
+                    normals_max_step_footprints: Some(8.0),
+                },
                 budget,
             )
             .expect("chained decode and triangulation");
@@ -235,6 +242,10 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
             assert!(
                 bits(&chained.points) == bits(&separate),
                 "{name}: chained points differ (budget {budget})"
+            );
+            assert!(
+                bits(&chained.normals) == bits(&separate_normals),
+                "{name}: chained normals differ (budget {budget})"
             );
             for (k, (a, b)) in chained.decoded.iter().zip(&gpu).enumerate() {
                 let same = a

@@ -167,10 +167,10 @@ impl Reconstructor {
         }
     }
 
-    /// The GPU path's decode and triangulation of camera `setup`'s view `stack`, chained on the
-    /// device: the dense range image into `scratch.points`, and with `keep_decoded` the decoded
-    /// axes (codec order) into `scratch.decoded`. The axes decoded, in codec order, and the
-    /// stage times.
+    /// The GPU path's decode, triangulation and (for a whole view) normals of camera `setup`'s
+    /// view `stack`, chained on the device: the dense range image into `scratch.points`, and with `whole_view` the decoded
+    /// axes (codec order) into `scratch.decoded` and the normals into `scratch.normals`. The
+    /// axes decoded, in codec order, and the stage times.
     fn gpu_view(
         &self,
         (ctx, kernels): (&GpuContext, &(DecodeKernel, TriangulateKernel)),
@@ -178,7 +178,7 @@ impl Reconstructor {
         manifest: &CaptureManifest,
         setup: &TriangulateSetup,
         scratch: &mut Scratch,
-        keep_decoded: bool,
+        whole_view: bool,
     ) -> Result<(Vec<Axis>, StageTimes)> {
         let (axes, plans) = axes_and_plans(manifest);
         let position = |want: Axis| axes.iter().position(|a| *a == want);
@@ -190,14 +190,18 @@ impl Reconstructor {
             &plans,
             (col, position(Axis::Row)),
             setup,
-            keep_decoded,
+            kernel_view::Extras {
+                decoded: whole_view,
+                normals_max_step_footprints: whole_view.then_some(NORMAL_MAX_STEP_FOOTPRINTS),
+            },
             ctx.max_binding_bytes(),
         )?;
-        (scratch.points, scratch.decoded) = (view.points, view.decoded);
+        (scratch.points, scratch.decoded, scratch.normals) =
+            (view.points, view.decoded, view.normals);
         let times = StageTimes {
             decode_s: view.decode_s,
             triangulate_s: view.triangulate_s,
-            normals_s: 0.0,
+            normals_s: view.normals_s,
         };
         Ok((axes, times))
     }
@@ -208,23 +212,6 @@ impl Reconstructor {
             (Compute::Gpu(ctx), Some(kernels)) => Some((ctx, kernels)),
             _ => None,
         }
-    }
-
-    /// Dense normals for the range image `points` (the GPU path; the CPU path computes each
-    /// kept point's normal while packing).
-    fn gpu_normals_into(
-        &self,
-        setup: &TriangulateSetup,
-        points: &[[f32; 4]],
-        out: &mut Vec<[f32; 4]>,
-    ) -> Result<()> {
-        *out = match (&self.compute, &self.gpu) {
-            (Compute::Gpu(ctx), Some((_, k))) => {
-                k.normals(ctx, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?
-            }
-            (c, _) => tri::normals(c, setup, points, NORMAL_MAX_STEP_FOOTPRINTS)?,
-        };
-        Ok(())
     }
 
     /// The decode and triangulation kernels alone on one camera's view, without normals or
@@ -325,11 +312,10 @@ impl Reconstructor {
             let (axes, mut times) = self.gpu_view(gpu, stack, manifest, &setup, scratch, true)?;
             let input = decoded_input(&axes, &scratch.decoded)?;
             let t = Instant::now();
-            self.gpu_normals_into(&setup, &scratch.points, &mut scratch.normals)?;
             let workers = workers(&mut scratch.packers, self.threads());
             let dense = (&input, &scratch.points[..], &scratch.normals[..]);
             packer.dense(&setup, dense, workers, points);
-            times.normals_s = t.elapsed().as_secs_f64();
+            times.normals_s += t.elapsed().as_secs_f64();
             let valid = |quality: &[f32]| quality.iter().filter(|q| **q > 0.0).count();
             let mut decoded = vec![("columns".to_string(), valid(input.col_quality))];
             if let Some((_, q)) = input.row {
