@@ -1,7 +1,8 @@
-//! The GPU path over one camera's view: the decode kernel and the triangulation kernel chained
-//! on the device, tile by tile, so that the decoded axes never travel to the host and back
-//! (on a discrete GPU those trips, not the kernels, set the time). The CPU path decodes and
-//! triangulates band by band instead (see the engine's reconstruction).
+//! The GPU path over one camera's view: the decode, triangulation and normals kernels chained
+//! on the device, tile by tile, so that the decoded axes and the range image do not travel to
+//! the host and back between kernels (on a discrete GPU each trip crosses the bus and costs a
+//! host copy). The CPU path decodes and triangulates band by band instead (see the engine's
+//! reconstruction).
 
 use std::time::Instant;
 
