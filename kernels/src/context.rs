@@ -71,6 +71,8 @@ pub struct GpuContext {
     pub adapter_info: wgpu::AdapterInfo,
     /// The limits granted to `device` (negotiated in [`GpuContext::new`]).
     pub limits: wgpu::Limits,
+    /// Buffers the kernels have finished with, for the next view's to reuse.
+    pub(crate) pool: crate::gpu::BufferPool,
 }
 
 impl fmt::Debug for GpuContext {
@@ -128,6 +130,7 @@ impl GpuContext {
             queue,
             adapter_info: adapter.get_info(),
             limits,
+            pool: crate::gpu::BufferPool::default(),
         }))
     }
 

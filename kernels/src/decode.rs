@@ -1292,7 +1292,7 @@ impl DecodeKernel {
         plans: &[AxisPlan],
         budget_bytes: u64,
         out_bytes_per_pixel: u64,
-        mut on_tile: impl FnMut(&DeviceTile) -> Result<(), Error>,
+        mut on_tile: impl FnMut(&DeviceTile<'_>) -> Result<(), Error>,
     ) -> Result<(), Error> {
         view.check(plans)?;
         let width = view.width as usize;
@@ -1338,15 +1338,15 @@ impl DecodeKernel {
 
     /// Submits the decode of every plan over the image rows `tile_row0..+tile_rows`, for the
     /// output rows `first_out_row..+out_rows` within them.
-    fn run_tile(
+    fn run_tile<'c>(
         &self,
-        ctx: &GpuContext,
+        ctx: &'c GpuContext,
         view: &FrameView,
         plans: &[AxisPlan],
         (tile_row0, tile_rows): (usize, usize),
         (first_out_row, out_rows): (usize, usize),
         sample_bits: u32,
-    ) -> DeviceTile {
+    ) -> DeviceTile<'c> {
         let width = view.width as usize;
         let tile_pixels = width * tile_rows;
         let samples_per_word = (32 / sample_bits) as usize;
@@ -1439,16 +1439,16 @@ impl DecodeKernel {
 /// One row tile decoded on the device ([`DecodeKernel::for_each_tile`]): `rows` output rows
 /// from image row `first_row`, and per plan its coordinate and quality buffers (`rows` × width
 /// f32 each, row-major).
-pub struct DeviceTile {
+pub struct DeviceTile<'c> {
     /// First image row of the tile's output.
     pub first_row: usize,
     /// Output rows.
     pub rows: usize,
     /// Per plan, in plan order: coordinates and qualities.
-    pub axes: Vec<(wgpu::Buffer, wgpu::Buffer)>,
+    pub axes: Vec<(gpu::Pooled<'c>, gpu::Pooled<'c>)>,
 }
 
-impl DeviceTile {
+impl DeviceTile<'_> {
     /// Reads the tile's decoded axes back into their rows of `out`, one whole-image output
     /// per plan (`width` pixels a row).
     pub fn read_back_into(

@@ -1,20 +1,122 @@
 //! Small helpers shared by the host wrappers: buffers, bind group layouts and read-back.
 
+use std::sync::Mutex;
+
 use wgpu::util::DeviceExt;
 
 use crate::context::GpuContext;
 use crate::Error;
 
-/// A storage buffer of `bytes` bytes (rounded up to 4), readable and writable by kernels.
-pub fn storage(ctx: &GpuContext, bytes: u64, label: &str) -> wgpu::Buffer {
-    ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: bytes.div_ceil(4).max(1) * 4,
-        usage: wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_SRC
-            | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    })
+/// Buffers the kernels have finished with, kept for reuse by size, usage and label: a scanner
+/// reconstructs view after view of one size, so from the second view on each takes the last
+/// one's buffers instead of allocating new ones (which the driver maps and wgpu zero-fills
+/// before a kernel first writes them). Holds at most [`POOL_BYTES`].
+#[derive(Default)]
+pub(crate) struct BufferPool {
+    free: Mutex<Vec<PoolEntry>>,
+}
+
+/// A free buffer and what it was made as.
+struct PoolEntry {
+    key: PoolKey,
+    buffer: wgpu::Buffer,
+}
+
+/// Size in bytes, usage, label.
+type PoolKey = (u64, wgpu::BufferUsages, &'static str);
+
+/// The most bytes [`BufferPool`] keeps free (one view's buffers at about 10 megapixels and 12
+/// frames); beyond it the oldest free buffers are released.
+const POOL_BYTES: u64 = 1 << 30;
+
+impl BufferPool {
+    fn free(&self) -> std::sync::MutexGuard<'_, Vec<PoolEntry>> {
+        self.free
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}
+
+/// A buffer from [`BufferPool`], handed back to it when dropped (its work submitted: later
+/// submissions that reuse it are ordered after it on the queue).
+pub struct Pooled<'a> {
+    buffer: wgpu::Buffer,
+    key: PoolKey,
+    pool: &'a BufferPool,
+    /// Whether the buffer goes back to the pool when dropped.
+    keep: bool,
+}
+
+impl std::ops::Deref for Pooled<'_> {
+    type Target = wgpu::Buffer;
+    fn deref(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+}
+
+impl Pooled<'_> {
+    /// Drops the buffer without handing it back (one left in an unknown state).
+    fn discard(mut self) {
+        self.keep = false;
+    }
+}
+
+impl Drop for Pooled<'_> {
+    fn drop(&mut self) {
+        if !self.keep {
+            return;
+        }
+        // A `wgpu::Buffer` is a shared handle: the pool's clone keeps the buffer alive.
+        let mut free = self.pool.free();
+        free.push(PoolEntry {
+            key: self.key,
+            buffer: self.buffer.clone(),
+        });
+        let mut held: u64 = free.iter().map(|e| e.key.0).sum();
+        while held > POOL_BYTES && !free.is_empty() {
+            held -= free.remove(0).key.0;
+        }
+    }
+}
+
+/// A buffer of `bytes` bytes (rounded up to 4, at least 4) with `usage`, from the pool when it
+/// holds one made the same way.
+fn pooled<'a>(
+    ctx: &'a GpuContext,
+    bytes: u64,
+    usage: wgpu::BufferUsages,
+    label: &'static str,
+) -> Pooled<'a> {
+    let key = (bytes.div_ceil(4).max(1) * 4, usage, label);
+    let reused = {
+        let mut free = ctx.pool.free();
+        free.iter()
+            .position(|e| e.key == key)
+            .map(|i| free.swap_remove(i).buffer)
+    };
+    let buffer = reused.unwrap_or_else(|| {
+        ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: key.0,
+            usage,
+            mapped_at_creation: false,
+        })
+    });
+    Pooled {
+        buffer,
+        key,
+        pool: &ctx.pool,
+        keep: true,
+    }
+}
+
+/// A storage buffer of `bytes` bytes (rounded up to 4), readable and writable by kernels, from
+/// the context's pool (its contents are what the last user left: every kernel writes what it
+/// reads back).
+pub fn storage<'a>(ctx: &'a GpuContext, bytes: u64, label: &'static str) -> Pooled<'a> {
+    let usage =
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+    pooled(ctx, bytes, usage, label)
 }
 
 /// A storage buffer initialised with `data`.
@@ -122,31 +224,35 @@ pub fn read_back<T: bytemuck::Pod>(
         return Ok(Vec::new());
     }
     let size = bytes.div_ceil(4) * 4;
-    let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some("read-back"),
-        size,
-        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
+    let usage = wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST;
+    let staging = pooled(ctx, size, usage, "read-back");
     let mut encoder = ctx.device.create_command_encoder(&Default::default());
     encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
     ctx.queue.submit([encoder.finish()]);
-    let slice = staging.slice(..);
-    let (tx, rx) = std::sync::mpsc::channel();
-    slice.map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| Error::Device(e.to_string()))?;
-    rx.recv()
-        .map_err(|e| Error::Device(e.to_string()))?
-        .map_err(|e| Error::Device(e.to_string()))?;
-    let view = slice
-        .get_mapped_range()
-        .map_err(|e| Error::Device(e.to_string()))?;
-    let out: Vec<T> = bytemuck::pod_collect_to_vec(&view[..bytes as usize]);
-    drop(view);
-    staging.unmap();
-    Ok(out)
+    let read = || -> Result<Vec<T>, Error> {
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Device(e.to_string()))?;
+        rx.recv()
+            .map_err(|e| Error::Device(e.to_string()))?
+            .map_err(|e| Error::Device(e.to_string()))?;
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Device(e.to_string()))?;
+        let out: Vec<T> = bytemuck::pod_collect_to_vec(&view[..bytes as usize]);
+        drop(view);
+        staging.unmap();
+        Ok(out)
+    };
+    let out = read();
+    if out.is_err() {
+        // Perhaps still mapped or mapping: not for the pool.
+        staging.discard();
+    }
+    out
 }

@@ -11,6 +11,7 @@ pub mod triangulate;
 pub mod view;
 
 pub use context::{Compute, ComputeMode, GpuContext};
+pub use gpu::Pooled;
 
 /// What can go wrong in a kernel.
 #[derive(Debug, thiserror::Error)]

@@ -773,14 +773,14 @@ impl TriangulateKernel {
     /// decoded axes are already on the device (one f32 per pixel, from `first_pixel`), and
     /// returns the buffer the points go to (`count` × (x, y, z, valid)). `count` × 16 bytes
     /// must fit the device's binding limit.
-    pub fn triangulate_on_device(
+    pub fn triangulate_on_device<'c>(
         &self,
-        ctx: &GpuContext,
+        ctx: &'c GpuContext,
         setup: &TriangulateSetup,
         decoded: DeviceDecoded,
         first_pixel: usize,
         count: usize,
-    ) -> wgpu::Buffer {
+    ) -> gpu::Pooled<'c> {
         let params = setup.params(first_pixel as u32, count as u32, decoded.row.is_some());
         let ubuf = gpu::uniform(ctx, &params, "triangulate params");
         let points = gpu::storage(ctx, (count * 16) as u64, "points");
@@ -847,27 +847,27 @@ impl TriangulateKernel {
 
     /// Submits the normals of the whole range image `points`, already on the device (one
     /// binding), and returns the buffer they go to (one (nx, ny, nz, valid) per pixel).
-    pub fn normals_on_device(
+    pub fn normals_on_device<'c>(
         &self,
-        ctx: &GpuContext,
+        ctx: &'c GpuContext,
         setup: &TriangulateSetup,
         points: &wgpu::Buffer,
         max_step_footprints: f32,
-    ) -> wgpu::Buffer {
+    ) -> gpu::Pooled<'c> {
         let h = setup.height as usize;
         self.normals_of(ctx, setup, points, (h, 0, h), max_step_footprints)
     }
 
     /// Submits the normals of `out_rows` rows from row `first_out_row` of a range-image tile of
     /// `tile_rows` rows in `points`, and returns the buffer they go to.
-    fn normals_of(
+    fn normals_of<'c>(
         &self,
-        ctx: &GpuContext,
+        ctx: &'c GpuContext,
         setup: &TriangulateSetup,
         points: &wgpu::Buffer,
         (tile_rows, first_out_row, out_rows): (usize, usize, usize),
         max_step_footprints: f32,
-    ) -> wgpu::Buffer {
+    ) -> gpu::Pooled<'c> {
         let w = setup.width as usize;
         let params = NormalParams {
             info: [

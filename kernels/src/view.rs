@@ -103,7 +103,7 @@ pub fn decode_and_triangulate(
             }
             out.decode_s += t.elapsed().as_secs_f64();
             t = Instant::now();
-            let pair = |k: usize| (&tile.axes[k].0, &tile.axes[k].1);
+            let pair = |k: usize| (&*tile.axes[k].0, &*tile.axes[k].1);
             let decoded = DeviceDecoded {
                 col: pair(col),
                 row: row.map(pair),
