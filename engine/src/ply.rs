@@ -50,16 +50,7 @@ pub fn write_cloud(
         for chunk in points.chunks(4096) {
             buf.clear();
             for p in chunk {
-                for f in p
-                    .position
-                    .iter()
-                    .chain(&p.normal)
-                    .chain(std::iter::once(&p.quality))
-                {
-                    buf.extend_from_slice(&f.to_le_bytes());
-                }
-                buf.extend_from_slice(&(p.u as i32).to_le_bytes());
-                buf.extend_from_slice(&(p.v as i32).to_le_bytes());
+                buf.extend_from_slice(&vertex_record(p));
                 if with_camera {
                     buf.push(p.camera);
                 }
@@ -68,6 +59,27 @@ pub fn write_cloud(
         }
         Ok(())
     })
+}
+
+/// A point's `x y z nx ny nz quality u v` as the file stores them: seven little-endian floats
+/// and two ints, one fixed record (filled in place rather than appended field by field).
+fn vertex_record(p: &CloudPoint) -> [u8; 36] {
+    let floats = [
+        p.position[0],
+        p.position[1],
+        p.position[2],
+        p.normal[0],
+        p.normal[1],
+        p.normal[2],
+        p.quality,
+    ];
+    let mut record = [0u8; 36];
+    for (field, f) in record.chunks_exact_mut(4).zip(floats) {
+        field.copy_from_slice(&f.to_le_bytes());
+    }
+    record[28..32].copy_from_slice(&(p.u as i32).to_le_bytes());
+    record[32..36].copy_from_slice(&(p.v as i32).to_le_bytes());
+    record
 }
 
 /// The vertex element of a PLY file: property names and one row of values per vertex.
