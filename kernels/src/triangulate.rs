@@ -204,34 +204,40 @@ fn distort_x_grad(x: f32, y: f32, k: &[f32; 5]) -> [f32; 3] {
 /// the shader's steps and stops where it stops, the lanes side by side so that their
 /// divisions overlap.
 fn undistort_lanes(target: &[[f32; 2]; LANES], k: &[f32; 5]) -> [[f32; 2]; LANES] {
-    let mut p = *target;
+    // One array per coordinate, and a select rather than a branch per lane, so that each
+    // step is a plain loop over the lanes (and vectorises).
+    let (gx, gy): ([f32; LANES], [f32; LANES]) = (
+        std::array::from_fn(|l| target[l][0]),
+        std::array::from_fn(|l| target[l][1]),
+    );
+    let (mut px, mut py) = (gx, gy);
     let mut active = [true; LANES];
     for _ in 0..8 {
         for l in 0..LANES {
-            let (x, y) = (p[l][0], p[l][1]);
+            let (x, y) = (px[l], py[l]);
             let r2 = x * x + y * y;
             let radial = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]));
             let dr = k[0] + r2 * (2.0 * k[1] + 3.0 * k[4] * r2);
-            let d = distort_f32(p[l], k);
-            let e = [d[0] - target[l][0], d[1] - target[l][1]];
+            let d = distort_f32([x, y], k);
+            let e = [d[0] - gx[l], d[1] - gy[l]];
             let a = radial + 2.0 * x * x * dr + 2.0 * k[2] * y + 6.0 * k[3] * x;
             let b = 2.0 * x * y * dr + 2.0 * k[2] * x + 2.0 * k[3] * y;
             let dd = radial + 2.0 * y * y * dr + 6.0 * k[2] * y + 2.0 * k[3] * x;
             let det = a * dd - b * b;
-            let moving = active[l] && !(e[0].abs().max(e[1].abs()) < 1e-7) && !(det.abs() < 1e-12);
-            if moving {
-                p[l] = [
-                    p[l][0] - (dd * e[0] - b * e[1]) / det,
-                    p[l][1] - (-b * e[0] + a * e[1]) / det,
-                ];
-            }
+            let moving = active[l] & !(e[0].abs().max(e[1].abs()) < 1e-7) & !(det.abs() < 1e-12);
+            let (nx, ny) = (
+                x - (dd * e[0] - b * e[1]) / det,
+                y - (-b * e[0] + a * e[1]) / det,
+            );
+            px[l] = if moving { nx } else { x };
+            py[l] = if moving { ny } else { y };
             active[l] = moving;
         }
         if !active.contains(&true) {
             break;
         }
     }
-    p
+    std::array::from_fn(|l| [px[l], py[l]])
 }
 
 struct Geometry {
