@@ -235,9 +235,7 @@ pub fn read_back<T: bytemuck::Pod>(
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        ctx.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Device(e.to_string()))?;
+        wait(ctx)?;
         rx.recv()
             .map_err(|e| Error::Device(e.to_string()))?
             .map_err(|e| Error::Device(e.to_string()))?;
@@ -255,4 +253,12 @@ pub fn read_back<T: bytemuck::Pod>(
         staging.discard();
     }
     out
+}
+
+/// Waits until the device has finished the work submitted so far.
+pub fn wait(ctx: &GpuContext) -> Result<(), Error> {
+    ctx.device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map(|_| ())
+        .map_err(|e| Error::Device(e.to_string()))
 }

@@ -99,7 +99,7 @@ pub fn decode_and_triangulate(
             } else {
                 // Only so that the decode's time is the decode's: the triangulation would wait
                 // for it anyway.
-                wait(ctx)?;
+                gpu::wait(ctx)?;
             }
             out.decode_s += t.elapsed().as_secs_f64();
             t = Instant::now();
@@ -133,12 +133,4 @@ pub fn decode_and_triangulate(
         Ok::<_, Error>(())
     })??;
     Ok(out)
-}
-
-/// Waits until the device has finished the work submitted so far.
-fn wait(ctx: &GpuContext) -> Result<(), Error> {
-    ctx.device
-        .poll(wgpu::PollType::wait_indefinitely())
-        .map(|_| ())
-        .map_err(|e| Error::Device(e.to_string()))
 }
