@@ -1,5 +1,7 @@
 // Structured-light decoding: per camera pixel, the projector coordinate along one axis and a
-// quality. The CPU mirror is kernels/src/decode.rs; keep the two in step, operation by operation.
+// quality. The CPU mirror is kernels/src/decode/cpu/
+// (gray.rs: classify, crossings, refine of Gray axes; phase.rs: phase axes); keep them in step,
+// operation by operation. Constants here are the mirror's too (build.rs exports them).
 //
 // Entry points:
 //   classify: every pixel of the tile. Gray axes write the stripe index into `codes`; phase axes
@@ -44,8 +46,7 @@ struct Plan {
     fit_lines: u32,
     min_modulation_ratio: f32,
     max_stripe_offset: f32,
-    pad0: u32,
-    pad1: u32,
+    pad: vec2<u32>,
 }
 
 const KIND_GRAY: u32 = 0u;
@@ -177,11 +178,14 @@ fn phase_pixel(p: u32) -> vec2<f32> {
     return vec2<f32>(u, min(2.0 * fine.y / 255.0, 1.0));
 }
 
+// Invocations per workgroup; the host dispatches up to 65,535 groups along x, then along y.
+const WORKGROUP_SIZE: u32 = 64u;
+
 fn flat_index(id: vec3<u32>, n: vec3<u32>) -> u32 {
-    return id.x + id.y * n.x * 64u;
+    return id.x + id.y * n.x * WORKGROUP_SIZE;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn classify(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
     let p = flat_index(id, n);
     if (p >= geo.width * geo.tile_rows) { return; }
@@ -290,7 +294,7 @@ fn scan(p: u32, along: u32, limit: u32, dir: i32, c: u32) -> Scan {
     return out;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn crossings(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
     let p = flat_index(id, n);
     if (p >= geo.width * geo.tile_rows) { return; }
@@ -345,7 +349,7 @@ fn accumulate(m: ptr<function, mat3x3<f32>>, r: ptr<function, vec3<f32>>, sc: Sc
     *r = *r + vec3<f32>(sc.we, sc.wpe, a * sc.we);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
     let o = flat_index(id, n);
     if (o >= geo.width * geo.out_rows) { return; }

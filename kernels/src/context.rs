@@ -14,9 +14,6 @@ use crate::Error;
 /// Environment variable that selects the compute mode when no flag is given.
 pub const COMPUTE_ENV: &str = "ARCH3D_COMPUTE";
 
-/// Workgroup size along x of every 1-D kernel (must match `@workgroup_size` in the shaders).
-pub const WORKGROUP_SIZE: u32 = 64;
-
 /// Which compute path the user asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ComputeMode {
@@ -163,10 +160,11 @@ impl GpuContext {
         u64::from(self.limits.max_storage_buffer_binding_size).min(self.limits.max_buffer_size)
     }
 
-    /// Workgroup count for `items` invocations of a 1-D kernel, as (x, y) within the
-    /// per-dimension limit; the shader recovers the index as `id.x + id.y * nx * WORKGROUP_SIZE`.
-    pub fn workgroups_for(&self, items: u32) -> (u32, u32) {
-        let groups = items.div_ceil(WORKGROUP_SIZE).max(1);
+    /// Workgroup count for `items` invocations of a 1-D kernel of `workgroup_size`, as (x, y)
+    /// within the per-dimension limit; the shader recovers the index as
+    /// `id.x + id.y * nx * WORKGROUP_SIZE`.
+    pub fn workgroups_for(&self, items: u32, workgroup_size: u32) -> (u32, u32) {
+        let groups = items.div_ceil(workgroup_size.max(1)).max(1);
         let max = self.limits.max_compute_workgroups_per_dimension.max(1);
         if groups <= max {
             (groups, 1)

@@ -5,6 +5,7 @@ use std::sync::Mutex;
 use wgpu::util::DeviceExt;
 
 use crate::context::GpuContext;
+use crate::contract::{self, Binding, BindingKind};
 use crate::Error;
 
 /// Buffers the kernels have finished with, kept for reuse by size, usage and label: a scanner
@@ -166,28 +167,100 @@ fn pad4(data: &[u8]) -> Vec<u8> {
     v
 }
 
-/// Bind group layout entry for a compute-stage buffer.
-pub fn layout_entry(binding: u32, ty: wgpu::BufferBindingType) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
+/// The shader module of `source` and the bind group layout of its `bindings` (group 0, compute
+/// stage), as the shader declares them.
+pub fn module_and_layout(
+    ctx: &GpuContext,
+    label: &str,
+    source: &str,
+    bindings: &[Binding],
+) -> (wgpu::ShaderModule, wgpu::BindGroupLayout) {
+    let module = ctx
+        .device
+        .create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+    let entries: Vec<_> = bindings
+        .iter()
+        .map(|b| wgpu::BindGroupLayoutEntry {
+            binding: b.binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: match b.kind {
+                    BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                    BindingKind::StorageRead => {
+                        wgpu::BufferBindingType::Storage { read_only: true }
+                    }
+                    BindingKind::StorageReadWrite => {
+                        wgpu::BufferBindingType::Storage { read_only: false }
+                    }
+                },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect();
+    let layout = ctx
+        .device
+        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(label),
+            entries: &entries,
+        });
+    (module, layout)
 }
 
-/// A compute pipeline for `entry` of `module` with an explicit layout.
+/// A pipeline layout of the one bind group `layout`.
+pub fn pipeline_layout(
+    ctx: &GpuContext,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+) -> wgpu::PipelineLayout {
+    ctx.device
+        .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(label),
+            bind_group_layouts: &[Some(layout)],
+            immediate_size: 0,
+        })
+}
+
+/// A bind group of `buffers`, the k-th bound at the shader's binding named `names[k].0` (the
+/// host's table, checked against `shader` at compile time by `contract::assert_bindings`).
+pub fn bind_group<const N: usize>(
+    ctx: &GpuContext,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    shader: &[Binding],
+    names: &[(&str, BindingKind); N],
+    buffers: [&wgpu::Buffer; N],
+) -> wgpu::BindGroup {
+    let entries: Vec<_> = names
+        .iter()
+        .zip(buffers)
+        .map(|((name, _), buffer)| wgpu::BindGroupEntry {
+            binding: contract::binding(shader, name),
+            resource: buffer.as_entire_binding(),
+        })
+        .collect();
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
+/// A compute pipeline for `entry` of `module`, whose workgroups are `workgroup_size`
+/// invocations along x (the shader's `WORKGROUP_SIZE`).
 pub fn pipeline(
     ctx: &GpuContext,
     layout: &wgpu::PipelineLayout,
     module: &wgpu::ShaderModule,
     entry: &str,
-) -> wgpu::ComputePipeline {
-    ctx.device
+    workgroup_size: u32,
+) -> Pipeline {
+    let pipeline = ctx
+        .device
         .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(entry),
             layout: Some(layout),
@@ -195,20 +268,30 @@ pub fn pipeline(
             entry_point: Some(entry),
             compilation_options: Default::default(),
             cache: None,
-        })
+        });
+    Pipeline {
+        pipeline,
+        workgroup_size,
+    }
+}
+
+/// A compute pipeline and its workgroup size.
+pub struct Pipeline {
+    pipeline: wgpu::ComputePipeline,
+    workgroup_size: u32,
 }
 
 /// Records one dispatch of `pipeline` over `items` invocations.
 pub fn dispatch(
     ctx: &GpuContext,
     encoder: &mut wgpu::CommandEncoder,
-    pipeline: &wgpu::ComputePipeline,
+    pipeline: &Pipeline,
     bind_group: &wgpu::BindGroup,
     items: u32,
 ) {
-    let (x, y) = ctx.workgroups_for(items);
+    let (x, y) = ctx.workgroups_for(items, pipeline.workgroup_size);
     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
-    pass.set_pipeline(pipeline);
+    pass.set_pipeline(&pipeline.pipeline);
     pass.set_bind_group(0, bind_group, &[]);
     pass.dispatch_workgroups(x, y, 1);
 }

@@ -1,12 +1,18 @@
-//! arch3d's compute kernels: every `shaders/NAME.wgsl` has a host wrapper `NAME` here with its GPU
-//! dispatch and a CPU mirror of the same semantics. Kernels take and return plain `bytemuck`
+//! arch3d's compute kernels: every `shaders/NAME.wgsl` has a module `NAME/` here — `mod.rs` the
+//! entry point, its plain input and output structs and their checks; `gpu.rs` the dispatch;
+//! `cpu.rs` or `cpu/` the mirror of the same semantics — and a contract (`contract::NAME`,
+//! read from the WGSL by `build.rs`) that the host is checked against at compile time. Kernels take and return plain `bytemuck`
 //! structs and slices; they know nothing of the engine's types.
 
 #![warn(missing_docs)]
 
 pub mod context;
+pub mod contract;
 pub mod decode;
 mod gpu;
+mod math;
+pub mod normals;
+pub mod par;
 pub mod triangulate;
 pub mod view;
 

@@ -9,8 +9,30 @@ use std::time::Instant;
 use crate::context::GpuContext;
 use crate::decode::{resize_outputs, AxisDecode, AxisPlan, DecodeKernel, FrameView};
 use crate::gpu;
+use crate::normals::NormalsKernel;
 use crate::triangulate::{DeviceDecoded, TriangulateKernel, TriangulateSetup};
 use crate::Error;
+
+/// The three kernels of a view, compiled for one device.
+pub struct ViewKernels {
+    /// Decoding.
+    pub decode: DecodeKernel,
+    /// Triangulation.
+    pub triangulate: TriangulateKernel,
+    /// Range-image normals.
+    pub normals: NormalsKernel,
+}
+
+impl ViewKernels {
+    /// Compiles the three kernels for `ctx`.
+    pub fn new(ctx: &GpuContext) -> Result<Self, Error> {
+        Ok(Self {
+            decode: DecodeKernel::new(ctx)?,
+            triangulate: TriangulateKernel::new(ctx)?,
+            normals: NormalsKernel::new(ctx)?,
+        })
+    }
+}
 
 /// What [`decode_and_triangulate`] reads back besides the range image.
 #[derive(Debug, Clone, Copy, Default)]
@@ -48,11 +70,11 @@ pub struct ViewOnDevice {
 /// from the one read back (tiles of their own, with a row of halo). Tiles fit bindings of
 /// `budget_bytes` (the device's limit, [`GpuContext::max_binding_bytes`], or less to test the
 /// tiling). The same results as [`DecodeKernel::run`] followed by
-/// [`TriangulateKernel::triangulate`] and [`TriangulateKernel::normals`] on what they read back.
+/// [`TriangulateKernel::triangulate`] and [`NormalsKernel::normals`] on what they read back.
 #[allow(clippy::too_many_arguments)]
 pub fn decode_and_triangulate(
     ctx: &GpuContext,
-    (decoder, triangulator): (&DecodeKernel, &TriangulateKernel),
+    kernels: &ViewKernels,
     view: &FrameView,
     plans: &[AxisPlan],
     (col, row): (usize, Option<usize>),
@@ -92,41 +114,47 @@ pub fn decode_and_triangulate(
         let mut t = Instant::now();
         let mut whole_image = None;
         // A tile's points take 16 bytes a pixel, the largest of its outputs.
-        decoder.for_each_tile(ctx, view, plans, budget_bytes, 16, |tile| {
-            let (at, n) = (tile.first_row * width, tile.rows * width);
-            if extras.decoded {
-                tile.read_back_into(ctx, width, &mut out.decoded)?;
-            } else {
-                // Only so that the decode's time is the decode's: the triangulation would wait
-                // for it anyway.
-                gpu::wait(ctx)?;
-            }
-            out.decode_s += t.elapsed().as_secs_f64();
-            t = Instant::now();
-            let pair = |k: usize| (&*tile.axes[k].0, &*tile.axes[k].1);
-            let decoded = DeviceDecoded {
-                col: pair(col),
-                row: row.map(pair),
-            };
-            let points = triangulator.triangulate_on_device(ctx, setup, decoded, at, n);
-            out.points
-                .extend(gpu::read_back::<[f32; 4]>(ctx, &points, n)?);
-            out.triangulate_s += t.elapsed().as_secs_f64();
-            t = Instant::now();
-            // The whole image in one tile: its range image stays for the normals.
-            if tile.rows == view.height as usize {
-                whole_image = Some(points);
-            }
-            Ok(())
-        })?;
+        kernels
+            .decode
+            .for_each_tile(ctx, view, plans, budget_bytes, 16, |tile| {
+                let (at, n) = (tile.first_row * width, tile.rows * width);
+                if extras.decoded {
+                    tile.read_back_into(ctx, width, &mut out.decoded)?;
+                } else {
+                    // Only so that the decode's time is the decode's: the triangulation would wait
+                    // for it anyway.
+                    gpu::wait(ctx)?;
+                }
+                out.decode_s += t.elapsed().as_secs_f64();
+                t = Instant::now();
+                let pair = |k: usize| (&*tile.axes[k].0, &*tile.axes[k].1);
+                let decoded = DeviceDecoded {
+                    col: pair(col),
+                    row: row.map(pair),
+                };
+                let points = kernels
+                    .triangulate
+                    .triangulate_on_device(ctx, setup, decoded, at, n);
+                out.points
+                    .extend(gpu::read_back::<[f32; 4]>(ctx, &points, n)?);
+                out.triangulate_s += t.elapsed().as_secs_f64();
+                t = Instant::now();
+                // The whole image in one tile: its range image stays for the normals.
+                if tile.rows == view.height as usize {
+                    whole_image = Some(points);
+                }
+                Ok(())
+            })?;
         if let Some(max_step) = extras.normals_max_step_footprints {
             let t = Instant::now();
             out.normals = match &whole_image {
                 Some(points) => {
-                    let normals = triangulator.normals_on_device(ctx, setup, points, max_step);
+                    let normals = kernels
+                        .normals
+                        .normals_on_device(ctx, setup, points, max_step);
                     gpu::read_back::<[f32; 4]>(ctx, &normals, pixels)?
                 }
-                None => triangulator.normals(ctx, setup, &out.points, max_step)?,
+                None => kernels.normals.normals(ctx, setup, &out.points, max_step)?,
             };
             out.normals_s = t.elapsed().as_secs_f64();
         }

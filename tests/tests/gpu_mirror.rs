@@ -4,10 +4,9 @@
 use arch3d_engine::capture::{CaptureManifest, FrameStack};
 use arch3d_engine::image::Pixels;
 use arch3d_engine::kernels::decode::{decode_cpu, AxisDecode, AxisPlan, DecodeKernel};
-use arch3d_engine::kernels::triangulate::{
-    normals_cpu, triangulate_cpu, Decoded, TriangulateKernel,
-};
-use arch3d_engine::kernels::view::{decode_and_triangulate, Extras};
+use arch3d_engine::kernels::normals::normals_cpu;
+use arch3d_engine::kernels::triangulate::{triangulate_cpu, Decoded};
+use arch3d_engine::kernels::view::{decode_and_triangulate, Extras, ViewKernels};
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::opencv::SizeOverrides;
 use arch3d_engine::patterns::{Axes, Codec, DecodeParams};
@@ -188,8 +187,8 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
     else {
         return;
     };
-    let decode = DecodeKernel::new(&ctx).expect("decode kernel");
-    let tri = TriangulateKernel::new(&ctx).expect("triangulate kernel");
+    let kernels = ViewKernels::new(&ctx).expect("view kernels");
+    let (decode, tri) = (&kernels.decode, &kernels.triangulate);
     for (name, rig_path) in REAL_CAPTURES {
         let (m, stack, rig) = real_capture(name, rig_path);
         let p = plans(&m.codec, m.projector_size, &m.decode);
@@ -218,14 +217,15 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
         let separate = tri
             .triangulate(&ctx, &setup, &gpu_input)
             .expect("gpu triangulate of the gpu decode");
-        let separate_normals = tri
+        let separate_normals = kernels
+            .normals
             .normals(&ctx, &setup, &separate, 8.0)
             .expect("gpu normals of the gpu points");
         let row = (p.len() > 1).then_some(1);
         for budget in [ctx.max_binding_bytes(), (stack.byte_len() / 3) as u64] {
             let chained = decode_and_triangulate(
                 &ctx,
-                (&decode, &tri),
+                &kernels,
                 &stack.view(),
                 &p,
                 (0, row),
@@ -261,7 +261,10 @@ fn decode_and_triangulate_match_cpu_mirror_on_real_captures() {
             }
         }
         let nc = normals_cpu(&setup, &pc, 8.0, 2);
-        let ng = tri.normals(&ctx, &setup, &pc, 8.0).expect("gpu normals");
+        let ng = kernels
+            .normals
+            .normals(&ctx, &setup, &pc, 8.0)
+            .expect("gpu normals");
         let (mut same, mut worst, mut worst_n, mut both) = (0usize, 0.0f32, 0.0f32, 0usize);
         for i in 0..pc.len() {
             same += usize::from((pc[i][3] > 0.0) == (pg[i][3] > 0.0));

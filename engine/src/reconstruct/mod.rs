@@ -7,9 +7,10 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use arch3d_kernels::context::GpuContext;
-use arch3d_kernels::decode::{AxisDecode, AxisPlan, DecodeKernel};
-use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateKernel, TriangulateSetup};
-use arch3d_kernels::view as kernel_view;
+use arch3d_kernels::decode::{AxisDecode, AxisPlan};
+use arch3d_kernels::normals;
+use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateSetup};
+use arch3d_kernels::view::{self as kernel_view, ViewKernels};
 use arch3d_kernels::Compute;
 use nalgebra::Point3;
 use serde_json::{json, Value};
@@ -103,7 +104,7 @@ pub struct Reconstructor {
     /// Least number of the 8 neighbouring pixels' points near a point for it to be kept
     /// (0 keeps all). See [`Reconstructor::with_min_support`].
     min_support: u32,
-    gpu: Option<(DecodeKernel, TriangulateKernel)>,
+    gpu: Option<ViewKernels>,
     scratch: Mutex<Scratch>,
 }
 
@@ -111,7 +112,7 @@ impl Reconstructor {
     /// Compiles the kernels for `compute`.
     pub fn new(compute: Compute) -> Result<Self> {
         let gpu = match &compute {
-            Compute::Gpu(ctx) => Some((DecodeKernel::new(ctx)?, TriangulateKernel::new(ctx)?)),
+            Compute::Gpu(ctx) => Some(ViewKernels::new(ctx)?),
             Compute::Cpu { .. } => None,
         };
         Ok(Self {
@@ -173,7 +174,7 @@ impl Reconstructor {
     /// axes decoded, in codec order, and the stage times.
     fn gpu_view(
         &self,
-        (ctx, kernels): (&GpuContext, &(DecodeKernel, TriangulateKernel)),
+        (ctx, kernels): (&GpuContext, &ViewKernels),
         stack: &FrameStack,
         manifest: &CaptureManifest,
         setup: &TriangulateSetup,
@@ -185,7 +186,7 @@ impl Reconstructor {
         let col = position(Axis::Column).ok_or_else(no_columns)?;
         let view = kernel_view::decode_and_triangulate(
             ctx,
-            (&kernels.0, &kernels.1),
+            kernels,
             &stack.view(),
             &plans,
             (col, position(Axis::Row)),
@@ -207,7 +208,7 @@ impl Reconstructor {
     }
 
     /// The GPU path's device and kernels (`None` on the CPU path).
-    fn gpu(&self) -> Option<(&GpuContext, &(DecodeKernel, TriangulateKernel))> {
+    fn gpu(&self) -> Option<(&GpuContext, &ViewKernels)> {
         match (&self.compute, &self.gpu) {
             (Compute::Gpu(ctx), Some(kernels)) => Some((ctx, kernels)),
             _ => None,
@@ -677,7 +678,7 @@ impl Packer<'_> {
                 ..*setup
             };
             let normal =
-                |pixel| tri::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS);
+                |pixel| normals::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS);
             self.rows((image, &decoded), lo, (r0, r1), normal, out);
             // The band's own rows' decoded pixels, per axis.
             let own = (r0 - lo) * w..(r1 - lo) * w;
@@ -817,7 +818,7 @@ mod tests {
             camera: 0,
         };
         let image = tri::triangulate_cpu(&setup, &decoded, 2);
-        let normals = tri::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
+        let normals = normals::normals_cpu(&setup, &image, NORMAL_MAX_STEP_FOOTPRINTS, 2);
         let mut pool = Vec::new();
         let mut dense = Vec::new();
         let whole = (&decoded, &image[..], &normals[..]);
