@@ -1,7 +1,6 @@
 //! `arch3d`: the command line of the arch3d engine.
 
-mod commands;
-mod sim_cmds;
+mod cmd;
 
 use std::process::ExitCode;
 
@@ -14,8 +13,8 @@ fn main() -> ExitCode {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    let cli = commands::Cli::parse();
-    match commands::run(cli) {
+    let cli = cmd::Cli::parse();
+    match cmd::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("arch3d: error: {e}");
@@ -24,11 +23,8 @@ fn main() -> ExitCode {
     }
 }
 
-/// Distinct exit codes: 3 bad input data, 4 compute device, 5 anything else (clap uses 2).
+/// Distinct exit codes by class (the README's table): 2 usage, 3 bad input data, 4 compute
+/// device, 5 solver, 6 internal, 7 hardware device; clap's own usage errors are 2 too.
 fn exit_code(e: &arch3d_engine::Error) -> u8 {
-    match e {
-        arch3d_engine::Error::Io { .. } | arch3d_engine::Error::Invalid { .. } => 3,
-        arch3d_engine::Error::Kernel(_) => 4,
-        arch3d_engine::Error::Usage(_) | arch3d_engine::Error::Device(_) => 5,
-    }
+    e.exit_code()
 }

@@ -146,3 +146,100 @@ mod tests {
         }
     }
 }
+
+/// `arch3d-bench-reconstruct/1`: what `arch3d bench reconstruct --json` writes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchReport {
+    /// `arch3d-bench-reconstruct/1`.
+    pub format: String,
+    /// The capture manifest timed.
+    pub capture: String,
+    /// Bytes of the frames in memory.
+    pub frame_bytes: usize,
+    /// The memory floor: one pass over every frame byte, seconds.
+    pub floor_s: f64,
+    /// Threads of the floor's pass.
+    pub floor_threads: usize,
+    /// Each compute path's medians.
+    pub paths: Vec<BenchPath>,
+}
+
+impl crate::formats::Versioned for BenchReport {
+    const FORMAT: &'static str = "arch3d-bench-reconstruct/1";
+}
+
+/// One compute path in a [`BenchReport`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchPath {
+    /// The compute path.
+    pub device: String,
+    /// The kernels alone.
+    pub kernels: BenchKernels,
+    /// A whole view.
+    pub view: BenchView,
+}
+
+/// The kernels alone: decode and the dense triangulation, seconds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[allow(missing_docs)]
+pub struct BenchKernels {
+    pub decode_s: f64,
+    pub triangulate_s: f64,
+    /// (decode + triangulate) / floor.
+    pub ratio_to_floor: f64,
+    /// Pixels triangulated.
+    pub points: usize,
+}
+
+/// A whole view: decode, triangulation, normals and points, seconds.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[allow(missing_docs)]
+pub struct BenchView {
+    pub decode_s: f64,
+    pub triangulate_s: f64,
+    pub normals_s: f64,
+    pub total_s: f64,
+    /// total / floor.
+    pub ratio_to_floor: f64,
+    /// Points of the view.
+    pub points: usize,
+}
+
+impl BenchReport {
+    /// The report of `rows` timed on `capture` (`frame_bytes` of frames) against a floor of
+    /// `floor_s` seconds on `floor_threads` threads.
+    pub fn new(
+        capture: String,
+        frame_bytes: usize,
+        (floor_s, floor_threads): (f64, usize),
+        rows: &[PathTiming],
+    ) -> Self {
+        Self {
+            format: <Self as crate::formats::Versioned>::FORMAT.into(),
+            capture,
+            frame_bytes,
+            floor_s,
+            floor_threads,
+            paths: rows
+                .iter()
+                .map(|r| BenchPath {
+                    device: r.device.clone(),
+                    kernels: BenchKernels {
+                        decode_s: r.kernels.decode_s,
+                        triangulate_s: r.kernels.triangulate_s,
+                        ratio_to_floor: (r.kernels.decode_s + r.kernels.triangulate_s) / floor_s,
+                        points: r.kernel_points,
+                    },
+                    view: BenchView {
+                        decode_s: r.view.decode_s,
+                        triangulate_s: r.view.triangulate_s,
+                        normals_s: r.view.normals_s,
+                        total_s: r.view_total_s,
+                        ratio_to_floor: r.view_total_s / floor_s,
+                        points: r.points,
+                    },
+                })
+                .collect(),
+        }
+    }
+}

@@ -239,7 +239,7 @@ impl FrameStack {
                     .into_iter()
                     .map(|h| {
                         h.join()
-                            .unwrap_or_else(|_| Err(Error::Usage("PNG decoder panicked".into())))
+                            .unwrap_or_else(|_| Err(Error::Internal("PNG decoder panicked".into())))
                     })
                     .collect()
             });

@@ -26,9 +26,21 @@ pub enum Error {
     /// Arguments that do not fit together (not tied to one file).
     #[error("{0}")]
     Usage(String),
+    /// A solver did not reach a result to trust: it did not converge, or the data do not
+    /// determine the unknowns. `reached` says how far it got, when it got anywhere.
+    #[error("{problem}{}", reached.as_ref().map(|r| format!(" (reached {r})")).unwrap_or_default())]
+    Solve {
+        /// What could not be solved, and why.
+        problem: String,
+        /// What the solver reached (a cost, an RMS, an iteration count).
+        reached: Option<String>,
+    },
     /// A device (projector, camera, stage, robot) failed or answered out of turn.
     #[error("device: {0}")]
     Device(String),
+    /// A bug: a state the program should never reach.
+    #[error("internal error (a bug; please report it): {0}")]
+    Internal(String),
     /// A kernel failed.
     #[error(transparent)]
     Kernel(#[from] arch3d_kernels::Error),
@@ -45,6 +57,38 @@ impl Error {
             path: path.into(),
             field: field.into(),
             message: message.into(),
+        }
+    }
+
+    /// An [`Error::Solve`] that reached nothing worth reporting.
+    pub fn solve(problem: impl Into<String>) -> Self {
+        Self::Solve {
+            problem: problem.into(),
+            reached: None,
+        }
+    }
+
+    /// An [`Error::Solve`] that reached `reached`.
+    pub fn solve_reached(problem: impl Into<String>, reached: impl Into<String>) -> Self {
+        Self::Solve {
+            problem: problem.into(),
+            reached: Some(reached.into()),
+        }
+    }
+
+    /// The process exit code of this error's class (the README's table): 2 usage (as clap's
+    /// own), 3 bad input data, 4 compute device, 5 solver, 6 internal, 7 hardware device.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Usage(_) | Self::Kernel(arch3d_kernels::Error::BadComputeMode(_)) => 2,
+            // What a kernel is handed comes from the data (frames, plans from a manifest).
+            Self::Io { .. }
+            | Self::Invalid { .. }
+            | Self::Kernel(arch3d_kernels::Error::Input(_)) => 3,
+            Self::Kernel(_) => 4,
+            Self::Solve { .. } => 5,
+            Self::Internal(_) => 6,
+            Self::Device(_) => 7,
         }
     }
 

@@ -42,3 +42,24 @@ pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
         w.write_all(b"\n")
     })
 }
+
+/// The text of `path`, refused when it holds more than `max_bytes` (a reader's limit suited to
+/// its format: a device node or a wrong file must not be read until memory runs out) or is not
+/// UTF-8.
+pub fn read_to_string_limited(path: &Path, max_bytes: u64) -> Result<String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::new();
+    file.take(max_bytes + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > max_bytes {
+        return Err(Error::invalid(
+            path,
+            "size",
+            format!("more than {max_bytes} bytes; not a file of this kind"),
+        ));
+    }
+    String::from_utf8(bytes)
+        .map_err(|e| Error::invalid(path, "encoding", format!("not UTF-8: {e}")))
+}

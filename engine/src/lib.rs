@@ -11,6 +11,7 @@ pub mod capture;
 pub mod cloud;
 pub mod device;
 pub mod error;
+pub mod formats;
 pub mod fsutil;
 pub mod image;
 pub mod json_fields;
@@ -21,6 +22,7 @@ pub mod ply;
 pub mod reconstruct;
 pub mod report;
 pub mod rig;
+pub mod scan;
 pub mod solve;
 pub mod stage;
 

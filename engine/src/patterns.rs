@@ -458,6 +458,31 @@ impl PatternFrame {
     }
 }
 
+/// `arch3d-patterns/1`: the listing `arch3d patterns` writes beside the images.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PatternsListing {
+    /// `arch3d-patterns/1`.
+    pub format: String,
+    /// The codec the images show.
+    pub codec: Codec,
+    /// The projector's size in pixels.
+    pub projector: ProjectorSize,
+    /// The image files, in projection order.
+    pub frames: Vec<String>,
+}
+
+impl crate::formats::Versioned for PatternsListing {
+    const FORMAT: &'static str = "arch3d-patterns/1";
+}
+
+/// A projector's size in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct ProjectorSize {
+    pub width: u32,
+    pub height: u32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

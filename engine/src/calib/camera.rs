@@ -203,7 +203,7 @@ pub fn calibrate_planar(
     options: &CameraOptions,
 ) -> Result<CameraCalibration> {
     if set.views.len() < 3 {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "{} views with a board: calibration needs at least 3",
             set.views.len()
         )));
@@ -225,7 +225,7 @@ pub fn calibrate_planar(
         .map(|(v, o)| {
             let xy: Vec<Point2<f64>> = o.iter().map(|p| p.xy()).collect();
             zhang::homography(&xy, &v.corners)
-                .ok_or_else(|| Error::Usage(format!("{}: no homography fits its corners", v.name)))
+                .ok_or_else(|| Error::solve(format!("{}: no homography fits its corners", v.name)))
         })
         .collect::<Result<Vec<_>>>()?;
     let ((fx, fy, mut cx, mut cy), poses) = zhang::closed_form(&hs)?;
@@ -268,11 +268,17 @@ pub fn calibrate_planar(
     let rep = levenberg_marquardt(&problem, &x0, &lm)?;
     let model = problem.model(&rep.x);
     if !model.fx.is_finite() || !model.fy.is_finite() {
-        return Err(Error::Usage("calibration diverged".into()));
+        return Err(Error::solve_reached(
+            "calibration diverged: the focal lengths are not finite",
+            format!(
+                "{} iterations, sum of squares {:e}",
+                rep.iterations, rep.sum_squares
+            ),
+        ));
     }
     // A focal length known to no better than 10 % means the views do not determine it.
     if !(rep.std_dev[0] < 0.1 * model.fx) {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "the views are degenerate: fx = {:.1} ± {:.1} px is not determined (boards all parallel?)",
             model.fx, rep.std_dev[0]
         )));
@@ -367,7 +373,7 @@ pub fn board_pose(
         .map(|c| Point2::from(model.undistort_pixel(*c)))
         .collect();
     let h = zhang::homography(&zhang::board_xy(board), &normalised)
-        .ok_or_else(|| Error::Usage("no homography fits the corners".into()))?;
+        .ok_or_else(|| Error::solve("no homography fits the corners"))?;
     let (rot, t) = zhang::pose_from_homography(&Matrix3::identity(), &h);
     let start = Isometry3::from_parts(
         Translation3::from(t),
@@ -386,7 +392,7 @@ pub fn refine_pose(
     start: &Isometry3<f64>,
 ) -> Result<(Isometry3<f64>, f64)> {
     if objects.len() != pixels.len() || objects.len() < 3 {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "{} points for {} pixels: a pose needs at least 3 pairs",
             objects.len(),
             pixels.len()

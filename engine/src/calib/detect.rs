@@ -485,7 +485,7 @@ pub fn detect_in_files(
     let mut size = None;
     for (file, r) in files.iter().zip(results) {
         let (dims, corners) =
-            r.ok_or_else(|| crate::Error::Usage("detection thread failed".into()))??;
+            r.ok_or_else(|| crate::Error::Internal("detection thread failed".into()))??;
         let first = *size.get_or_insert(dims);
         if first != dims {
             return Err(crate::Error::invalid(

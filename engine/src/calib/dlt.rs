@@ -15,7 +15,7 @@ pub fn dlt(
     pixels: &[Point2<f64>],
 ) -> Result<((f64, f64, f64, f64, f64), Isometry3<f64>)> {
     if points.len() != pixels.len() || points.len() < 6 {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "the DLT needs at least 6 point–pixel pairs, given {} and {}",
             points.len(),
             pixels.len()
@@ -49,8 +49,8 @@ pub fn dlt(
     let mut order: Vec<usize> = (0..12).collect();
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
     if eig.eigenvalues[order[1]].abs() <= 1e-10 * eig.eigenvalues[order[11]].abs() {
-        return Err(Error::Usage(
-            "the DLT is degenerate: the target points are coplanar or too few".into(),
+        return Err(Error::solve(
+            "the DLT is degenerate: the target points are coplanar or too few",
         ));
     }
     let h = eig.eigenvectors.column(order[0]);
@@ -79,7 +79,7 @@ pub fn dlt(
     r = d * r;
     let mut t = k
         .try_inverse()
-        .ok_or_else(|| Error::Usage("the DLT gave a singular camera".into()))?
+        .ok_or_else(|| Error::solve("the DLT gave a singular camera"))?
         * p.column(3);
     if r.determinant() < 0.0 {
         r = -r;

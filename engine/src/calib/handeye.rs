@@ -63,7 +63,7 @@ pub fn closed_form(
     b: &[Isometry3<f64>],
 ) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
     if a.len() != b.len() || a.len() < 3 {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "hand–eye needs at least 3 pose pairs, given {} and {}",
             a.len(),
             b.len()
@@ -115,7 +115,7 @@ pub fn closed_form(
     let t = m
         .svd(true, true)
         .solve(&rhs, 1e-12)
-        .map_err(|e| Error::Usage(format!("hand–eye translations: {e}")))?;
+        .map_err(|e| Error::solve(format!("hand–eye translations: {e}")))?;
     Ok((
         isometry(rx, Vector3::new(t[0], t[1], t[2])),
         isometry(rz, Vector3::new(t[3], t[4], t[5])),
@@ -281,4 +281,44 @@ pub fn read_camera_poses(
     }
     let model = model.ok_or_else(|| Error::invalid(path, "count", "no camera poses"))?;
     Ok((poses, model))
+}
+
+/// `arch3d-handeye/1`: a hand–eye solution as `arch3d calibrate handeye` writes it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HandEyeFile {
+    /// `arch3d-handeye/1`.
+    pub format: String,
+    /// The equation solved and what A and B are.
+    pub model: String,
+    /// X: the robot base in the world (board) frame.
+    #[serde(rename = "T_world_base")]
+    pub t_world_base: crate::formats::PoseJson,
+    /// Z: the gripper in the camera frame.
+    #[serde(rename = "T_cam_gripper")]
+    pub t_cam_gripper: crate::formats::PoseJson,
+    /// Robot stations used.
+    pub stations: usize,
+    /// Corner RMS through the chain, pixels.
+    pub rms_px: f64,
+    /// Solver iterations.
+    pub iterations: usize,
+}
+
+impl crate::formats::Versioned for HandEyeFile {
+    const FORMAT: &'static str = "arch3d-handeye/1";
+}
+
+impl HandEye {
+    /// The solution as its file, for `stations` robot stations.
+    pub fn to_file(&self, stations: usize) -> HandEyeFile {
+        HandEyeFile {
+            format: <HandEyeFile as crate::formats::Versioned>::FORMAT.into(),
+            model: "A_i X = Z B_i; A_i = T_cam_world, B_i = T_gripper_base".into(),
+            t_world_base: crate::formats::PoseJson::of(&self.x),
+            t_cam_gripper: crate::formats::PoseJson::of(&self.z),
+            stations,
+            rms_px: self.rms_px,
+            iterations: self.iterations,
+        }
+    }
 }

@@ -7,6 +7,7 @@ pub mod detect;
 pub mod dlt;
 pub mod handeye;
 mod params;
+pub mod procam;
 pub mod projector;
 pub mod stereo;
 pub mod zhang;

@@ -46,7 +46,7 @@ pub fn closed_form(
     hs: &[Matrix3<f64>],
 ) -> Result<((f64, f64, f64, f64), Vec<(Rotation3<f64>, Vector3<f64>)>)> {
     if hs.len() < 3 {
-        return Err(Error::Usage(format!(
+        return Err(Error::solve(format!(
             "{} usable views: the closed form needs at least 3",
             hs.len()
         )));
@@ -79,9 +79,8 @@ pub fn closed_form(
         eig.eigenvalues[order[1]].abs(),
     );
     let degenerate = || {
-        Error::Usage(
-            "the views are degenerate (all boards parallel?): the intrinsics are not determined"
-                .into(),
+        Error::solve(
+            "the views are degenerate (all boards parallel?): the intrinsics are not determined",
         )
     };
     if e1 <= 1e3 * e0.max(1e-300) && hs.len() < 6 {

@@ -77,7 +77,7 @@ pub fn capture_views<S: Scanner + ?Sized>(
             let f = plan
                 .codec
                 .frame(i, pw, ph)
-                .ok_or_else(|| Error::Usage(format!("pattern frame {i} out of range")))?;
+                .ok_or_else(|| Error::Internal(format!("pattern frame {i} out of range")))?;
             Ok((format!("{i:02}-{}.png", f.name), f.render(pw, ph)))
         })
         .collect::<Result<_>>()?;

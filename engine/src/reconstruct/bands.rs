@@ -6,7 +6,8 @@ use std::time::Instant;
 use arch3d_kernels::decode::{self, AxisDecode, BandDecoder, BandScratch};
 use arch3d_kernels::triangulate::Decoded;
 
-use super::{axes_and_plans, decoded_input, no_columns, StageTimes, PACK_BAND_ROWS};
+use super::packing::PACK_BAND_ROWS;
+use super::{axes_and_plans, decoded_input, no_columns, StageTimes};
 use crate::capture::{CaptureManifest, FrameStack};
 use crate::error::Result;
 use crate::patterns::Axis;

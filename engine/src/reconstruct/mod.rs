@@ -1,44 +1,38 @@
 //! From a capture and a rig to a point cloud: decode every axis, triangulate, estimate normals.
 //! Kernels are compiled once per [`Reconstructor`], so repeated views (and benchmarks) pay for
-//! compilation once.
+//! compilation once. Here: the [`Reconstructor`] and its two paths; `inputs.rs` what a
+//! reconstruction reads (rig, camera matching, plans); `bands.rs` the CPU path's band
+//! workers; `packing.rs` range images into points (support filter); `report.rs` its report.
 
-use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
 use arch3d_kernels::context::GpuContext;
-use arch3d_kernels::decode::{AxisDecode, AxisPlan};
-use arch3d_kernels::normals;
-use arch3d_kernels::triangulate::{self as tri, Decoded, TriangulateSetup};
+use arch3d_kernels::decode::AxisDecode;
+use arch3d_kernels::triangulate::{self as tri, TriangulateSetup};
 use arch3d_kernels::view::{self as kernel_view, ViewKernels};
 use arch3d_kernels::Compute;
-use nalgebra::Point3;
-use serde_json::{json, Value};
 
 use crate::capture::{CaptureManifest, FrameStack};
-use crate::error::{Error, Result};
-use crate::opencv::{self, FileStorage, SizeOverrides};
+use crate::error::Result;
 use crate::patterns::Axis;
 use crate::ply::CloudPoint;
 use crate::rig::Rig;
 
 mod bands;
+mod inputs;
+mod packing;
+mod report;
+
 use bands::{begin_pass, par_bands, workers, BandInput, BandState, BandWorker};
+use inputs::{axes_and_plans, decoded_input, no_columns};
+pub use inputs::{check_frame_size, load_rig, match_cameras, setup_for};
+pub use packing::transform_points;
+use packing::{Packer, PACK_BAND_ROWS};
+pub use report::{CameraRecord, ReconstructReport, Timings};
 
 /// Largest distance between range-image neighbours used for a normal, in pixel footprints.
 const NORMAL_MAX_STEP_FOOTPRINTS: f32 = 8.0;
-
-/// Reads a rig: `arch3d-rig/1` JSON, or an OpenCV FileStorage calibration (XML/YAML) whose
-/// layout is detected from its keys.
-pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    if text.trim_start().starts_with('{') {
-        return Rig::from_json_text(path, &text);
-    }
-    let fs = FileStorage::parse(path, &text)?;
-    let layout = opencv::detect_layout(&fs)?;
-    opencv::import_procam(&fs, &layout, sizes, "mm")
-}
 
 /// Seconds spent in each stage of one view.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -352,152 +346,6 @@ impl Reconstructor {
     }
 }
 
-/// The error of a codec without columns, which triangulation needs.
-/// The decode plans of `manifest`'s codec for its projector, and the axis each decodes, in
-/// codec order.
-fn axes_and_plans(manifest: &CaptureManifest) -> (Vec<Axis>, Vec<AxisPlan>) {
-    let (pw, ph) = manifest.projector_size;
-    manifest
-        .codec
-        .plans(pw, ph, &manifest.decode)
-        .into_iter()
-        .unzip()
-}
-
-fn no_columns() -> Error {
-    Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
-}
-
-/// The kernels' view of camera `camera` of `rig`.
-pub fn setup_for(rig: &Rig, camera: usize) -> Result<TriangulateSetup> {
-    let cam = &rig.cameras[camera].model;
-    let (Some(projector), Some(t)) = (&rig.projector, rig.t_proj_cam(camera)) else {
-        return Err(Error::Usage(
-            "the rig has no projector: it cannot triangulate".into(),
-        ));
-    };
-    let r = t.rotation.to_rotation_matrix();
-    let m = r.matrix();
-    let v = t.translation.vector;
-    Ok(TriangulateSetup {
-        camera: cam.to_lens_f32(),
-        projector: projector.model.to_lens_f32(),
-        r_proj_cam: [
-            [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
-            [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
-            [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
-        ],
-        t_proj_cam: [v.x as f32, v.y as f32, v.z as f32],
-        width: cam.width,
-        height: cam.height,
-    })
-}
-
-/// Checks that the rig fits the capture: every capture camera is a rig camera of the frames'
-/// size, and the projectors agree. Returns the rig index of each capture camera.
-pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> Result<Vec<usize>> {
-    let (pw, ph) = manifest.projector_size;
-    let Some(projector) = &rig.projector else {
-        return Err(Error::invalid(
-            rig_path,
-            "projector",
-            "missing: a rig of cameras only cannot reconstruct",
-        ));
-    };
-    let pm = &projector.model;
-    if (pm.width, pm.height) != (pw, ph) {
-        return Err(Error::invalid(
-            rig_path,
-            "projector.model.width/height",
-            format!(
-                "{}x{}, but the capture {} was made with a {pw}x{ph} projector",
-                pm.width,
-                pm.height,
-                manifest.path.display()
-            ),
-        ));
-    }
-    manifest
-        .cameras
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            rig.cameras
-                .iter()
-                .position(|d| d.name == c.name)
-                .ok_or_else(|| {
-                    Error::invalid(
-                        &manifest.path,
-                        format!("cameras[{i}].name"),
-                        format!("'{}' is not a camera of rig {}", c.name, rig_path.display()),
-                    )
-                })
-        })
-        .collect()
-}
-
-/// Checks that frames have the size of their rig camera.
-pub fn check_frame_size(
-    stack: &FrameStack,
-    rig_path: &Path,
-    rig: &Rig,
-    camera: usize,
-    first_frame: &Path,
-) -> Result<()> {
-    let m = &rig.cameras[camera].model;
-    if (m.width, m.height) != (stack.width, stack.height) {
-        return Err(Error::invalid(
-            first_frame,
-            "size",
-            format!(
-                "{}x{}, but camera '{}' of rig {} is {}x{}",
-                stack.width,
-                stack.height,
-                rig.cameras[camera].name,
-                rig_path.display(),
-                m.width,
-                m.height
-            ),
-        ));
-    }
-    Ok(())
-}
-
-/// The JSON report of a reconstruction.
-pub fn report_json(
-    manifest: &CaptureManifest,
-    rig_path: &Path,
-    compute: &Compute,
-    cams: &[CameraCounts],
-    load_s: f64,
-    times: &StageTimes,
-    write_s: f64,
-) -> Value {
-    let total: usize = cams.iter().map(|c| c.points).sum();
-    json!({
-        "format": "arch3d-reconstruct-report/1",
-        "capture": manifest.path.display().to_string(),
-        "rig": rig_path.display().to_string(),
-        "codec": manifest.codec.name(),
-        "compute": compute.describe(),
-        "points": total,
-        "cameras": cams.iter().map(|c| json!({
-            "name": c.name,
-            "pixels": c.pixels,
-            "decoded": c.decoded.iter().map(|(k, v)| (k.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
-            "points": c.points,
-        })).collect::<Vec<_>>(),
-        "timings_s": {
-            "load_frames": load_s,
-            "decode": times.decode_s,
-            "triangulate": times.triangulate_s,
-            "normals": times.normals_s,
-            "write": write_s,
-            "total": load_s + times.decode_s + times.triangulate_s + times.normals_s + write_s,
-        },
-    })
-}
-
 /// The CPU path's camera-ray table for `setup`, made when the cached one (in `cache`, with
 /// the setup it was made for) is for another.
 fn ray_table<'a>(
@@ -511,232 +359,11 @@ fn ray_table<'a>(
     cache.as_ref().map(|(_, r)| &r[..]).unwrap_or_default()
 }
 
-/// The triangulation's input from `decoded` (in the order of `axes`): the column decode, and
-/// the row decode if there is one.
-fn decoded_input<'a>(axes: &[Axis], decoded: &'a [AxisDecode]) -> Result<Decoded<'a>> {
-    let axis = |want: Axis| axes.iter().position(|a| *a == want).map(|i| &decoded[i]);
-    let col = axis(Axis::Column).ok_or_else(no_columns)?;
-    Ok(Decoded {
-        col: &col.coord,
-        col_quality: &col.quality,
-        row: axis(Axis::Row).map(|r| (&r.coord[..], &r.quality[..])),
-    })
-}
-
-/// Pixels per block whose decoded columns the packing tests at once (skipping unlit ones).
-const PACK_SKIP_BLOCK: usize = 32;
-
-/// Rows per band of the CPU path's fused pass: a band's decode and range image (and the row
-/// above and below it) stay in cache.
-const PACK_BAND_ROWS: usize = 32;
-
-/// What turns a pixel of a range image into a cloud point in the scanner frame, or drops it
-/// (the reconstructor's depth, support and incidence filters).
-struct Packer<'a> {
-    rec: &'a Reconstructor,
-    width: usize,
-    /// The camera's focal length along x, in pixels.
-    fx: f32,
-    t_scanner_cam: nalgebra::Isometry3<f64>,
-    identity: bool,
-    proj_centre: nalgebra::Vector3<f32>,
-    camera: u8,
-}
-
-impl Packer<'_> {
-    /// The point of pixel (column, row) `(x, y)` from `image`, the range image of rows
-    /// `first_row..` decoded as `decoded`, with `normal` the normal at a pixel of `image` (its
-    /// own rows).
-    fn point(
-        &self,
-        image: &[[f32; 4]],
-        decoded: &Decoded,
-        first_row: usize,
-        (x, y): (usize, usize),
-        normal: impl Fn((usize, usize)) -> [f32; 4],
-    ) -> Option<CloudPoint> {
-        let rec = self.rec;
-        let local = (x, y - first_row);
-        let i = local.1 * self.width + x;
-        let p = image[i];
-        if p[3] <= 0.0 || !(rec.depth_range_mm.0..=rec.depth_range_mm.1).contains(&p[2]) {
-            return None;
-        }
-        if rec.min_support > 0 && support(image, local, self.width, self.fx) < rec.min_support {
-            return None;
-        }
-        let n = normal(local);
-        if rec.min_incidence_cosine > 0.0 {
-            let c = self.proj_centre;
-            let to_proj = nalgebra::Vector3::new(c.x - p[0], c.y - p[1], c.z - p[2]);
-            let cos = (n[0] * to_proj.x + n[1] * to_proj.y + n[2] * to_proj.z).abs()
-                / to_proj.norm().max(1e-9);
-            if n[3] > 0.0 && cos < rec.min_incidence_cosine {
-                return None;
-            }
-        }
-        let quality = match decoded.row {
-            Some((_, r)) => decoded.col_quality[i].min(r[i]),
-            None => decoded.col_quality[i],
-        };
-        let (position, normal) = if self.identity {
-            ([p[0], p[1], p[2]], [n[0], n[1], n[2]])
-        } else {
-            let f = |v: f32| f64::from(v);
-            let q = self.t_scanner_cam * Point3::new(f(p[0]), f(p[1]), f(p[2]));
-            let m = self.t_scanner_cam.rotation * nalgebra::Vector3::new(f(n[0]), f(n[1]), f(n[2]));
-            (
-                [q.x as f32, q.y as f32, q.z as f32],
-                [m.x as f32, m.y as f32, m.z as f32],
-            )
-        };
-        Some(CloudPoint {
-            position,
-            normal,
-            quality,
-            u: x as u32,
-            v: y as u32,
-            camera: self.camera,
-        })
-    }
-
-    /// The rows `r0..r1` of an image whose range image and decode hold rows `first_row..`:
-    /// only pixels with a decoded column can hold a point, so only those are looked at.
-    fn rows(
-        &self,
-        (image, decoded): (&[[f32; 4]], &Decoded),
-        first_row: usize,
-        (r0, r1): (usize, usize),
-        normal: impl Fn((usize, usize)) -> [f32; 4],
-        out: &mut Vec<CloudPoint>,
-    ) {
-        let w = self.width;
-        let quality = &decoded.col_quality[(r0 - first_row) * w..(r1 - first_row) * w];
-        for (dy, row) in quality.chunks(w).enumerate() {
-            // Blocks of unlit pixels (most of an image) are passed whole.
-            for (b, block) in row.chunks(PACK_SKIP_BLOCK).enumerate() {
-                if !block.iter().any(|q| *q > 0.0) {
-                    continue;
-                }
-                for (j, q) in block.iter().enumerate() {
-                    if *q > 0.0 {
-                        let pixel = (PACK_SKIP_BLOCK * b + j, r0 + dy);
-                        out.extend(self.point(image, decoded, first_row, pixel, &normal));
-                    }
-                }
-            }
-        }
-    }
-
-    /// The GPU path: points from the whole decode, range image and dense normals, appended
-    /// to `out`.
-    fn dense(
-        &self,
-        setup: &TriangulateSetup,
-        (decoded, image, normals): (&Decoded, &[[f32; 4]], &[[f32; 4]]),
-        workers: &mut [BandWorker<BandState, CloudPoint>],
-        out: &mut Vec<CloudPoint>,
-    ) {
-        par_bands(
-            setup.height as usize,
-            PACK_BAND_ROWS,
-            workers,
-            |(r0, r1), _, out| {
-                self.rows(
-                    (image, decoded),
-                    0,
-                    (r0, r1),
-                    |(x, y)| normals[y * self.width + x],
-                    out,
-                );
-            },
-            out,
-        );
-    }
-
-    /// The CPU path: each band of rows decoded and triangulated (with the row above and
-    /// below, which its normals and support read) into a band-sized range image, then packed;
-    /// the points appended to `points`. Each worker tallies its bands' valid pixels per axis in
-    /// [`BandState::valid`].
-    fn cpu_bands(
-        &self,
-        (setup, rays): (&TriangulateSetup, &[[f32; 2]]),
-        input: &BandInput,
-        workers: &mut [BandWorker<BandState, CloudPoint>],
-        points: &mut Vec<CloudPoint>,
-    ) {
-        let (w, h) = (setup.width as usize, setup.height as usize);
-        begin_pass(workers);
-        let band = |(r0, r1): (usize, usize), st: &mut BandState, out: &mut Vec<CloudPoint>| {
-            let (lo, hi) = (r0.saturating_sub(1), (r1 + 1).min(h));
-            let decoded = input.band((lo, hi), &mut st.decode);
-            let image = &mut st.image;
-            image.resize((hi - lo) * w, [0.0; 4]);
-            tri::triangulate_span(setup, &decoded, &rays[lo * w..hi * w], 0, image);
-            let image_setup = TriangulateSetup {
-                height: (hi - lo) as u32,
-                ..*setup
-            };
-            let normal =
-                |pixel| normals::normal_at(&image_setup, image, pixel, NORMAL_MAX_STEP_FOOTPRINTS);
-            self.rows((image, &decoded), lo, (r0, r1), normal, out);
-            // The band's own rows' decoded pixels, per axis.
-            let own = (r0 - lo) * w..(r1 - lo) * w;
-            let valid = |q: &[f32]| q[own.clone()].iter().filter(|q| **q > 0.0).count();
-            let counts = [
-                valid(decoded.col_quality),
-                decoded.row.map_or(0, |(_, q)| valid(q)),
-            ];
-            for (total, n) in st.valid.iter_mut().zip(counts) {
-                *total += n;
-            }
-        };
-        par_bands(h, PACK_BAND_ROWS, workers, band, points);
-    }
-}
-
-/// How many of the 8 neighbours of pixel (column, row) `(x, y)` of the range image `points`
-/// hold a point within [`SUPPORT_FOOTPRINTS`] pixel footprints of its own.
-fn support(points: &[[f32; 4]], (x, y): (usize, usize), width: usize, fx: f32) -> u32 {
-    let p = points[y * width + x];
-    let reach = SUPPORT_FOOTPRINTS * p[2].abs() / fx.max(1e-6);
-    let (x, y) = (x as isize, y as isize);
-    let height = (points.len() / width) as isize;
-    let mut n = 0;
-    for dy in -1..=1isize {
-        for dx in -1..=1isize {
-            let (qx, qy) = (x + dx, y + dy);
-            if (dx, dy) == (0, 0) || qx < 0 || qy < 0 || qx >= width as isize || qy >= height {
-                continue;
-            }
-            let q = points[qy as usize * width + qx as usize];
-            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
-            if q[3] > 0.0 && d2 <= reach * reach {
-                n += 1;
-            }
-        }
-    }
-    n
-}
-
-/// Moves points (and their normals) by `t_target_scanner`, for example into the model frame
-/// by a view's stage pose.
-pub fn transform_points(points: &mut [CloudPoint], t_target_scanner: &nalgebra::Isometry3<f64>) {
-    for p in points {
-        let f = |v: f32| f64::from(v);
-        let q =
-            t_target_scanner * Point3::new(f(p.position[0]), f(p.position[1]), f(p.position[2]));
-        let n = t_target_scanner.rotation
-            * nalgebra::Vector3::new(f(p.normal[0]), f(p.normal[1]), f(p.normal[2]));
-        p.position = [q.x as f32, q.y as f32, q.z as f32];
-        p.normal = [n.x as f32, n.y as f32, n.z as f32];
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use arch3d_kernels::triangulate::LensF32;
+    use arch3d_kernels::normals;
+    use arch3d_kernels::triangulate::{Decoded, LensF32};
 
     const W: usize = 64;
     /// Not a multiple of the band height, so that the last band is short.

@@ -1,5 +1,10 @@
 //! Reports on reconstructions: trueness against a reference mesh.
 
+pub mod sweep;
 pub mod trueness;
 
-pub use trueness::{coverage, trueness, trueness_with_coverage, TruenessOptions, TruenessReport};
+pub use sweep::{SweepRecord, SweepReport};
+pub use trueness::{
+    coverage, trueness, trueness_with_coverage, Percentiles, TruenessFile, TruenessOptions,
+    TruenessReport, Within,
+};

@@ -5,7 +5,9 @@
 //! optionally, all of it after a best-fit (point-to-plane ICP) alignment.
 
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
+
+use crate::formats::{PoseJson, Versioned};
 
 use crate::mesh::TriangleMesh;
 
@@ -244,25 +246,21 @@ pub struct TruenessReport {
 }
 
 impl TruenessReport {
-    /// The report as JSON.
-    pub fn to_json(&self) -> Value {
-        let r = self.alignment.rotation.to_rotation_matrix();
-        let m = r.matrix();
-        let t = self.alignment.translation.vector;
-        json!({
-            "format": "arch3d-trueness/1",
-            "points": self.points,
-            "rms_mm": self.rms_mm,
-            "mean_abs_mm": self.mean_abs_mm,
-            "mean_signed_mm": self.mean_signed_mm,
-            "abs_percentiles_mm": {"p50": self.abs_percentiles_mm[0], "p90": self.abs_percentiles_mm[1], "p95": self.abs_percentiles_mm[2], "p99": self.abs_percentiles_mm[3]},
-            "within": {"25um": self.within[0], "50um": self.within[1], "100um": self.within[2]},
-            "coverage": self.coverage,
-            "alignment": {
-                "rotation": [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]],
-                "translation": [t.x, t.y, t.z],
-            },
-        })
+    /// The report as its file (`arch3d-trueness/1`).
+    pub fn to_file(&self) -> TruenessFile {
+        let [p50, p90, p95, p99] = self.abs_percentiles_mm;
+        let [um25, um50, um100] = self.within;
+        TruenessFile {
+            format: TruenessFile::FORMAT.into(),
+            points: self.points,
+            rms_mm: self.rms_mm,
+            mean_abs_mm: self.mean_abs_mm,
+            mean_signed_mm: self.mean_signed_mm,
+            abs_percentiles_mm: Percentiles { p50, p90, p95, p99 },
+            within: Within { um25, um50, um100 },
+            coverage: self.coverage,
+            alignment: PoseJson::of(&self.alignment),
+        }
     }
 
     /// A short human summary.
@@ -280,6 +278,57 @@ impl TruenessReport {
             100.0 * self.coverage
         )
     }
+}
+
+/// `arch3d-trueness/1`: a [`TruenessReport`] as written to disk (distances in mm).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruenessFile {
+    /// `arch3d-trueness/1`.
+    pub format: String,
+    /// Points compared.
+    pub points: usize,
+    /// RMS of the signed distances.
+    pub rms_mm: f64,
+    /// Mean of the absolute distances.
+    pub mean_abs_mm: f64,
+    /// Mean of the signed distances (a bias).
+    pub mean_signed_mm: f64,
+    /// Percentiles of the absolute distances.
+    pub abs_percentiles_mm: Percentiles,
+    /// Shares of points within ±25, ±50 and ±100 µm.
+    pub within: Within,
+    /// Share of the reference surface area with a point within the coverage radius.
+    pub coverage: f64,
+    /// The alignment applied, `T_reference_points` (identity without best fit).
+    pub alignment: PoseJson,
+}
+
+impl Versioned for TruenessFile {
+    const FORMAT: &'static str = "arch3d-trueness/1";
+}
+
+/// Percentiles 50, 90, 95 and 99 of absolute distances, mm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p90: f64,
+    pub p95: f64,
+    pub p99: f64,
+}
+
+/// Shares of points within ±25, ±50 and ±100 µm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Within {
+    /// Within ±25 µm.
+    #[serde(rename = "25um")]
+    pub um25: f64,
+    /// Within ±50 µm.
+    #[serde(rename = "50um")]
+    pub um50: f64,
+    /// Within ±100 µm.
+    #[serde(rename = "100um")]
+    pub um100: f64,
 }
 
 /// Point-to-plane ICP of `points` onto the reference: `T_reference_points`.

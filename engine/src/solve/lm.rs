@@ -265,7 +265,7 @@ fn clarabel_qp(
         ..DefaultSettings::default()
     };
     let mut solver = DefaultSolver::new(&p, g.as_slice(), &a, &b, &cones, settings)
-        .map_err(|e| Error::Usage(format!("step QP could not be set up: {e}")))?;
+        .map_err(|e| Error::solve(format!("step QP could not be set up: {e}")))?;
     solver.solve();
     // A step that stalled short of the tolerances is still a descent candidate: the caller
     // accepts it only if it lowers the cost, after clamping it into the box.
@@ -275,7 +275,7 @@ fn clarabel_qp(
         {
             Ok(solver.solution.x.clone())
         }
-        s => Err(Error::Usage(format!("step QP not solved: {s:?}"))),
+        s => Err(Error::solve(format!("step QP not solved: {s:?}"))),
     }
 }
 
@@ -288,7 +288,7 @@ pub fn levenberg_marquardt(
     let n = problem.parameter_count();
     let m = problem.residual_count();
     if x0.len() != n || options.bounds.len() != n || options.step_bound.len() != n {
-        return Err(Error::Usage(format!(
+        return Err(Error::Internal(format!(
             "solver given {} parameters for a problem of {n}",
             x0.len()
         )));
@@ -296,7 +296,7 @@ pub fn levenberg_marquardt(
     if let Some(i) =
         (0..n).find(|&i| !(options.bounds[i].0 <= x0[i] && x0[i] <= options.bounds[i].1))
     {
-        return Err(Error::Usage(format!(
+        return Err(Error::Internal(format!(
             "start value of parameter {i} ({}) outside its bounds {:?}",
             x0[i], options.bounds[i]
         )));
@@ -309,7 +309,7 @@ pub fn levenberg_marquardt(
     let mut jac = DMatrix::zeros(m, n);
     problem.evaluate(&x, &mut r, &mut jac);
     if r.iter().any(|v| !v.is_finite()) {
-        return Err(Error::Usage("residuals are not finite at the start".into()));
+        return Err(Error::solve("residuals are not finite at the start"));
     }
     let mut cost = robust_cost(problem, &r, options.loss);
     let mut lambda = options.initial_lambda;

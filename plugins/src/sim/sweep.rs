@@ -109,7 +109,7 @@ pub fn single_view(
         let frame = config
             .codec
             .frame(i, pw, ph)
-            .ok_or_else(|| Error::Usage(format!("frame {i} out of range")))?;
+            .ok_or_else(|| Error::Internal(format!("frame {i} out of range")))?;
         scanner.show(&frame.render(pw, ph))?;
         for (k, img) in scanner.capture()?.into_iter().enumerate() {
             size = (img.width, img.height);
@@ -123,7 +123,7 @@ pub fn single_view(
         .poses()
         .last()
         .cloned()
-        .ok_or_else(|| Error::Usage("no view".into()))?;
+        .ok_or_else(|| Error::Internal("no view".into()))?;
     let manifest = arch3d_engine::capture::CaptureManifest {
         path: "sweep".into(),
         codec: config.codec.clone(),
@@ -211,7 +211,7 @@ pub fn sweep(
         .teeth
         .iter()
         .find(|t| t.fdi == 36)
-        .ok_or_else(|| Error::Usage("the arch has no tooth 36".into()))?;
+        .ok_or_else(|| Error::Internal("the arch has no tooth 36".into()))?;
     let target = [molar.centre_mm[0], molar.centre_mm[1]];
     let mut rows = Vec::new();
     for (label, effects) in sweep_effects() {

@@ -1,21 +1,39 @@
-//! `arch3d sim scan` and `arch3d demo`: the simulated scanner end to end.
+//! `arch3d sim scan|sweep` and `arch3d demo`: the simulated scanner end to end.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use arch3d_engine::capture::{shared_root, CaptureManifest, FrameStack};
 use arch3d_engine::device::CaptureProgress;
+use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::reconstruct::{self, Reconstructor};
-use arch3d_engine::report::{coverage, trueness_with_coverage, TruenessOptions};
-use arch3d_engine::{fsutil, ply, Error, Result};
+use arch3d_engine::report::{SweepRecord, SweepReport};
+use arch3d_engine::{ply, scan, Error, Result};
 use arch3d_plugins::sim::arch::Jaw;
 use arch3d_plugins::sim::effects::Effects;
 use arch3d_plugins::sim::rig::Preset;
 use arch3d_plugins::sim::scan::{simulate_scan, SimProgress, SimScanConfig, SimScanOutput};
 use arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT;
-use clap::Args;
-use serde_json::json;
+use clap::{Args, Subcommand};
+
+use super::{compute_from, threads};
+
+/// The simulated scanner.
+#[derive(Subcommand, Debug)]
+pub(crate) enum SimCommand {
+    /// Simulate a scan: captures per view, rig.json, stage.json and truth/.
+    Scan(SimScanArgs),
+    /// Single-view trueness with each image-formation effect turned up alone (a table).
+    Sweep(SimSweepArgs),
+}
+
+/// Runs one simulator command.
+pub(crate) fn run(command: SimCommand) -> Result<()> {
+    match command {
+        SimCommand::Scan(a) => sim_scan(a, threads()),
+        SimCommand::Sweep(a) => sim_sweep(a, threads()),
+    }
+}
 
 /// Options shared by `sim scan` and `demo`.
 #[derive(Args, Debug)]
@@ -104,16 +122,23 @@ pub fn sim_sweep(a: SimSweepArgs, threads: usize) -> Result<()> {
     }
     println!("({:.0} s)", t.elapsed().as_secs_f64());
     if let Some(path) = &a.output {
-        let doc = json!({
-            "format": "arch3d-sweep/1",
-            "preset": a.preset,
-            "seed": a.seed,
-            "rows": rows.iter().map(|r| json!({
-                "effect": r.label, "points": r.points, "rms_mm": r.rms_mm, "p95_mm": r.p95_mm,
-                "coverage_seen": r.coverage_seen, "coverage_measurable": r.coverage_measurable,
-            })).collect::<Vec<_>>(),
-        });
-        fsutil::write_json(path, &doc)?;
+        let doc = SweepReport {
+            format: SweepReport::FORMAT.into(),
+            preset: a.preset.clone(),
+            seed: a.seed,
+            rows: rows
+                .iter()
+                .map(|r| SweepRecord {
+                    effect: r.label.clone(),
+                    points: r.points,
+                    rms_mm: r.rms_mm,
+                    p95_mm: r.p95_mm,
+                    coverage_seen: r.coverage_seen,
+                    coverage_measurable: r.coverage_measurable,
+                })
+                .collect(),
+        };
+        formats::write(path, &doc)?;
     }
     Ok(())
 }
@@ -132,13 +157,6 @@ pub struct DemoArgs {
     /// Output folder.
     #[arg(short, long, default_value = "out/demo")]
     output: PathBuf,
-}
-
-impl DemoArgs {
-    /// The `--compute` flag.
-    pub fn compute_flag(&self) -> Option<&str> {
-        self.compute.as_deref()
-    }
 }
 
 fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig> {
@@ -264,7 +282,9 @@ const MERGE_VOXEL_MM: f64 = 0.05;
 
 /// `arch3d demo`: simulate a lower arch, reconstruct every view, place each by its stage
 /// position, merge, and report trueness against the ground truth.
-pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Compute) -> Result<()> {
+pub(crate) fn demo(a: DemoArgs) -> Result<()> {
+    let compute = compute_from(a.compute.as_deref())?;
+    let threads = threads();
     let config = config_from("lower", a.views, &a.options)?;
     prepare_sim_dir(&a.output, a.options.force)?;
     let started = Instant::now();
@@ -272,7 +292,11 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
     let simulate_s = started.elapsed().as_secs_f64();
 
     let rig = arch3d_engine::rig::Rig::load(&sim.rig_path)?;
-    let calibration = arch3d_engine::stage::StageCalibration::load(&sim.stage_path)?;
+    let placer = scan::StagePlacer {
+        calibration: arch3d_engine::stage::StageCalibration::load(&sim.stage_path)?,
+        tilt_rad: sim.tilt_rad,
+        plate: sim.plate,
+    };
     let (near, far) = sim.working_depth_mm;
     let rec = Reconstructor::new(compute)?
         .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
@@ -285,38 +309,21 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
     );
     bar.set_message("reconstructing");
     let t = Instant::now();
-    let mut merged = Vec::new();
-    let mut per_view = Vec::new();
-    for view in &sim.views {
-        let manifest = CaptureManifest::load(&view.manifest, &shared_root())?;
-        let cams = reconstruct::match_cameras(&manifest, &sim.rig_path, &rig)?;
-        let steps = manifest
-            .view_pose
-            .as_ref()
-            .and_then(|p| p.stage_steps.clone())
-            .filter(|s| s.len() == 2)
-            .ok_or_else(|| {
-                Error::invalid(&manifest.path, "view_pose.stage_steps", "two axes expected")
-            })?;
-        let t_arch_scanner =
-            calibration.t_arch_scanner([steps[0], steps[1]], sim.tilt_rad, sim.plate);
-        let mut count = 0;
-        for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
-            let stack = FrameStack::load(&frames.files, manifest.bit_depth, threads)?;
-            let start = merged.len();
-            rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut merged)?;
-            reconstruct::transform_points(&mut merged[start..], &t_arch_scanner);
-            count += merged.len() - start;
-        }
-        per_view.push(json!({"manifest": view.manifest, "stage_steps": steps, "points": count}));
-        bar.inc(1);
-    }
+    let manifests: Vec<PathBuf> = sim.views.iter().map(|v| v.manifest.clone()).collect();
+    let placed = scan::reconstruct_views(
+        &rec,
+        (&rig, &sim.rig_path),
+        &manifests,
+        &placer,
+        threads,
+        &mut |scan::Progress::Views { done, .. }| bar.set_position(done as u64),
+    )?;
     bar.finish_and_clear();
     let reconstruct_s = t.elapsed().as_secs_f64();
 
     // One averaged point per 50 µm voxel: overlapping views add no bulk.
-    let raw_points = merged.len();
-    let merged = arch3d_engine::cloud::voxel_merge(&merged, MERGE_VOXEL_MM);
+    let raw_points = placed.points.len();
+    let merged = arch3d_engine::cloud::voxel_merge(&placed.points, MERGE_VOXEL_MM);
     let merged_path = a.output.join("merged.ply");
     ply::write_cloud(
         &merged_path,
@@ -325,41 +332,32 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
         "arch3d demo: every view placed by its stage position, mm, arch frame",
     )?;
     let t = Instant::now();
-    let truth = &sim.arch.mesh;
     let seen = TriangleMesh::load(&a.output.join("truth").join("seen.ply"))?;
     let measurable = TriangleMesh::load(&a.output.join("truth").join("measurable.ply"))?;
-    let points: Vec<nalgebra::Point3<f64>> = merged
-        .iter()
-        .map(|p| nalgebra::Point3::new(p.position[0], p.position[1], p.position[2]).cast())
-        .collect();
-    let placed = trueness_with_coverage(&points, truth, Some(&seen), &TruenessOptions::default());
-    let coverage_measurable = coverage(&points, &measurable, &TruenessOptions::default());
-    let fitted = trueness_with_coverage(
-        &points,
-        truth,
-        Some(&seen),
-        &TruenessOptions {
-            best_fit: true,
-            ..Default::default()
-        },
-    );
+    let measures = scan::measure(&merged, &sim.arch.mesh, &seen, &measurable);
+    let (placed_t, fitted) = (&measures.placed, &measures.fitted);
+    let coverage_measurable = measures.coverage_of_measurable;
     let report_s = t.elapsed().as_secs_f64();
-    let report = json!({
-        "format": "arch3d-demo-report/1",
-        "views": per_view,
-        "points_per_view_total": raw_points,
-        "points": merged.len(),
-        "merge_voxel_mm": MERGE_VOXEL_MM,
-        "trueness_stage_placement": placed.to_json(),
-        "trueness_best_fit": fitted.to_json(),
-        "coverage_reference": "truth/seen.ply (the arch surface the simulated views saw lit)",
-        "coverage_of_measurable": coverage_measurable,
-        "coverage_measurable_reference": "truth/measurable.ply (lit within 75° of the normal)",
-        "seconds": {"simulate": simulate_s, "reconstruct": reconstruct_s, "report": report_s,
-                     "total": started.elapsed().as_secs_f64()},
-        "compute": rec.compute().describe(),
-    });
-    fsutil::write_json(&a.output.join("report.json"), &report)?;
+    let report = scan::DemoReport {
+        format: scan::DemoReport::FORMAT.into(),
+        views: placed.views,
+        points_per_view_total: raw_points,
+        points: merged.len(),
+        merge_voxel_mm: MERGE_VOXEL_MM,
+        trueness_stage_placement: placed_t.to_file(),
+        trueness_best_fit: fitted.to_file(),
+        coverage_reference: "truth/seen.ply (the arch surface the simulated views saw lit)".into(),
+        coverage_of_measurable: coverage_measurable,
+        coverage_measurable_reference: "truth/measurable.ply (lit within 75° of the normal)".into(),
+        seconds: scan::DemoSeconds {
+            simulate: simulate_s,
+            reconstruct: reconstruct_s,
+            report: report_s,
+            total: started.elapsed().as_secs_f64(),
+        },
+        compute: rec.compute().describe(),
+    };
+    formats::write(&a.output.join("report.json"), &report)?;
     println!(
         "demo: {} views, {} points -> {}",
         sim.views.len(),
@@ -368,7 +366,7 @@ pub fn demo(a: DemoArgs, threads: usize, compute: arch3d_engine::kernels::Comput
     );
     println!(
         "placed by the stage (nominal calibration):\n{}",
-        placed.summary()
+        placed_t.summary()
     );
     println!("after a best fit:\n{}", fitted.summary());
     println!(

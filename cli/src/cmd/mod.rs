@@ -1,0 +1,168 @@
+//! The command line, one module per command family: each handler parses its arguments, calls
+//! the engine, and prints what it did. Shared here: the top-level parser, the dispatch, and the
+//! argument helpers every family uses.
+
+mod bench;
+mod calibrate;
+mod patterns;
+mod reconstruct;
+mod report;
+mod sim;
+
+use std::path::Path;
+
+use arch3d_engine::capture::{shared_root, CaptureManifest};
+use arch3d_engine::kernels::{Compute, ComputeMode};
+use arch3d_engine::opencv::SizeOverrides;
+use arch3d_engine::reconstruct as engine_reconstruct;
+use arch3d_engine::{Error, Result};
+use clap::{Parser, Subcommand};
+
+/// arch3d: structured-light dental arch scanning and guided implant drilling.
+#[derive(Parser, Debug)]
+#[command(name = "arch3d", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The top-level commands.
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Write the projector images of a pattern codec as PNG files.
+    Patterns(patterns::PatternsArgs),
+    /// Write the chessboard a projector shows for the Arch3D projector calibration, as PNG.
+    ChessboardPattern(patterns::ChessboardPatternArgs),
+    /// Reconstruct a point cloud from a capture set and a rig.
+    Reconstruct(reconstruct::ReconstructArgs),
+    /// Rig files: import an OpenCV calibration.
+    #[command(subcommand)]
+    Rig(reconstruct::RigCommand),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+    /// Calibrations; each writes an arch3d-rig/1 file.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
+    /// Reports on reconstructions.
+    #[command(subcommand)]
+    Report(report::ReportCommand),
+    /// The simulated scanner.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Simulate a lower arch, reconstruct every view, merge by stage position, report trueness.
+    Demo(sim::DemoArgs),
+}
+
+/// Runs one command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Patterns(a) => patterns::patterns(a),
+        Command::ChessboardPattern(a) => patterns::chessboard_pattern(a),
+        Command::Reconstruct(a) => reconstruct::reconstruct(a),
+        Command::Rig(c) => reconstruct::rig(c),
+        Command::Bench(c) => bench::run(c),
+        Command::Calibrate(c) => calibrate::run(c),
+        Command::Report(c) => report::run(c),
+        Command::Sim(c) => sim::run(c),
+        Command::Demo(a) => sim::demo(a),
+    }
+}
+
+/// Parses `WIDTHxHEIGHT` (both positive).
+pub(crate) fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, found '{s}'"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad width in '{s}'"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("bad height in '{s}'"))?;
+    if w == 0 || h == 0 {
+        return Err(format!("size must be positive, found '{s}'"));
+    }
+    Ok((w, h))
+}
+
+/// Creates `dir`, refusing a non-empty one unless `force`.
+pub(crate) fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() {
+        let non_empty = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(dir, e))?
+            .next()
+            .is_some();
+        if non_empty && !force {
+            return Err(Error::Usage(format!(
+                "{} exists and is not empty (use --force to write into it)",
+                dir.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// The compute path of `--compute` (or `ARCH3D_COMPUTE`, or auto).
+pub(crate) fn compute_from(flag: Option<&str>) -> Result<Compute> {
+    let mode = match flag {
+        Some(s) => s.parse::<ComputeMode>()?,
+        None => ComputeMode::from_env()?,
+    };
+    Ok(Compute::select(mode)?)
+}
+
+/// A capture manifest, its rig (with the projector size the manifest declares unless
+/// `projector_size` overrides it) and the rig camera of each of its cameras.
+pub(crate) fn load_inputs(
+    capture: &Path,
+    rig_path: &Path,
+    projector_size: Option<(u32, u32)>,
+) -> Result<(CaptureManifest, arch3d_engine::rig::Rig, Vec<usize>)> {
+    let manifest = CaptureManifest::load(capture, &shared_root())?;
+    let sizes = SizeOverrides {
+        camera: None,
+        projector: Some(projector_size.unwrap_or(manifest.projector_size)),
+    };
+    let rig = engine_reconstruct::load_rig(rig_path, sizes)?;
+    let cams = engine_reconstruct::match_cameras(&manifest, rig_path, &rig)?;
+    Ok((manifest, rig, cams))
+}
+
+/// Worker threads: every core.
+pub(crate) fn threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// The board of `--board COLSxROWS --square MM`, refusing a square that is not a positive length.
+pub(crate) fn board_arg(board: (u32, u32), square: f64) -> Result<arch3d_engine::calib::Board> {
+    if !(square > 0.0 && square.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--square must be a positive length, found {square}"
+        )));
+    }
+    Ok(arch3d_engine::calib::Board {
+        cols: board.0,
+        rows: board.1,
+        square,
+    })
+}
+
+/// Parses `X,Y`.
+pub(crate) fn parse_point(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y, found '{s}'"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("bad number in '{s}'"))
+    };
+    Ok((p(x)?, p(y)?))
+}

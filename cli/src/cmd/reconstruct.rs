@@ -1,0 +1,157 @@
+//! `arch3d reconstruct` and `arch3d rig import`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use arch3d_engine::capture::FrameStack;
+use arch3d_engine::opencv::{self, FileStorage, SizeOverrides};
+use arch3d_engine::reconstruct::{self, Reconstructor, StageTimes};
+use arch3d_engine::{formats, ply, Error, Result};
+use clap::{Args, Subcommand};
+
+use super::{compute_from, load_inputs, parse_size, threads};
+
+#[derive(Args, Debug)]
+pub(crate) struct ReconstructArgs {
+    /// The capture manifest (arch3d-capture/1).
+    capture: PathBuf,
+    /// The rig: arch3d-rig/1 JSON or an OpenCV FileStorage calibration.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Projector size WIDTHxHEIGHT for an OpenCV calibration that does not store it
+    /// (default: the capture's projector size).
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
+    /// Compute path: auto, gpu or cpu (default: $ARCH3D_COMPUTE, else auto).
+    #[arg(long)]
+    compute: Option<String>,
+    /// Output cloud (binary PLY).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Optional JSON report.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+pub(crate) enum RigCommand {
+    /// Convert an OpenCV FileStorage projector-camera calibration into arch3d-rig/1.
+    Import(RigImportArgs),
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct RigImportArgs {
+    /// The FileStorage file (XML or YAML).
+    input: PathBuf,
+    /// Key layout (default: detected from the keys).
+    #[arg(long)]
+    layout: Option<String>,
+    /// Camera size WIDTHxHEIGHT when the file lacks it.
+    #[arg(long, value_parser = parse_size)]
+    camera_size: Option<(u32, u32)>,
+    /// Projector size WIDTHxHEIGHT when the file lacks it.
+    #[arg(long, value_parser = parse_size)]
+    projector_size: Option<(u32, u32)>,
+    /// Length unit of the calibration's translations.
+    #[arg(long, default_value = "mm")]
+    length_unit: String,
+    /// Output rig file.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// `arch3d reconstruct`.
+pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
+    let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let compute = compute_from(a.compute.as_deref())?;
+    let rec = Reconstructor::new(compute)?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let mut points = Vec::new();
+    let mut counts = Vec::new();
+    let mut total = StageTimes::default();
+    let mut load_s = 0.0;
+    for (cam_frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
+        bar.set_message(format!("{}: loading frames", cam_frames.name));
+        let t = Instant::now();
+        let stack = FrameStack::load(&cam_frames.files, manifest.bit_depth, threads())?;
+        load_s += t.elapsed().as_secs_f64();
+        reconstruct::check_frame_size(&stack, &a.rig, &rig, rig_index, &cam_frames.files[0])?;
+        bar.set_message(format!("{}: decoding and triangulating", cam_frames.name));
+        let (c, times) =
+            rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut points)?;
+        counts.push(c);
+        total.decode_s += times.decode_s;
+        total.triangulate_s += times.triangulate_s;
+        total.normals_s += times.normals_s;
+    }
+    bar.set_message("writing");
+    let t = Instant::now();
+    let comment = format!(
+        "arch3d reconstruct {}\nunits {} in the scanner frame",
+        manifest.path.display(),
+        rig.length_unit
+    );
+    ply::write_cloud(&a.output, &points, manifest.cameras.len() > 1, &comment)?;
+    let write_s = t.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    if let Some(r) = &a.report {
+        let report = reconstruct::ReconstructReport::new(
+            &manifest,
+            &a.rig,
+            rec.compute(),
+            &counts,
+            (load_s, &total, write_s),
+        );
+        formats::write(r, &report)?;
+    }
+    println!(
+        "{} points -> {} ({}; load {:.3} s, decode {:.3} s, triangulate {:.3} s, normals {:.3} s, write {:.3} s)",
+        points.len(),
+        a.output.display(),
+        rec.compute().describe(),
+        load_s,
+        total.decode_s,
+        total.triangulate_s,
+        total.normals_s,
+        write_s
+    );
+    Ok(())
+}
+
+fn rig_import(a: RigImportArgs) -> Result<()> {
+    let fs = FileStorage::load(&a.input)?;
+    let layout = match &a.layout {
+        Some(name) => opencv::ProcamLayout::by_name(name).ok_or_else(|| {
+            Error::Usage(format!(
+                "unknown layout '{name}' (known: {})",
+                opencv::LAYOUTS.map(|l| l.name).join(", ")
+            ))
+        })?,
+        None => opencv::detect_layout(&fs)?,
+    };
+    let rig = opencv::import_procam(
+        &fs,
+        &layout,
+        SizeOverrides {
+            camera: a.camera_size,
+            projector: a.projector_size,
+        },
+        &a.length_unit,
+    )?;
+    rig.save(&a.output)?;
+    println!(
+        "imported {} ({} layout) -> {}",
+        a.input.display(),
+        layout.name,
+        a.output.display()
+    );
+    Ok(())
+}
+
+/// Runs one rig command.
+pub(crate) fn rig(command: RigCommand) -> Result<()> {
+    match command {
+        RigCommand::Import(a) => rig_import(a),
+    }
+}

@@ -1,0 +1,63 @@
+//! `arch3d-demo-report/1`: what `arch3d demo` measured.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::formats::Versioned;
+use crate::report::TruenessFile;
+
+/// `arch3d-demo-report/1`: a simulated scan reconstructed, placed, merged and measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoReport {
+    /// `arch3d-demo-report/1`.
+    pub format: String,
+    /// Per view: its manifest, stage position and point count.
+    pub views: Vec<ViewRecord>,
+    /// Points of all views before the merge.
+    pub points_per_view_total: usize,
+    /// Points of the merged cloud.
+    pub points: usize,
+    /// Voxel edge of the merge, mm.
+    pub merge_voxel_mm: f64,
+    /// Trueness as placed by the stage.
+    pub trueness_stage_placement: TruenessFile,
+    /// Trueness after a best fit.
+    pub trueness_best_fit: TruenessFile,
+    /// What the trueness reports' coverage is of.
+    pub coverage_reference: String,
+    /// Share of the measurable surface covered.
+    pub coverage_of_measurable: f64,
+    /// What the measurable surface is.
+    pub coverage_measurable_reference: String,
+    /// Wall times.
+    pub seconds: DemoSeconds,
+    /// The compute path.
+    pub compute: String,
+}
+
+impl Versioned for DemoReport {
+    const FORMAT: &'static str = "arch3d-demo-report/1";
+}
+
+/// One view of a scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewRecord {
+    /// Its capture manifest.
+    pub manifest: PathBuf,
+    /// The stage position it was placed by, motor steps per axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stage_steps: Option<Vec<i64>>,
+    /// Points it gave.
+    pub points: usize,
+}
+
+/// Wall times of the demo's stages, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct DemoSeconds {
+    pub simulate: f64,
+    pub reconstruct: f64,
+    pub report: f64,
+    pub total: f64,
+}
