@@ -54,14 +54,10 @@ pub fn memory_floor(stack: &FrameStack, threads: usize, repeats: usize) -> (f64,
 fn parallel_sum(bytes: &[u8], threads: usize) -> u64 {
     // Parts of whole words, so that every part but the last reads aligned-size words.
     let part = bytes.len().div_ceil(threads.max(1)).div_ceil(8).max(1) * 8;
-    std::thread::scope(|sc| {
-        let hs: Vec<_> = bytes
-            .chunks(part)
-            .map(|c| sc.spawn(move || word_sum(std::hint::black_box(c))))
-            .collect();
-        hs.into_iter()
-            .fold(0u64, |acc, h| acc.wrapping_add(h.join().unwrap_or(0)))
-    })
+    let parts: Vec<&[u8]> = bytes.chunks(part).collect();
+    arch3d_kernels::par::map(&parts, parts.len(), |c| word_sum(std::hint::black_box(c)))
+        .into_iter()
+        .fold(0u64, u64::wrapping_add)
 }
 
 /// Wrapping sum of `bytes` read as little-endian 8-byte words (a last partial word padded

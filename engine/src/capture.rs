@@ -231,22 +231,9 @@ impl FrameStack {
     /// Loads every file (in parallel over `threads`), checking that all have one size and the
     /// manifest's bit depth.
     pub fn load(files: &[PathBuf], bit_depth: u32, threads: usize) -> Result<Self> {
-        let mut images = Vec::with_capacity(files.len());
-        for batch in files.chunks(threads.max(1)) {
-            let decoded: Vec<Result<_>> = std::thread::scope(|s| {
-                let handles: Vec<_> = batch.iter().map(|f| s.spawn(move || read_png(f))).collect();
-                handles
-                    .into_iter()
-                    .map(|h| {
-                        h.join()
-                            .unwrap_or_else(|_| Err(Error::Internal("PNG decoder panicked".into())))
-                    })
-                    .collect()
-            });
-            for r in decoded {
-                images.push(r?);
-            }
-        }
+        let images = arch3d_kernels::par::map(files, threads, |f| read_png(f))
+            .into_iter()
+            .collect::<Result<Vec<_>>>()?;
         let first = images
             .first()
             .ok_or_else(|| Error::Usage("a capture needs at least one frame".into()))?;

@@ -103,3 +103,39 @@ impl Error {
 
 /// The engine's result type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_class_has_its_exit_code() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "gone");
+        let cases = [
+            (Error::Usage("--views 0".into()), 2),
+            (
+                arch3d_kernels::Error::BadComputeMode("tpu".into()).into(),
+                2,
+            ),
+            (Error::io("a.png", io), 3),
+            (Error::invalid("rig.json", "cameras[0].fx", "not finite"), 3),
+            (
+                arch3d_kernels::Error::Input("17 Gray bits".into()).into(),
+                3,
+            ),
+            (arch3d_kernels::Error::NoAdapter.into(), 4),
+            (arch3d_kernels::Error::Device("lost".into()).into(), 4),
+            (Error::solve("fewer than 3 views"), 5),
+            (Error::solve_reached("diverged", "40 iterations"), 5),
+            (Error::Internal("frame 9 of 8".into()), 6),
+            (Error::Device("stage timed out".into()), 7),
+        ];
+        for (e, code) in cases {
+            assert_eq!(e.exit_code(), code, "{e}");
+        }
+        assert_eq!(
+            Error::solve_reached("calibration diverged", "40 iterations").to_string(),
+            "calibration diverged (reached 40 iterations)"
+        );
+    }
+}

@@ -91,6 +91,140 @@ pub(crate) mod tests {
         const FORMAT: &'static str = "arch3d-probe/1";
     }
 
+    /// Every versioned format the engine writes through [`write`] reads back as it was
+    /// (values exactly representable in decimal, so that the comparison is exact).
+    #[test]
+    fn every_format_reads_back() {
+        use crate::report::{Percentiles, TruenessFile, Within};
+        let pose = PoseJson {
+            rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+            translation: [0.5, -2.25, 40.0],
+        };
+        let trueness = TruenessFile {
+            format: TruenessFile::FORMAT.into(),
+            points: 7,
+            rms_mm: 0.015625,
+            mean_abs_mm: 0.0125,
+            mean_signed_mm: -0.001,
+            abs_percentiles_mm: Percentiles {
+                p50: 0.01,
+                p90: 0.03,
+                p95: 0.04,
+                p99: 0.06,
+            },
+            within: Within {
+                um25: 0.75,
+                um50: 0.875,
+                um100: 1.0,
+            },
+            coverage: 0.5,
+            alignment: pose,
+        };
+        assert_eq!(round_trip(&trueness), trueness);
+        let demo = crate::scan::DemoReport {
+            format: crate::scan::DemoReport::FORMAT.into(),
+            views: vec![crate::scan::ViewRecord {
+                manifest: "view_000/capture.json".into(),
+                stage_steps: Some(vec![-5452, 7406]),
+                points: 3,
+            }],
+            points_per_view_total: 3,
+            points: 2,
+            merge_voxel_mm: 0.05,
+            trueness_stage_placement: trueness.clone(),
+            trueness_best_fit: trueness.clone(),
+            coverage_reference: "truth/seen.ply".into(),
+            coverage_of_measurable: 0.25,
+            coverage_measurable_reference: "truth/measurable.ply".into(),
+            seconds: crate::scan::DemoSeconds {
+                simulate: 1.5,
+                reconstruct: 2.0,
+                report: 0.5,
+                total: 4.0,
+            },
+            compute: "cpu (2 threads)".into(),
+        };
+        assert_eq!(round_trip(&demo), demo);
+        let patterns = crate::patterns::PatternsListing {
+            format: crate::patterns::PatternsListing::FORMAT.into(),
+            codec: crate::patterns::Codec::GrayInverse {
+                axes: crate::patterns::Axes::Both,
+            },
+            projector: crate::patterns::ProjectorSize {
+                width: 800,
+                height: 600,
+            },
+            frames: vec!["00-col-gray00.png".into()],
+        };
+        assert_eq!(round_trip(&patterns), patterns);
+        let handeye = crate::calib::handeye::HandEyeFile {
+            format: crate::calib::handeye::HandEyeFile::FORMAT.into(),
+            model: "A_i X = Z B_i".into(),
+            t_world_base: pose,
+            t_cam_gripper: pose,
+            stations: 12,
+            rms_px: 0.25,
+            iterations: 9,
+        };
+        assert_eq!(round_trip(&handeye), handeye);
+        let timing = crate::bench::PathTiming {
+            device: "cpu (2 threads)".into(),
+            kernels: crate::reconstruct::StageTimes {
+                decode_s: 0.5,
+                triangulate_s: 0.25,
+                normals_s: 0.0,
+            },
+            kernel_points: 10,
+            view: crate::reconstruct::StageTimes {
+                decode_s: 0.5,
+                triangulate_s: 0.5,
+                normals_s: 0.125,
+            },
+            view_total_s: 1.25,
+            points: 8,
+        };
+        let bench = crate::bench::BenchReport::new("c.json".into(), 1024, (0.25, 2), &[timing]);
+        assert_eq!(bench.paths[0].kernels.ratio_to_floor, 3.0);
+        assert_eq!(round_trip(&bench), bench);
+        let sweep = crate::report::SweepReport {
+            format: crate::report::SweepReport::FORMAT.into(),
+            preset: "modern".into(),
+            seed: 1,
+            rows: vec![crate::report::SweepRecord {
+                effect: "defaults".into(),
+                points: 5,
+                rms_mm: 0.0078125,
+                p95_mm: 0.015625,
+                coverage_seen: 0.875,
+                coverage_measurable: 0.75,
+            }],
+        };
+        assert_eq!(round_trip(&sweep), sweep);
+        let reconstruct = crate::reconstruct::ReconstructReport {
+            format: crate::reconstruct::ReconstructReport::FORMAT.into(),
+            capture: "c.json".into(),
+            rig: "rig.xml".into(),
+            codec: "gray-inverse".into(),
+            compute: "cpu (2 threads)".into(),
+            points: 4,
+            cameras: vec![crate::reconstruct::CameraRecord {
+                name: "cam0".into(),
+                pixels: 16,
+                decoded: [("columns".to_string(), 9)].into_iter().collect(),
+                points: 4,
+            }],
+            timings_s: crate::reconstruct::Timings {
+                load_frames: 0.5,
+                decode: 0.25,
+                triangulate: 0.125,
+                normals: 0.0,
+                write: 0.0625,
+                total: 0.9375,
+            },
+        };
+        assert_eq!(round_trip(&reconstruct), reconstruct);
+    }
+
     #[test]
     fn a_wrong_version_or_field_is_named() {
         let dir = tempfile::tempdir().expect("temp dir");

@@ -466,26 +466,12 @@ pub fn detect_in_files(
         .map(|n| n.get())
         .unwrap_or(1)
         .max(1);
-    let mut results: Vec<Option<Found>> = files.iter().map(|_| None).collect();
-    std::thread::scope(|s| {
-        for (chunk, out) in files
-            .chunks(files.len().div_ceil(threads).max(1))
-            .zip(results.chunks_mut(files.len().div_ceil(threads).max(1)))
-        {
-            let one = &one;
-            s.spawn(move || {
-                for (f, o) in chunk.iter().zip(out.iter_mut()) {
-                    *o = Some(one(f));
-                }
-            });
-        }
-    });
+    let results = arch3d_kernels::par::map(files, threads, |f| one(f));
     let mut views = Vec::new();
     let mut missing = Vec::new();
     let mut size = None;
     for (file, r) in files.iter().zip(results) {
-        let (dims, corners) =
-            r.ok_or_else(|| crate::Error::Internal("detection thread failed".into()))??;
+        let (dims, corners) = r?;
         let first = *size.get_or_insert(dims);
         if first != dims {
             return Err(crate::Error::invalid(

@@ -183,7 +183,7 @@ pub(super) fn workers<S: Default, T>(
 }
 
 /// `f((r0, r1), state, items)` for every band of `band_rows` rows `r0..r1` of an image of
-/// `rows` rows, one thread per worker (each takes the next band from a shared counter, so
+/// `rows` rows, one thread per worker (each takes the next band from a shared queue, so
 /// that one that meets the lit part of the image does not hold the others up); `f` appends
 /// the band's items. The items, appended to `out` in band order.
 pub(super) fn par_bands<T: Send + Copy, S: Send>(
@@ -195,25 +195,15 @@ pub(super) fn par_bands<T: Send + Copy, S: Send>(
 ) {
     let band_rows = band_rows.max(1);
     let bands = rows.div_ceil(band_rows);
-    let counter = std::sync::atomic::AtomicUsize::new(0);
-    std::thread::scope(|s| {
-        for w in workers.iter_mut() {
-            let (f, counter) = (&f, &counter);
-            s.spawn(move || {
-                w.items.clear();
-                w.bands.clear();
-                loop {
-                    let b = counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    if b >= bands {
-                        break;
-                    }
-                    let start = w.items.len();
-                    let r0 = b * band_rows;
-                    f((r0, (r0 + band_rows).min(rows)), &mut w.state, &mut w.items);
-                    w.bands.push((b, start..w.items.len()));
-                }
-            });
-        }
+    for w in workers.iter_mut() {
+        w.items.clear();
+        w.bands.clear();
+    }
+    arch3d_kernels::par::for_each_queued((0..bands).collect(), workers, |b, w| {
+        let start = w.items.len();
+        let r0 = b * band_rows;
+        f((r0, (r0 + band_rows).min(rows)), &mut w.state, &mut w.items);
+        w.bands.push((b, start..w.items.len()));
     });
     let mut order: Vec<(usize, usize)> = workers
         .iter()

@@ -419,24 +419,11 @@ pub fn trueness_with_coverage(
     };
     let aligned: Vec<Point3<f64>> = points.iter().map(|p| alignment * p).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let chunk = aligned.len().div_ceil(threads).max(1);
-    let d: Vec<f64> = std::thread::scope(|s| {
-        let parts: Vec<_> = aligned
-            .chunks(chunk)
-            .map(|c| {
-                let reference = &reference;
-                s.spawn(move || {
-                    c.iter()
-                        .filter_map(|p| reference.closest(p).map(|c| c.0))
-                        .collect::<Vec<f64>>()
-                })
-            })
-            .collect();
-        parts
+    let d: Vec<f64> =
+        arch3d_kernels::par::map(&aligned, threads, |p| reference.closest(p).map(|c| c.0))
             .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
+            .flatten()
+            .collect();
     let n = d.len().max(1) as f64;
     let mut abs: Vec<f64> = d.iter().map(|v| v.abs()).collect();
     abs.sort_by(f64::total_cmp);

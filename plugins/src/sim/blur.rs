@@ -7,14 +7,7 @@ pub fn par_rows<T: Send>(
     threads: usize,
     f: impl Fn(usize, &mut [T]) + Sync,
 ) {
-    let rows = data.len() / width.max(1);
-    let per = rows.div_ceil(threads.max(1)).max(1);
-    std::thread::scope(|s| {
-        for (k, chunk) in data.chunks_mut(per * width).enumerate() {
-            let f = &f;
-            s.spawn(move || f(k * per, chunk));
-        }
-    });
+    arch3d_engine::kernels::par::for_each_part(data, width, threads, f);
 }
 
 /// The standard normal CDF (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7).
