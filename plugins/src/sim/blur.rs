@@ -7,7 +7,10 @@ pub fn par_rows<T: Send>(
     threads: usize,
     f: impl Fn(usize, &mut [T]) + Sync,
 ) {
-    arch3d_engine::kernels::par::for_each_part(data, width, threads, f);
+    let width = width.max(1);
+    arch3d_engine::kernels::par::for_each_part(data, width, threads, |first, rows| {
+        f(first / width, rows)
+    });
 }
 
 /// The standard normal CDF (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7).
