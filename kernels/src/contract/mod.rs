@@ -2,8 +2,8 @@
 //! points, workgroup size, bindings, uniform struct layouts, named constants: one source, the
 //! shader) and checked against the host at compile time. The host binds buffers by the
 //! shader's variable names, builds its bind group layouts from the shader's bindings, and
-//! asserts each `#[repr(C)]` uniform struct field by field ([`assert_layout!`]): a shader and
-//! host that drift apart fail the build, not a result.
+//! asserts each `#[repr(C)]` uniform struct field by field ([`assert_struct`] with
+//! `host_fields!`): a shader and host that drift apart fail the build, not a result.
 
 /// How a binding is bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
