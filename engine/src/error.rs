@@ -38,6 +38,9 @@ pub enum Error {
     /// A device (projector, camera, stage, robot) failed or answered out of turn.
     #[error("device: {0}")]
     Device(String),
+    /// The caller cancelled a pipeline (through its [`crate::scan::Cancel`]).
+    #[error("cancelled")]
+    Cancelled,
     /// A bug: a state the program should never reach.
     #[error("internal error (a bug; please report it): {0}")]
     Internal(String),
@@ -77,7 +80,8 @@ impl Error {
     }
 
     /// The process exit code of this error's class (the README's table): 2 usage (as clap's
-    /// own), 3 bad input data, 4 compute device, 5 solver, 6 internal, 7 hardware device.
+    /// own), 3 bad input data, 4 compute device, 5 solver, 6 internal, 7 hardware device, 130
+    /// cancelled.
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Usage(_) | Self::Kernel(arch3d_kernels::Error::BadComputeMode(_)) => 2,
@@ -89,6 +93,8 @@ impl Error {
             Self::Solve { .. } => 5,
             Self::Internal(_) => 6,
             Self::Device(_) => 7,
+            // As a shell reports a process interrupted by SIGINT.
+            Self::Cancelled => 130,
         }
     }
 
@@ -129,6 +135,7 @@ mod tests {
             (Error::solve_reached("diverged", "40 iterations"), 5),
             (Error::Internal("frame 9 of 8".into()), 6),
             (Error::Device("stage timed out".into()), 7),
+            (Error::Cancelled, 130),
         ];
         for (e, code) in cases {
             assert_eq!(e.exit_code(), code, "{e}");

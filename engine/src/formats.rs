@@ -70,6 +70,28 @@ impl PoseJson {
     }
 }
 
+/// A rigid transform as the stage files write it: `rotation_row_major` (nine numbers) and
+/// `translation` in mm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseRowMajor {
+    /// The rotation matrix, row after row.
+    pub rotation_row_major: Vec<f64>,
+    /// Translation, mm.
+    pub translation: [f64; 3],
+}
+
+impl PoseRowMajor {
+    /// The matrix and vector of `t`.
+    pub fn of(t: &nalgebra::Isometry3<f64>) -> Self {
+        let r = t.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        Self {
+            rotation_row_major: (0..9).map(|i| m[(i / 3, i % 3)]).collect(),
+            translation: [t.translation.x, t.translation.y, t.translation.z],
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -223,6 +245,42 @@ pub(crate) mod tests {
             },
         };
         assert_eq!(round_trip(&reconstruct), reconstruct);
+        let corners = crate::calib::CornersFile {
+            pattern_inner_corners: [9, 6],
+            image_size: [640, 480],
+            object_points: "row-major".into(),
+            images: [("left01.jpg".to_string(), vec![[244.5, 94.25]])]
+                .into_iter()
+                .collect(),
+        };
+        let calibration = crate::calib::CalibrationReport {
+            format: crate::calib::CalibrationReport::FORMAT.into(),
+            kind: "camera".into(),
+            board: crate::calib::camera::BoardRecord {
+                cols: 9,
+                rows: 6,
+                square: 25.0,
+            },
+            image_size: [640, 480],
+            rms_px: 0.1875,
+            iterations: 11,
+            views: vec![crate::calib::camera::ViewRms {
+                name: "left01.jpg".into(),
+                rms_px: 0.125,
+            }],
+            parameters: vec![crate::calib::camera::ParameterRecord {
+                name: "fx".into(),
+                value: 532.5,
+                std_dev: 0.5,
+            }],
+            worst_corners: vec![crate::calib::camera::WorstCorner {
+                view: "left01.jpg".into(),
+                corner: 3,
+                error_px: 0.75,
+            }],
+            corners,
+        };
+        assert_eq!(round_trip(&calibration), calibration);
     }
 
     #[test]

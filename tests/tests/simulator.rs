@@ -317,6 +317,29 @@ fn a_simulated_view_of_a_lower_arch_is_true_to_the_ground_truth() {
     );
     assert!(all.rms_mm <= 0.015, "RMS {:.4} mm", all.rms_mm);
     assert!(lit.coverage >= 0.90, "coverage {:.3}", lit.coverage);
+
+    // The simulation's own files read back as what it was made with.
+    use arch3d_engine::formats;
+    use arch3d_plugins::sim::files::{SimRecord, StagePosesFile, TeethFile};
+    let sim: SimRecord = formats::read(&dir.path().join("sim.json")).expect("arch3d-sim/1");
+    assert_eq!(
+        (sim.jaw, sim.seed, sim.preset.as_deref()),
+        (Jaw::Lower, 5, Some("modern"))
+    );
+    assert_eq!(sim.effects, config.effects);
+    let teeth: TeethFile =
+        formats::read(&dir.path().join("truth/teeth.json")).expect("arch3d-teeth/1");
+    assert_eq!(teeth.teeth, out.arch.teeth);
+    let poses: StagePosesFile =
+        formats::read(&dir.path().join("truth/stage_poses.json")).expect("arch3d-stage-poses/1");
+    assert_eq!(poses.views.len(), out.views.len());
+    assert_eq!(poses.views[0].stage_steps, out.views[0].stage_steps);
+    let t = out.truth[0].t_arch_scanner.translation.vector;
+    let read = poses.views[0].t_arch_scanner_true.translation;
+    assert!(
+        (0..3).all(|i| (read[i] - t[i]).abs() < 1e-9),
+        "{read:?} vs {t:?}"
+    );
 }
 
 #[test]

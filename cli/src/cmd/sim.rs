@@ -316,7 +316,10 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         &manifests,
         &placer,
         threads,
-        &mut |scan::Progress::Views { done, .. }| bar.set_position(done as u64),
+        (
+            &mut |scan::Progress::Views { done, .. }| bar.set_position(done as u64),
+            &scan::Cancel::new(),
+        ),
     )?;
     bar.finish_and_clear();
     let reconstruct_s = t.elapsed().as_secs_f64();

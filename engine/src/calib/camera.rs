@@ -6,11 +6,14 @@ use nalgebra::{
     DMatrix, Isometry3, Matrix3, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
 };
 
-use crate::calib::corners::{Board, CornerSet, CornerView};
+use serde::{Deserialize, Serialize};
+
+use crate::calib::corners::{Board, CornerSet, CornerView, CornersFile};
 use crate::calib::params::skew;
 use crate::calib::zhang;
 use crate::camera::PinholeModel;
 use crate::error::{Error, Result};
+use crate::formats::Versioned;
 use crate::solve::{levenberg_marquardt, LeastSquares, LmOptions, Loss};
 
 /// Which distortion coefficients are estimated (the others stay zero).
@@ -335,22 +338,115 @@ pub fn calibrate_planar(
 }
 
 impl CameraCalibration {
-    /// The report: `rms_px`, per-view RMS, every parameter with its standard deviation, the
-    /// worst corners, and the corners used.
-    pub fn report_json(&self, board: &Board, set: &CornerSet) -> serde_json::Value {
-        serde_json::json!({
-            "format": "arch3d-calibration-report/1",
-            "kind": "camera",
-            "board": {"cols": board.cols, "rows": board.rows, "square": board.square},
-            "image_size": [set.image_size.0, set.image_size.1],
-            "rms_px": self.rms_px,
-            "iterations": self.iterations,
-            "views": self.view_rms_px.iter().map(|(n, r)| serde_json::json!({"name": n, "rms_px": r})).collect::<Vec<_>>(),
-            "parameters": self.parameters.iter().map(|(n, v, s)| serde_json::json!({"name": n, "value": v, "std_dev": s})).collect::<Vec<_>>(),
-            "worst_corners": self.worst_corners.iter().map(|(n, k, e)| serde_json::json!({"view": n, "corner": k, "error_px": e})).collect::<Vec<_>>(),
-            "corners": set.to_json(board),
-        })
+    /// The report (`arch3d-calibration-report/1`): `rms_px`, per-view RMS, every parameter
+    /// with its standard deviation, the worst corners, and the corners used.
+    pub fn report(&self, board: &Board, set: &CornerSet) -> CalibrationReport {
+        CalibrationReport {
+            format: <CalibrationReport as Versioned>::FORMAT.into(),
+            kind: "camera".into(),
+            board: BoardRecord {
+                cols: board.cols,
+                rows: board.rows,
+                square: board.square,
+            },
+            image_size: [set.image_size.0, set.image_size.1],
+            rms_px: self.rms_px,
+            iterations: self.iterations,
+            views: self
+                .view_rms_px
+                .iter()
+                .map(|(name, rms_px)| ViewRms {
+                    name: name.clone(),
+                    rms_px: *rms_px,
+                })
+                .collect(),
+            parameters: self
+                .parameters
+                .iter()
+                .map(|(name, value, std_dev)| ParameterRecord {
+                    name: name.clone(),
+                    value: *value,
+                    std_dev: *std_dev,
+                })
+                .collect(),
+            worst_corners: self
+                .worst_corners
+                .iter()
+                .map(|(view, corner, error_px)| WorstCorner {
+                    view: view.clone(),
+                    corner: *corner,
+                    error_px: *error_px,
+                })
+                .collect(),
+            corners: set.to_file(board),
+        }
     }
+}
+
+/// `arch3d-calibration-report/1`: what a camera calibration reached, parameter by parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationReport {
+    /// `arch3d-calibration-report/1`.
+    pub format: String,
+    /// What was calibrated (`camera`).
+    pub kind: String,
+    /// The board.
+    pub board: BoardRecord,
+    /// Image width and height, pixels.
+    pub image_size: [u32; 2],
+    /// RMS reprojection error over every corner, pixels.
+    pub rms_px: f64,
+    /// Solver iterations.
+    pub iterations: usize,
+    /// Per view, its RMS.
+    pub views: Vec<ViewRms>,
+    /// Every parameter with its standard deviation.
+    pub parameters: Vec<ParameterRecord>,
+    /// The corners with the largest errors.
+    pub worst_corners: Vec<WorstCorner>,
+    /// The corners used, in the chessboard-corners layout.
+    pub corners: CornersFile,
+}
+
+impl Versioned for CalibrationReport {
+    const FORMAT: &'static str = "arch3d-calibration-report/1";
+}
+
+/// A chessboard in a [`CalibrationReport`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BoardRecord {
+    /// Inner corners per row.
+    pub cols: u32,
+    /// Inner corners per column.
+    pub rows: u32,
+    /// Square side, mm.
+    pub square: f64,
+}
+
+/// One view's RMS reprojection error, pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct ViewRms {
+    pub name: String,
+    pub rms_px: f64,
+}
+
+/// One calibrated parameter (fx, fy, cx, cy, k1 …) with its standard deviation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct ParameterRecord {
+    pub name: String,
+    pub value: f64,
+    pub std_dev: f64,
+}
+
+/// One of the worst corners: its view, its index, its error in pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)]
+pub struct WorstCorner {
+    pub view: String,
+    pub corner: usize,
+    pub error_px: f64,
 }
 
 /// The pose `T_cam_board` of one view for a known camera (intrinsics held fixed), and the RMS

@@ -4,7 +4,6 @@
 use std::path::Path;
 
 use nalgebra::{Point2, Point3};
-use serde_json::Value;
 
 use crate::error::{Error, Result};
 use crate::json_fields::{self, Fields};
@@ -124,23 +123,39 @@ impl CornerSet {
         })
     }
 
-    /// The set as JSON in the same layout.
-    pub fn to_json(&self, board: &Board) -> Value {
-        let images: serde_json::Map<String, Value> = self
-            .views
-            .iter()
-            .map(|v| {
-                (
-                    v.name.clone(),
-                    Value::from(v.corners.iter().map(|p| vec![p.x, p.y]).collect::<Vec<_>>()),
-                )
-            })
-            .collect();
-        serde_json::json!({
-            "pattern_inner_corners": [board.cols, board.rows],
-            "image_size": [self.image_size.0, self.image_size.1],
-            "object_points": format!("row-major: point k = (k % {0}, k // {0}, 0) * square", board.cols),
-            "images": images,
-        })
+    /// The set in the layout it is read from.
+    pub fn to_file(&self, board: &Board) -> CornersFile {
+        CornersFile {
+            pattern_inner_corners: [board.cols, board.rows],
+            image_size: [self.image_size.0, self.image_size.1],
+            object_points: format!(
+                "row-major: point k = (k % {0}, k // {0}, 0) * square",
+                board.cols
+            ),
+            images: self
+                .views
+                .iter()
+                .map(|v| {
+                    (
+                        v.name.clone(),
+                        v.corners.iter().map(|p| [p.x, p.y]).collect(),
+                    )
+                })
+                .collect(),
+        }
     }
+}
+
+/// The chessboard-corners layout (unversioned: it is also what other tools' corner files look
+/// like): the board, the image size, and per image its inner corners in pixels, row-major.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CornersFile {
+    /// Inner corners per row and per column.
+    pub pattern_inner_corners: [u32; 2],
+    /// Image width and height, pixels.
+    pub image_size: [u32; 2],
+    /// How corner k maps to the board.
+    pub object_points: String,
+    /// Per image file name, its corners (x, y) in pixels.
+    pub images: std::collections::BTreeMap<String, Vec<[f64; 2]>>,
 }

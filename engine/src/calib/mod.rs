@@ -12,5 +12,7 @@ pub mod projector;
 pub mod stereo;
 pub mod zhang;
 
-pub use camera::{calibrate_camera, CameraCalibration, CameraOptions, DistortionModel};
-pub use corners::{Board, CornerSet, CornerView};
+pub use camera::{
+    calibrate_camera, CalibrationReport, CameraCalibration, CameraOptions, DistortionModel,
+};
+pub use corners::{Board, CornerSet, CornerView, CornersFile};

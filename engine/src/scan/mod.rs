@@ -19,6 +19,36 @@ use crate::rig::Rig;
 use crate::Result;
 
 pub use place::{Placement, StagePlacer, ViewPlacer};
+
+/// A flag another thread (a viewer's button, a server's `$/cancelRequest`) raises to stop a
+/// pipeline; the pipeline looks at it between views and returns [`crate::Error::Cancelled`].
+#[derive(Debug, Clone, Default)]
+pub struct Cancel(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl Cancel {
+    /// A flag not raised.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Raises the flag.
+    pub fn cancel(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Whether the flag is raised.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// [`crate::Error::Cancelled`] once the flag is raised.
+    fn check(&self) -> Result<()> {
+        if self.is_cancelled() {
+            return Err(crate::Error::Cancelled);
+        }
+        Ok(())
+    }
+}
 pub use report::{DemoReport, DemoSeconds, ViewRecord};
 
 /// What the pipeline has done, for a progress display.
@@ -44,22 +74,25 @@ pub struct PlacedViews {
 
 /// Reconstructs every camera of each view in `manifests` (capture manifests of one rig, `rig`
 /// read from `rig_path`) with `reconstructor`, places each view's points in the arch frame with
-/// `placer`, and gathers them; `progress` hears of each view as it is done.
+/// `placer`, and gathers them; `progress` hears of each view as it is done, and `cancel` stops
+/// the work before the next camera.
 pub fn reconstruct_views(
     reconstructor: &Reconstructor,
     (rig, rig_path): (&Rig, &Path),
     manifests: &[PathBuf],
     placer: &dyn ViewPlacer,
     threads: usize,
-    progress: &mut dyn FnMut(Progress),
+    (progress, cancel): (&mut dyn FnMut(Progress), &Cancel),
 ) -> Result<PlacedViews> {
     let mut out = PlacedViews::default();
     for (k, path) in manifests.iter().enumerate() {
+        cancel.check()?;
         let manifest = CaptureManifest::load(path, &shared_root())?;
         let cams = reconstruct::match_cameras(&manifest, rig_path, rig)?;
         let placement = placer.place(&manifest)?;
         let mut count = 0;
         for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
+            cancel.check()?;
             let stack = FrameStack::load(&frames.files, manifest.bit_depth, threads)?;
             let start = out.points.len();
             reconstructor.reconstruct_camera_into(
@@ -124,5 +157,42 @@ pub fn measure(
         placed,
         fitted,
         coverage_of_measurable,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A raised flag stops the pipeline before it reads anything (the manifests named do not
+    /// exist: reading one would be an I/O error instead).
+    #[test]
+    fn a_cancelled_scan_stops_before_the_next_view() {
+        let cancel = Cancel::new();
+        let shared = cancel.clone();
+        shared.cancel();
+        let rig = Rig {
+            cameras: Vec::new(),
+            projector: None,
+            length_unit: "mm".into(),
+        };
+        struct Nowhere;
+        impl ViewPlacer for Nowhere {
+            fn place(&self, _: &CaptureManifest) -> Result<Placement> {
+                unreachable!("no view is placed once cancelled")
+            }
+        }
+        let rec = Reconstructor::new(arch3d_kernels::Compute::cpu()).expect("cpu path");
+        let mut heard = 0;
+        let r = reconstruct_views(
+            &rec,
+            (&rig, Path::new("rig.json")),
+            &[PathBuf::from("/nonexistent/view_000/capture.json")],
+            &Nowhere,
+            1,
+            (&mut |_| heard += 1, &cancel),
+        );
+        assert!(matches!(r, Err(crate::Error::Cancelled)), "{r:?}");
+        assert_eq!(heard, 0);
     }
 }

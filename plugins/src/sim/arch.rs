@@ -139,7 +139,7 @@ impl ArchParams {
 }
 
 /// One tooth as placed on the arch.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlacedTooth {
     /// FDI number (for example 36 = lower left first molar).
     pub fdi: u32,

@@ -4,6 +4,7 @@ pub mod arch;
 pub mod blur;
 pub mod bvh;
 pub mod effects;
+pub mod files;
 pub mod optics;
 pub mod rig;
 pub mod rng;

@@ -6,16 +6,16 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use arch3d_engine::device::{capture_views, CaptureProgress, Plate, ScanPlan, ViewCapture};
-use arch3d_engine::fsutil;
+use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::patterns::{Axes, Codec};
-use arch3d_engine::stage::{pose_json, StageCalibration};
+use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
-use serde_json::json;
 
 use super::arch::{generate, Arch, ArchParams, Jaw};
 use super::effects::Effects;
+use super::files::{SimRecord, StagePoseRecord, StagePosesFile, TeethFile};
 use super::optics::Scene;
 use super::rig::{preset_rig, Preset, RigGeometry};
 use super::scanner::{PoseTruth, SimScanner};
@@ -296,19 +296,22 @@ pub fn simulate_scan(
     rig.rig.save(&rig_path)?;
     let stage_path = out_dir.join("stage.json");
     calibration.save(&stage_path)?;
-    fsutil::write_json(
+    formats::write(
         &out_dir.join("sim.json"),
-        &json!({
-            "format": "arch3d-sim/1",
-            "jaw": config.jaw,
-            "seed": config.seed,
-            "preset": Preset::ALL.iter().find(|(_, p)| *p == config.preset).map(|(n, _)| *n),
-            "cameras": config.cameras,
-            "grid_mm": config.grid_mm,
-            "tilt_deg": config.tilt_rad.to_degrees(),
-            "effects": serde_json::to_value(&config.effects).unwrap_or_default(),
-            "stage_faults": serde_json::to_value(&config.faults).unwrap_or_default(),
-        }),
+        &SimRecord {
+            format: SimRecord::FORMAT.into(),
+            jaw: config.jaw,
+            seed: config.seed,
+            preset: Preset::ALL
+                .iter()
+                .find(|(_, p)| *p == config.preset)
+                .map(|(n, _)| n.to_string()),
+            cameras: config.cameras,
+            grid_mm: config.grid_mm,
+            tilt_deg: config.tilt_rad.to_degrees(),
+            effects: config.effects.clone(),
+            stage_faults: config.faults.clone(),
+        },
     )?;
     let truth_dir = out_dir.join("truth");
     std::fs::create_dir_all(&truth_dir).map_err(|e| Error::io(&truth_dir, e))?;
@@ -323,27 +326,34 @@ pub fn simulate_scan(
     submesh(&arch.mesh, &union(|p| &p.seen_triangles)).write_ply(&truth_dir.join("seen.ply"))?;
     submesh(&arch.mesh, &union(|p| &p.measurable_triangles))
         .write_ply(&truth_dir.join("measurable.ply"))?;
-    fsutil::write_json(
+    formats::write(
         &truth_dir.join("teeth.json"),
-        &json!({"format": "arch3d-teeth/1", "teeth": arch.teeth}),
+        &TeethFile {
+            format: TeethFile::FORMAT.into(),
+            teeth: arch.teeth.clone(),
+        },
     )?;
-    let poses: Vec<_> = views
+    let views_poses = views
         .iter()
         .zip(&truth)
         .enumerate()
-        .map(|(k, (v, t))| {
-            json!({
-                "view": format!("view_{k:03}"),
-                "stage_steps": v.stage_steps,
-                "T_arch_scanner_true": pose_json(&t.t_arch_scanner),
-                "T_arch_scanner_nominal":
-                    pose_json(&calibration.t_arch_scanner(v.stage_steps, config.tilt_rad, plate)),
-            })
+        .map(|(k, (v, t))| StagePoseRecord {
+            view: format!("view_{k:03}"),
+            stage_steps: v.stage_steps,
+            t_arch_scanner_true: PoseRowMajor::of(&t.t_arch_scanner),
+            t_arch_scanner_nominal: PoseRowMajor::of(&calibration.t_arch_scanner(
+                v.stage_steps,
+                config.tilt_rad,
+                plate,
+            )),
         })
         .collect();
-    fsutil::write_json(
+    formats::write(
         &truth_dir.join("stage_poses.json"),
-        &json!({"format": "arch3d-stage-poses/1", "views": poses}),
+        &StagePosesFile {
+            format: StagePosesFile::FORMAT.into(),
+            views: views_poses,
+        },
     )?;
     Ok(SimScanOutput {
         views,

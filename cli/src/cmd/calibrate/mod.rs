@@ -159,7 +159,7 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
     };
     rig.save(&a.output)?;
     if let Some(r) = &a.report {
-        fsutil::write_json(r, &cal.report_json(&board, &set))?;
+        formats::write(r, &cal.report(&board, &set))?;
     }
     if let Some(y) = &a.opencv_yaml {
         let text = opencv::camera_yaml(&cal.model, Some(cal.rms_px));
