@@ -66,7 +66,8 @@ impl CaptureManifest {
     /// Reads a manifest; frame paths resolve against `frames_root` (a path relative to the
     /// manifest, or `shared:REL` relative to `shared`), default the manifest's directory.
     pub fn load(path: &Path, shared: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::DESCRIPTION_BYTES)?;
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
         root.expect_format(CAPTURE_FORMAT)?;
@@ -87,8 +88,8 @@ impl CaptureManifest {
             Some(v) => serde_json::from_value(v.clone())
                 .map_err(|e| root.error("decode", e.to_string()))?,
         };
-        if !(decode.shadow_threshold >= 0.0) || !(decode.min_modulation >= 0.0) {
-            return Err(root.error("decode", "thresholds must be non-negative numbers"));
+        if let Some((field, why)) = decode.out_of_range() {
+            return Err(root.error(&format!("decode.{field}"), why));
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let frames_root = match root.map.get("frames_root").and_then(Value::as_str) {
@@ -138,10 +139,12 @@ impl CaptureManifest {
                         .ok_or_else(|| f.error(&format!("frames[{k}]"), "expected a file name"))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            cameras.push(CameraFrames {
-                name: f.str("name")?.to_string(),
-                files,
-            });
+            let name = f.str("name")?.to_string();
+            // Two cameras of one name would be triangulated with the one model.
+            if let Some(j) = cameras.iter().position(|c: &CameraFrames| c.name == name) {
+                return Err(f.error("name", format!("'{name}' is also the name of cameras[{j}]")));
+            }
+            cameras.push(CameraFrames { name, files });
         }
         let view_pose = match root.map.get("view_pose") {
             None | Some(Value::Null) => None,

@@ -36,15 +36,36 @@ impl GrayImage {
     }
 }
 
+/// The most pixels an image may declare (100 megapixels: every camera a scanner uses fits;
+/// a header claiming more is refused before anything is decoded).
+pub const MAX_IMAGE_PIXELS: u64 = 100_000_000;
+
+/// An error unless a `width` × `height` image fits [`MAX_IMAGE_PIXELS`].
+fn check_declared_size(path: &Path, width: u32, height: u32) -> Result<()> {
+    if u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS {
+        return Err(Error::invalid(
+            path,
+            "header",
+            format!("declares {width}x{height} pixels, more than the {MAX_IMAGE_PIXELS} an image may have"),
+        ));
+    }
+    Ok(())
+}
+
 /// Reads a PNG as grey; errors name the file.
 pub fn read_png(path: &Path) -> Result<GrayImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let bad = |field: &str, e: &dyn std::fmt::Display| {
         Error::invalid(path, field, format!("cannot decode PNG: {e}"))
     };
-    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    // The decoder's own limit: at most 16-bit RGBA at the largest size allowed.
+    let limits = png::Limits {
+        bytes: (MAX_IMAGE_PIXELS * 8) as usize,
+    };
+    let mut decoder = png::Decoder::new_with_limits(std::io::BufReader::new(file), limits);
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(|e| bad("header", &e))?;
+    check_declared_size(path, reader.info().width, reader.info().height)?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| bad("header", &"image too large"))?;
@@ -127,6 +148,12 @@ pub fn read_image(path: &Path) -> Result<GrayImage> {
 pub fn read_jpeg(path: &Path) -> Result<GrayImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut decoder = jpeg_decoder::Decoder::new(std::io::BufReader::new(file));
+    decoder
+        .read_info()
+        .map_err(|e| Error::invalid(path, "header", format!("cannot decode JPEG: {e}")))?;
+    if let Some(info) = decoder.info() {
+        check_declared_size(path, u32::from(info.width), u32::from(info.height))?;
+    }
     let pixels = decoder
         .decode()
         .map_err(|e| Error::invalid(path, "image data", format!("cannot decode JPEG: {e}")))?;

@@ -45,7 +45,7 @@ impl TriangleMesh {
 
     /// Reads a mesh from STL (binary or ASCII) or PLY, told by the file's first bytes.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = fsutil::read_limited(path, fsutil::limits::MESH_BYTES)?;
         if bytes.starts_with(b"ply") {
             return read_ply(path, &bytes);
         }
@@ -228,13 +228,30 @@ fn read_ply(path: &Path, bytes: &[u8]) -> Result<TriangleMesh> {
         _ => 4,
     };
     let stride: usize = vprops.iter().map(|t| size(t)).sum();
+    // Every vertex takes `stride` bytes and every face at least 13: counts the file cannot
+    // hold are refused before anything is allocated for them.
+    let body = bytes.len() - r.position() as usize;
+    if nv
+        .saturating_mul(stride)
+        .saturating_add(nf.saturating_mul(13))
+        > body
+    {
+        return Err(bad(
+            "element",
+            format!("{nv} vertices and {nf} faces do not fit the {body} bytes after the header"),
+        ));
+    }
     let mut mesh = TriangleMesh::default();
     let mut rec = vec![0u8; stride];
     for i in 0..nv {
         r.read_exact(&mut rec)
             .map_err(|_| bad(&format!("vertex {i}"), "file ends early".into()))?;
         let f = |k: usize| le_f32(&rec, k);
-        mesh.vertices.push(Point3::new(f(0), f(1), f(2)));
+        let v = Point3::new(f(0), f(1), f(2));
+        if !v.coords.iter().all(|c| c.is_finite()) {
+            return Err(bad(&format!("vertex {i}"), "not a finite point".into()));
+        }
+        mesh.vertices.push(v);
     }
     let (ct, it) = face_types.ok_or_else(|| bad("face", "no vertex_indices list".into()))?;
     if size(&ct) != 1 || size(&it) != 4 {

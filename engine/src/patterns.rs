@@ -112,6 +112,52 @@ pub struct DecodeParams {
     pub max_stripe_offset: f32,
 }
 
+impl DecodeParams {
+    /// The first knob outside its meaningful range, as (field, why); `None` when all are in
+    /// range (the ranges are documented in `docs/formats.md`). Each range bounds the decoder's
+    /// work per pixel as well as keeping its answer meaningful.
+    pub fn out_of_range(&self) -> Option<(&'static str, String)> {
+        let unit = |v: f32, lo: f32, hi: f32| v >= lo && v <= hi;
+        if !unit(self.shadow_threshold, 0.0, 255.0) {
+            return Some((
+                "shadow_threshold",
+                format!("{} is not in 0..=255 levels", self.shadow_threshold),
+            ));
+        }
+        if !unit(self.min_modulation, 0.0, 255.0) {
+            return Some((
+                "min_modulation",
+                format!("{} is not in 0..=255 levels", self.min_modulation),
+            ));
+        }
+        if !(1..=256).contains(&self.search_radius) {
+            return Some((
+                "search_radius",
+                format!("{} is not in 1..=256 camera pixels", self.search_radius),
+            ));
+        }
+        if !(1..=15).contains(&self.fit_lines) || self.fit_lines % 2 == 0 {
+            return Some((
+                "fit_lines",
+                format!("{} is not an odd count of lines in 1..=15", self.fit_lines),
+            ));
+        }
+        if !unit(self.min_modulation_ratio, 0.0, 2.0) {
+            return Some((
+                "min_modulation_ratio",
+                format!("{} is not in 0..=2", self.min_modulation_ratio),
+            ));
+        }
+        if !unit(self.max_stripe_offset, 0.0, 16.0) {
+            return Some((
+                "max_stripe_offset",
+                format!("{} is not in 0..=16 stripe widths", self.max_stripe_offset),
+            ));
+        }
+        None
+    }
+}
+
 impl Default for DecodeParams {
     fn default() -> Self {
         Self {

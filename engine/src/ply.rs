@@ -139,15 +139,36 @@ fn decode(ty: &str, b: &[u8], enc: Encoding) -> f64 {
 
 /// Reads the vertex element (which must come first) of a PLY file.
 pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file = crate::fsutil::open_input(path)?;
+    let file_len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if file_len > crate::fsutil::limits::MESH_BYTES {
+        return Err(Error::invalid(
+            path,
+            "size",
+            format!("{file_len} bytes: too large for a cloud"),
+        ));
+    }
     let mut r = std::io::BufReader::new(file);
     let bad = |field: &str, m: String| Error::invalid(path, field, m);
     let mut line = String::new();
+    // A line longer than this is no PLY header or vertex line (and a device such as /dev/zero
+    // has no line end at all).
+    const MAX_LINE: u64 = 4096;
     let read_line = |r: &mut std::io::BufReader<std::fs::File>, line: &mut String| -> Result<()> {
         line.clear();
-        let n = r.read_line(line).map_err(|e| Error::io(path, e))?;
+        let n = (&mut *r)
+            .take(MAX_LINE)
+            .read_line(line)
+            .map_err(|e| Error::io(path, e))?;
         if n == 0 {
             return Err(Error::invalid(path, "header", "ends before end_header"));
+        }
+        if n as u64 == MAX_LINE && !line.ends_with('\n') {
+            return Err(Error::invalid(
+                path,
+                "header",
+                format!("a line longer than {MAX_LINE} bytes"),
+            ));
         }
         Ok(())
     };
@@ -204,6 +225,14 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
     }
     let enc = enc.ok_or_else(|| bad("format", "missing".into()))?;
     let count = count.ok_or_else(|| bad("element vertex", "missing".into()))?;
+    // Each vertex takes at least a byte per property (binary) or two (ASCII: a digit and a
+    // separator): a count the file cannot hold is refused before anything is allocated.
+    if count.saturating_mul(props.len().max(1)) as u64 > file_len {
+        return Err(bad(
+            "element vertex",
+            format!("{count} vertices do not fit a file of {file_len} bytes"),
+        ));
+    }
     let mut rows = Vec::with_capacity(count);
     match enc {
         Encoding::Ascii => {
@@ -226,6 +255,14 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
         }
         _ => {
             let stride: usize = props.iter().filter_map(|(t, _)| scalar_size(t)).sum();
+            if stride.saturating_mul(count) as u64 > file_len {
+                return Err(bad(
+                    "element vertex",
+                    format!(
+                        "{count} vertices of {stride} bytes do not fit a file of {file_len} bytes"
+                    ),
+                ));
+            }
             let mut buf = vec![0u8; stride * count];
             r.read_exact(&mut buf)
                 .map_err(|_| bad("vertex data", format!("file ends before {count} vertices")))?;
@@ -241,10 +278,20 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
             }
         }
     }
-    Ok(PlyVertices {
-        names: props.into_iter().map(|(_, n)| n).collect(),
-        rows,
-    })
+    let names: Vec<String> = props.into_iter().map(|(_, n)| n).collect();
+    // Positions must be points: a NaN or an infinity would pass silently through every sum.
+    for (k, name) in names.iter().enumerate() {
+        if !matches!(name.as_str(), "x" | "y" | "z") {
+            continue;
+        }
+        if let Some(i) = rows.iter().position(|r| !r[k].is_finite()) {
+            return Err(bad(
+                &format!("vertex {i}.{name}"),
+                format!("{} is not finite", rows[i][k]),
+            ));
+        }
+    }
+    Ok(PlyVertices { names, rows })
 }
 
 #[cfg(test)]

@@ -49,7 +49,8 @@ impl Rig {
 
     /// Reads and validates an `arch3d-rig/1` file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::DESCRIPTION_BYTES)?;
         Self::from_json_text(path, &text)
     }
 

@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde_json::{json, Value};
 
 use crate::device::Plate;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::fsutil;
 use crate::json_fields::{self, Fields};
 
@@ -97,7 +97,8 @@ impl StageCalibration {
 
     /// Reads an `arch3d-stage/1` file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::DESCRIPTION_BYTES)?;
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
         root.expect_format(STAGE_FORMAT)?;

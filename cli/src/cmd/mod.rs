@@ -145,6 +145,15 @@ pub(crate) fn board_arg(board: (u32, u32), square: f64) -> Result<arch3d_engine:
             "--square must be a positive length, found {square}"
         )));
     }
+    // A printed or projected board has a few dozen inner corners a side; a larger count is a
+    // typing error, and would size the detector's buffers by it.
+    const MAX_SIDE: u32 = 200;
+    if board.0 < 2 || board.1 < 2 || board.0 > MAX_SIDE || board.1 > MAX_SIDE {
+        return Err(Error::Usage(format!(
+            "--board {}x{}: each side counts 2 to {MAX_SIDE} inner corners (a board of 10x7 squares has 9x6)",
+            board.0, board.1
+        )));
+    }
     Ok(arch3d_engine::calib::Board {
         cols: board.0,
         rows: board.1,

@@ -6,7 +6,7 @@ use std::time::Instant;
 use arch3d_engine::capture::FrameStack;
 use arch3d_engine::opencv::{self, FileStorage, SizeOverrides};
 use arch3d_engine::reconstruct::{self, Reconstructor, StageTimes};
-use arch3d_engine::{formats, ply, Error, Result};
+use arch3d_engine::{formats, fsutil, ply, Error, Result};
 use clap::{Args, Subcommand};
 
 use super::{compute_from, load_inputs, parse_size, threads};
@@ -62,6 +62,8 @@ pub(crate) struct RigImportArgs {
 
 /// `arch3d reconstruct`.
 pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
+    // All outputs or none: a bad --report path must not leave the cloud behind.
+    fsutil::check_writable(std::iter::once(a.output.as_path()).chain(a.report.as_deref()))?;
     let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
     let compute = compute_from(a.compute.as_deref())?;
     let rec = Reconstructor::new(compute)?;

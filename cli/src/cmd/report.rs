@@ -46,7 +46,14 @@ fn report_trueness(a: TruenessArgs) -> Result<()> {
             "the reference has no triangles",
         ));
     }
-    let head = std::fs::read(&a.input).map_err(|e| Error::io(&a.input, e))?;
+    let head = {
+        use std::io::Read;
+        let mut head = Vec::new();
+        std::fs::File::open(&a.input)
+            .and_then(|f| f.take(3).read_to_end(&mut head))
+            .map_err(|e| Error::io(&a.input, e))?;
+        head
+    };
     let points: Vec<nalgebra::Point3<f64>> = if head.starts_with(b"ply") {
         let v = ply::read_vertices(&a.input)?;
         let col = |n: &str| {

@@ -168,7 +168,10 @@ fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig>
     let mut config = SimScanConfig::new(jaw, views, o.seed);
     config.preset = preset;
     if let Some(path) = &o.effects {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = arch3d_engine::fsutil::read_to_string_limited(
+            path,
+            arch3d_engine::fsutil::limits::DESCRIPTION_BYTES,
+        )?;
         let doc = arch3d_engine::json_fields::parse(path, &text)?;
         config.effects = serde_json::from_value::<Effects>(doc)
             .map_err(|e| Error::invalid(path, "effects", e.to_string()))?;

@@ -207,7 +207,7 @@ pub fn calibrate_planar(
 ) -> Result<CameraCalibration> {
     if set.views.len() < 3 {
         return Err(Error::solve(format!(
-            "{} views with a board: calibration needs at least 3",
+            "{} views with a board: calibration needs at least 3 (is the board given as inner corners, one fewer than its squares each way?)",
             set.views.len()
         )));
     }

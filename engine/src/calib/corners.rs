@@ -57,7 +57,8 @@ pub struct CornerSet {
 impl CornerSet {
     /// Reads a corners JSON file and checks it against `board`.
     pub fn load(path: &Path, board: &Board) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::CALIBRATION_BYTES)?;
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
         let pattern = root.f64_array::<2>("pattern_inner_corners")?;

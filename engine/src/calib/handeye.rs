@@ -220,7 +220,8 @@ fn text_rotation(path: &Path, field: &str, r: Matrix3<f64>) -> Result<Matrix3<f6
 }
 
 fn numbers(path: &Path) -> Result<Vec<String>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text =
+        crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::DESCRIPTION_BYTES)?;
     Ok(text.split_whitespace().map(str::to_string).collect())
 }
 

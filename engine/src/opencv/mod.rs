@@ -92,7 +92,8 @@ pub struct FileStorage {
 impl FileStorage {
     /// Reads an XML (`<opencv_storage>`) or YAML (`%YAML:1.0`) FileStorage file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text =
+            crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::CALIBRATION_BYTES)?;
         Self::parse(path, &text)
     }
 

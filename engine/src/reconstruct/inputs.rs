@@ -15,7 +15,8 @@ use crate::rig::Rig;
 /// Reads a rig: `arch3d-rig/1` JSON, or an OpenCV FileStorage calibration (XML/YAML) whose
 /// layout is detected from its keys.
 pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text =
+        crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::CALIBRATION_BYTES)?;
     if text.trim_start().starts_with('{') {
         return Rig::from_json_text(path, &text);
     }

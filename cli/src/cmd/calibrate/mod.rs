@@ -129,6 +129,12 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
     if let Some(h) = a.huber.filter(|h| !(*h > 0.0)) {
         return Err(Error::Usage(format!("--huber must be positive, found {h}")));
     }
+    // All outputs or none: a bad --report or --opencv-yaml path must not leave the rig behind.
+    fsutil::check_writable(
+        std::iter::once(a.output.as_path())
+            .chain(a.report.as_deref())
+            .chain(a.opencv_yaml.as_deref()),
+    )?;
 
     let set = corner_set(a.corners.as_deref(), &a.images, &board)?;
     let options = CameraOptions {

@@ -1,0 +1,430 @@
+//! Hostile inputs through the real binary (issue 18): each is refused at once with an error
+//! naming the file and the field and the exit code of its class, leaves no output or temporary
+//! file behind, and never replaces a device or a link it is asked to write to. Endless input
+//! (`/dev/zero`) is refused as a device; a regular file over a reader's size limit is refused
+//! by size (unit-tested in `fsutil`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
+
+/// Exit code, standard error and wall time of `arch3d args` on the CPU path.
+fn run(args: &[&str]) -> (i32, String, Duration) {
+    let t = Instant::now();
+    let out = Command::new(BIN)
+        .args(args)
+        .env("ARCH3D_COMPUTE", "cpu")
+        .output()
+        .expect("run arch3d");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        t.elapsed(),
+    )
+}
+
+/// Asserts a refusal: `code`, every needle in the message, and well under the 10 s a case may
+/// take (each is refused before any real work).
+fn refused(args: &[&str], code: i32, needles: &[&str]) {
+    let (got, err, took) = run(args);
+    assert_eq!(got, code, "{args:?}: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: '{n}' not in: {err}");
+    }
+    assert!(took < Duration::from_secs(10), "{args:?} took {took:?}");
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+/// No temporary file was left in `dir`.
+fn no_leftovers(dir: &Path) {
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .expect("dir")
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+}
+
+/// A binary little-endian PLY of `vertices` (x, y, z as f32) whose header claims `claimed`.
+fn binary_ply(path: &Path, claimed: u64, vertices: &[[f32; 3]]) {
+    let mut bytes = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {claimed}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    .into_bytes();
+    for v in vertices {
+        for c in v {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    std::fs::write(path, bytes).expect("write ply");
+}
+
+/// A binary STL of one triangle (a reference mesh for `report trueness`).
+fn one_triangle_stl(path: &Path) {
+    let mut bytes = vec![0u8; 80];
+    bytes.extend_from_slice(&1u32.to_le_bytes());
+    for v in [
+        [0.0f32, 0.0, 1.0],
+        [0.0, 0.0, 0.0],
+        [10.0, 0.0, 0.0],
+        [0.0, 10.0, 0.0],
+    ] {
+        for c in v {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    bytes.extend_from_slice(&[0, 0]);
+    std::fs::write(path, bytes).expect("write stl");
+}
+
+/// CRC-32 (IEEE) as PNG chunks use it.
+fn crc32(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in data {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// A PNG chunk.
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+    out
+}
+
+#[test]
+fn a_png_declaring_a_huge_size_is_refused_before_decoding() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let png = dir.path().join("huge.png");
+    let mut ihdr = Vec::new();
+    ihdr.extend_from_slice(&30000u32.to_be_bytes());
+    ihdr.extend_from_slice(&30000u32.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit grey
+    let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
+    bytes.extend(chunk(b"IHDR", &ihdr));
+    bytes.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    bytes.extend(chunk(b"IEND", &[]));
+    std::fs::write(&png, bytes).expect("write png");
+    let out = dir.path().join("cam.json");
+    refused(
+        &[
+            "calibrate",
+            "camera",
+            "--images",
+            s(&png),
+            "--board",
+            "9x6",
+            "--square",
+            "25",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["huge.png", "header", "30000x30000"],
+    );
+    assert!(!out.exists());
+    no_leftovers(dir.path());
+}
+
+#[test]
+fn a_board_of_absurd_size_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("cam.json");
+    refused(
+        &[
+            "calibrate",
+            "camera",
+            "--images",
+            "a.png",
+            "--board",
+            "100000x100000",
+            "--square",
+            "25",
+            "-o",
+            s(&out),
+        ],
+        2,
+        &["--board", "100000x100000"],
+    );
+}
+
+#[test]
+fn a_ply_header_claiming_billions_of_vertices_is_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (ply, stl, out) = (
+        dir.path().join("c.ply"),
+        dir.path().join("r.stl"),
+        dir.path().join("t.json"),
+    );
+    binary_ply(&ply, 4_000_000_000, &[[1.0, 1.0, 0.0]]);
+    one_triangle_stl(&stl);
+    refused(
+        &[
+            "report",
+            "trueness",
+            s(&ply),
+            "--reference",
+            s(&stl),
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["c.ply", "element vertex", "4000000000"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_non_finite_vertex_is_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (ply, stl, out) = (
+        dir.path().join("c.ply"),
+        dir.path().join("r.stl"),
+        dir.path().join("t.json"),
+    );
+    binary_ply(&ply, 2, &[[1.0, 1.0, 0.0], [f32::NAN, 1.0, 0.0]]);
+    one_triangle_stl(&stl);
+    refused(
+        &[
+            "report",
+            "trueness",
+            s(&ply),
+            "--reference",
+            s(&stl),
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["c.ply", "vertex 1.x", "not finite"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_endless_file_is_refused_by_every_reader() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("out");
+    let stl = dir.path().join("r.stl");
+    one_triangle_stl(&stl);
+    // As a capture manifest, a rig (JSON or OpenCV), a cloud, a reference mesh.
+    refused(
+        &[
+            "reconstruct",
+            "/dev/zero",
+            "--rig",
+            "rig.json",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["/dev/zero", "device"],
+    );
+    refused(
+        &[
+            "rig",
+            "import",
+            "/dev/zero",
+            "--projector-size",
+            "800x600",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["/dev/zero", "device"],
+    );
+    refused(
+        &[
+            "report",
+            "trueness",
+            "/dev/zero",
+            "--reference",
+            s(&stl),
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["/dev/zero"],
+    );
+    let ply = dir.path().join("c.ply");
+    binary_ply(&ply, 1, &[[1.0, 1.0, 0.0]]);
+    refused(
+        &[
+            "report",
+            "trueness",
+            s(&ply),
+            "--reference",
+            "/dev/zero",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["/dev/zero"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_output_onto_a_device_or_a_link_writes_through_it() {
+    use std::os::unix::fs::FileTypeExt;
+    let args = |out: &str| {
+        [
+            "chessboard-pattern",
+            "--projector",
+            "160x120",
+            "--board",
+            "5x4",
+            "--square",
+            "20",
+            "--origin",
+            "30,30",
+            "-o",
+        ]
+        .into_iter()
+        .map(String::from)
+        .chain([out.to_string()])
+        .collect::<Vec<_>>()
+    };
+    let run_args = |a: Vec<String>| run(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let (code, err, _) = run_args(args("/dev/null"));
+    assert_eq!(code, 0, "{err}");
+    let m = std::fs::symlink_metadata("/dev/null").expect("/dev/null");
+    assert!(
+        m.file_type().is_char_device(),
+        "/dev/null is still a device"
+    );
+    let dir = tempfile::tempdir().expect("temp dir");
+    let target = dir.path().join("board.png");
+    let link = dir.path().join("link.png");
+    std::os::unix::fs::symlink(&target, &link).expect("symlink");
+    let (code, err, _) = run_args(args(s(&link)));
+    assert_eq!(code, 0, "{err}");
+    assert!(std::fs::symlink_metadata(&link)
+        .expect("link")
+        .file_type()
+        .is_symlink());
+    assert!(std::fs::read(&target)
+        .expect("target")
+        .starts_with(b"\x89PNG"));
+    no_leftovers(dir.path());
+}
+
+/// The folder of the shared data.
+fn shared() -> PathBuf {
+    std::env::var_os("ARCH3D_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+}
+
+/// `tests/data/skull_gray.capture.json` edited by `edit`, its frames found where they are.
+fn edited_skull(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> PathBuf {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let text =
+        std::fs::read_to_string(repo.join("tests/data/skull_gray.capture.json")).expect("manifest");
+    let mut m: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let root = m["frames_root"]
+        .as_str()
+        .expect("frames_root")
+        .replace("shared:", "");
+    m["frames_root"] = shared().join(root).display().to_string().into();
+    edit(&mut m);
+    let path = dir.join("capture.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&m).expect("json")).expect("write");
+    path
+}
+
+fn skull_rig() -> PathBuf {
+    shared().join("data/structured-light/slstudio-skull/calibration.xml")
+}
+
+#[test]
+fn a_decode_knob_out_of_range_is_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("c.ply");
+    for (knob, value) in [
+        ("fit_lines", 1_000_000u64),
+        ("fit_lines", 0),
+        ("fit_lines", 4),
+        ("search_radius", 0),
+    ] {
+        let m = edited_skull(dir.path(), |m| m["decode"][knob] = value.into());
+        refused(
+            &[
+                "reconstruct",
+                s(&m),
+                "--rig",
+                s(&skull_rig()),
+                "-o",
+                s(&out),
+            ],
+            3,
+            &["capture.json", &format!("decode.{knob}")],
+        );
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn two_cameras_of_one_name_are_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("c.ply");
+    let m = edited_skull(dir.path(), |m| {
+        let cam = m["cameras"][0].clone();
+        m["cameras"].as_array_mut().expect("cameras").push(cam);
+    });
+    refused(
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&skull_rig()),
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["capture.json", "cameras[1].name", "cam0"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_bad_report_path_leaves_no_cloud_behind() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("c.ply");
+    let m = edited_skull(dir.path(), |_| {});
+    let report = dir.path().join("no/such/folder/r.json");
+    refused(
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&skull_rig()),
+            "-o",
+            s(&out),
+            "--report",
+            s(&report),
+        ],
+        3,
+        &["no/such/folder/r.json"],
+    );
+    assert!(!out.exists(), "the cloud was written without its report");
+    no_leftovers(dir.path());
+}
