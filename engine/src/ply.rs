@@ -254,7 +254,17 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
             }
         }
         _ => {
-            let stride: usize = props.iter().filter_map(|(t, _)| scalar_size(t)).sum();
+            let mut sizes = Vec::with_capacity(props.len());
+            for (ty, name) in &props {
+                let size = scalar_size(ty).ok_or_else(|| {
+                    bad(&format!("property {name}"), format!("unknown type '{ty}'"))
+                })?;
+                sizes.push(size);
+            }
+            let stride: usize = sizes.iter().sum();
+            if stride == 0 {
+                return Err(bad("element vertex", "no vertex properties".into()));
+            }
             if stride.saturating_mul(count) as u64 > file_len {
                 return Err(bad(
                     "element vertex",
@@ -269,8 +279,7 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
             for rec in buf.chunks_exact(stride) {
                 let mut at = 0;
                 let mut row = Vec::with_capacity(props.len());
-                for (ty, _) in &props {
-                    let s = scalar_size(ty).unwrap_or(4);
+                for ((ty, _), s) in props.iter().zip(&sizes) {
                     row.push(decode(ty, &rec[at..at + s], enc));
                     at += s;
                 }
