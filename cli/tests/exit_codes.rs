@@ -162,7 +162,8 @@ fn the_patterns_listing_reads_back() {
     assert_eq!(
         listing.codec,
         arch3d_engine::patterns::Codec::GrayInverse {
-            axes: arch3d_engine::patterns::Axes::Columns
+            axes: arch3d_engine::patterns::Axes::Columns,
+            step: 1,
         }
     );
     assert_eq!(

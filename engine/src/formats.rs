@@ -171,6 +171,7 @@ pub(crate) mod tests {
             format: crate::patterns::PatternsListing::FORMAT.into(),
             codec: crate::patterns::Codec::GrayInverse {
                 axes: crate::patterns::Axes::Both,
+                step: 1,
             },
             projector: crate::patterns::ProjectorSize {
                 width: 800,

@@ -59,15 +59,23 @@ pub enum Codec {
         /// Axes coded.
         #[serde(default)]
         axes: Axes,
+        /// Projector pixels per pattern pixel along each axis (OpenCV's `graycode_step`): the
+        /// code counts blocks of `step` × `step` projector pixels, and a decoded coordinate is
+        /// `step` × the pattern coordinate (see [`Codec::plans`]).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        step: u32,
     },
     /// White, black, then Gray code without inverses (SLStudio's layout).
     GrayReference {
         /// Axes coded.
         #[serde(default)]
         axes: Axes,
-        /// Least significant bits not projected (stripes 2^skip_lsb pixels wide).
+        /// Least significant bits not projected (stripes 2^skip_lsb pattern pixels wide).
         #[serde(default)]
         skip_lsb: u32,
+        /// Projector pixels per pattern pixel, as for `gray-inverse`.
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        step: u32,
     },
     /// White, black, Gray code of half periods, then N phase shifts (Arch3D).
     GrayPhase {
@@ -89,6 +97,16 @@ pub enum Codec {
         /// Shifts per sequence (at least 3).
         steps: u32,
     },
+}
+
+/// The default Gray-code step.
+fn one() -> u32 {
+    1
+}
+
+/// Whether a step is the default (left out of the JSON).
+fn is_one(step: &u32) -> bool {
+    *step == 1
 }
 
 /// Thresholds and search limits of the decoder, in 8-bit levels whatever the bit depth.
@@ -196,6 +214,10 @@ impl Codec {
 
     /// Checks the parameters; the message names the parameter.
     pub fn validate(&self) -> Result<(), String> {
+        let step = self.step();
+        if !(1..=64).contains(&step) {
+            return Err(format!("step {step} is not in 1..=64 projector pixels"));
+        }
         match *self {
             Codec::GrayReference { skip_lsb, .. } if skip_lsb > 8 => {
                 Err(format!("skip_lsb {skip_lsb} is more than 8"))
@@ -224,20 +246,33 @@ impl Codec {
 
     fn axes(&self) -> Axes {
         match *self {
-            Codec::GrayInverse { axes }
+            Codec::GrayInverse { axes, .. }
             | Codec::GrayReference { axes, .. }
             | Codec::GrayPhase { axes, .. }
             | Codec::TwoFrequencyPhase { axes, .. } => axes,
         }
     }
 
-    /// Projector pixels per Gray stripe.
-    fn stripe_width(&self) -> u32 {
+    /// Projector pixels per pattern pixel (1 but for a Gray codec with a step).
+    fn step(&self) -> u32 {
+        match *self {
+            Codec::GrayInverse { step, .. } | Codec::GrayReference { step, .. } => step,
+            _ => 1,
+        }
+    }
+
+    /// Pattern pixels per Gray stripe.
+    fn pattern_stripe_width(&self) -> u32 {
         match *self {
             Codec::GrayReference { skip_lsb, .. } => 1 << skip_lsb,
             Codec::GrayPhase { period, .. } => period / 2,
             _ => 1,
         }
+    }
+
+    /// Projector pixels per Gray stripe.
+    fn stripe_width(&self) -> u32 {
+        self.step() * self.pattern_stripe_width()
     }
 
     fn gray_bits(&self, extent: u32) -> u32 {
@@ -308,9 +343,11 @@ impl Codec {
         starts
             .into_iter()
             .map(|(axis, first)| {
-                let extent = Self::extent(axis, width, height);
-                let sw = self.stripe_width();
-                let bits = self.gray_bits(extent);
+                // Decoded in pattern pixels (centres at integers), then scaled by the step.
+                let step = self.step();
+                let bits = self.gray_bits(Self::extent(axis, width, height));
+                let extent = Self::extent(axis, width, height).div_ceil(step);
+                let sw = self.pattern_stripe_width();
                 let mut plan = AxisPlan {
                     kind: AxisKind::Gray as u32,
                     white,
@@ -334,7 +371,8 @@ impl Codec {
                     fit_lines: params.fit_lines,
                     min_modulation_ratio: params.min_modulation_ratio,
                     max_stripe_offset: params.max_stripe_offset * sw as f32,
-                    pad: [0; 2],
+                    coord_scale: step as f32,
+                    pad: 0,
                 };
                 match *self {
                     Codec::GrayPhase { period, steps, .. } => {
@@ -536,13 +574,18 @@ mod tests {
     #[test]
     fn frame_counts_match_the_real_layouts() {
         assert_eq!(
-            Codec::GrayInverse { axes: Axes::Both }.frame_count(1024, 768),
+            Codec::GrayInverse {
+                axes: Axes::Both,
+                step: 1,
+            }
+            .frame_count(1024, 768),
             42
         );
         assert_eq!(
             Codec::GrayReference {
                 axes: Axes::Columns,
-                skip_lsb: 1
+                skip_lsb: 1,
+                step: 1,
             }
             .frame_count(1824, 1140),
             12
@@ -570,7 +613,10 @@ mod tests {
 
     #[test]
     fn opencv_order_is_columns_then_rows_then_white_black() {
-        let c = Codec::GrayInverse { axes: Axes::Both };
+        let c = Codec::GrayInverse {
+            axes: Axes::Both,
+            step: 1,
+        };
         let f = |i| c.frame(i, 1024, 768).unwrap().name;
         assert_eq!(f(0), "col-gray00");
         assert_eq!(f(1), "col-gray00-inv");

@@ -46,7 +46,8 @@ struct Plan {
     fit_lines: u32,
     min_modulation_ratio: f32,
     max_stripe_offset: f32,
-    pad: vec2<u32>,
+    coord_scale: f32,   // pattern coordinate -> projector coordinate (the Gray-code step)
+    pad: u32,
 }
 
 const KIND_GRAY: u32 = 0u;
@@ -197,7 +198,7 @@ fn classify(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
     if (o < 0) { return; }
     let r = phase_pixel(p);
     if (r.y > 0.0) {
-        coord[o] = r.x;
+        coord[o] = r.x * plan.coord_scale;
         quality[o] = r.y;
     } else {
         coord[o] = bitcast<f32>(0x7fc00000u);
@@ -416,12 +417,12 @@ fn refine(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups)
         }
         let det = determinant(m);
         if (abs(det) > 1e-9) {
-            coord[o] = determinant(mat3x3<f32>(r, m[1], m[2])) / det;
+            coord[o] = determinant(mat3x3<f32>(r, m[1], m[2])) / det * plan.coord_scale;
             quality[o] = contrast;
             return;
         }
     }
     if (lo.first == 2u && hi.first == 2u) { return; }
-    coord[o] = f32(c) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0);
+    coord[o] = (f32(c) * plan.stripe_width + 0.5 * (plan.stripe_width - 1.0)) * plan.coord_scale;
     quality[o] = 0.5 * contrast;
 }

@@ -107,10 +107,14 @@ fn decode_matches_cpu_mirror_on_random_frames() {
     let kernel = DecodeKernel::new(&ctx).expect("decode kernel");
     let proj = (320, 240);
     let codecs = [
-        Codec::GrayInverse { axes: Axes::Both },
+        Codec::GrayInverse {
+            axes: Axes::Both,
+            step: 1,
+        },
         Codec::GrayReference {
             axes: Axes::Both,
             skip_lsb: 1,
+            step: 1,
         },
         Codec::GrayPhase {
             axes: Axes::Columns,

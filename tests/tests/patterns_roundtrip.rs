@@ -103,11 +103,18 @@ fn phase_codecs_decode_to_the_rendered_coordinates() {
 #[test]
 fn gray_codecs_decode_to_the_rendered_coordinates() {
     for (codec, stripe_px) in [
-        (Codec::GrayInverse { axes: Axes::Both }, 1.0),
+        (
+            Codec::GrayInverse {
+                axes: Axes::Both,
+                step: 1,
+            },
+            1.0,
+        ),
         (
             Codec::GrayReference {
                 axes: Axes::Both,
                 skip_lsb: 1,
+                step: 1,
             },
             2.0,
         ),

@@ -158,7 +158,10 @@ fn decode(stack: &FrameStack, codec: &Codec) -> Vec<AxisDecode> {
 }
 
 fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
-    let codec = Codec::GrayInverse { axes: Axes::Both };
+    let codec = Codec::GrayInverse {
+        axes: Axes::Both,
+        step: 1,
+    };
     let cam = camera();
     let mut views = Vec::new();
     let mut decoded = Vec::new();
@@ -273,9 +276,10 @@ fn kamino410_moreno_taubin_corners_fit_its_projector() {
         &board,
     )
     .expect("board in graycode_40");
+    let (pw, ph) = m.projector_size;
     let plans: Vec<_> = m
         .codec
-        .plans(1024, 768, &m.decode)
+        .plans(pw, ph, &m.decode)
         .into_iter()
         .map(|(_, p)| p)
         .collect();
@@ -297,14 +301,15 @@ fn kamino410_moreno_taubin_corners_fit_its_projector() {
         &shared("data/structured-light/kamino410-procam-capture0/calibration_result.xml"),
         SizeOverrides {
             camera: None,
-            projector: Some((1024, 768)),
+            projector: Some(m.projector_size),
         },
     )
     .unwrap();
     let proj = rig.projector.as_ref().unwrap().model;
     let (_, rms) = board_pose(&proj, &board, &mapped).unwrap();
-    // Through the file's full chain (camera pose, then its roration/translation) the corners
-    // land hundreds of pixels off: see kamino410_plane.rs for that inconsistency of the file.
+    // Through the file's full chain (camera pose, then its roration/translation): with the
+    // manifest's Gray-code step the decoded corners are the calibration's projector pixels
+    // (read as they are, without the step, they land 643 px off; SOURCE.md).
     let (cam_pose, cam_rms) = board_pose(&rig.cameras[0].model, &board, &corners).unwrap();
     let chain: Vec<f64> = (0..board.corner_count())
         .filter_map(|k| {
@@ -320,6 +325,11 @@ fn kamino410_moreno_taubin_corners_fit_its_projector() {
         (chain.iter().sum::<f64>() / chain.len().max(1) as f64).sqrt()
     );
     assert!(rms <= 1.0, "RMS {rms}");
+    let chain_rms = (chain.iter().sum::<f64>() / chain.len().max(1) as f64).sqrt();
+    // SOURCE.md measures 2.6 px with OpenCV's corners and poses; the board pose from 63
+    // corners and the calibration's own 0.86 px RMS allow a few pixels, not hundreds.
+    assert_eq!(chain.len(), board.corner_count());
+    assert!(chain_rms <= 4.0, "chain RMS {chain_rms} px");
 }
 
 /// One 8-bit camera image of the plane at `pose`, each pixel the mean of 6×6 samples of

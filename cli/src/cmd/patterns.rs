@@ -38,6 +38,10 @@ pub(crate) struct PatternsArgs {
     /// gray-reference: least significant bits not projected.
     #[arg(long, default_value_t = 0)]
     skip_lsb: u32,
+    /// gray-inverse, gray-reference: projector pixels per pattern pixel (OpenCV's
+    /// graycode_step).
+    #[arg(long, default_value_t = 1)]
+    step: u32,
     /// gray-phase: period in projector pixels.
     #[arg(long, default_value_t = 16)]
     period: u32,
@@ -81,10 +85,11 @@ fn codec_from(a: &PatternsArgs) -> Result<Codec> {
         AxesArg::Both => Axes::Both,
     };
     let codec = match a.codec {
-        CodecName::GrayInverse => Codec::GrayInverse { axes },
+        CodecName::GrayInverse => Codec::GrayInverse { axes, step: a.step },
         CodecName::GrayReference => Codec::GrayReference {
             axes,
             skip_lsb: a.skip_lsb,
+            step: a.step,
         },
         CodecName::GrayPhase => Codec::GrayPhase {
             axes,

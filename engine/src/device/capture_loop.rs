@@ -270,6 +270,7 @@ mod tests {
         ScanPlan {
             codec: Codec::GrayInverse {
                 axes: Axes::Columns,
+                step: 1,
             },
             decode: DecodeParams::default(),
             stage_steps: vec![[100, -20], [300, 40]],

@@ -76,6 +76,7 @@ pub(crate) const PLAN_FIELDS: &[(&str, usize)] = host_fields!(
         fit_lines,
         min_modulation_ratio,
         max_stripe_offset,
+        coord_scale,
         pad
     ]
 );

@@ -103,8 +103,11 @@ pub struct AxisPlan {
     /// Gray + phase: farthest an unwrapped coordinate may lie from its Gray stripe's centre,
     /// projector pixels (a Gray code read wrongly lands it farther). 0 = no test.
     pub max_stripe_offset: f32,
+    /// Factor from the decoded pattern coordinate to the projector coordinate written out
+    /// (the Gray-code step; 1 when pattern and projector pixels are one).
+    pub coord_scale: f32,
     /// Padding to the uniform buffer's 16-byte multiple.
-    pub pad: [u32; 2],
+    pub pad: u32,
 }
 
 impl AxisPlan {

@@ -17,6 +17,7 @@ fn gray_plan(bits: u32) -> AxisPlan {
         search_radius: 8,
         fit_lines: 3,
         shadow_threshold: 10.0,
+        coord_scale: 1.0,
         ..bytemuck::Zeroable::zeroed()
     }
 }

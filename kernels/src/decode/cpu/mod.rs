@@ -282,7 +282,8 @@ impl<'a> BandDecoder<'a> {
             let p0 = first + b * CLASSIFY_BLOCK;
             for (j, code) in own.iter().enumerate() {
                 if *code != INVALID {
-                    (coord[j], quality[j]) = m.refine(codes, fits, p0 + j);
+                    let (c, q) = m.refine(codes, fits, p0 + j);
+                    (coord[j], quality[j]) = (c * plan.coord_scale, q);
                 }
             }
         }

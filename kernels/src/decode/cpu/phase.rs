@@ -50,7 +50,8 @@ impl<T: Level> Mirror<'_, T> {
             for (j, (c, q)) in coord.iter_mut().zip(quality.iter_mut()).enumerate() {
                 let cue = cue.as_ref().map_or((0.0, 0.0), |k| (k.s[j], k.c[j]));
                 let fine = (fine.s[j], fine.c[j], fine.amp[j]);
-                (*c, *q) = self.phase_pixel(p0 + j, stripes[j], fine, cue);
+                let (u, quality) = self.phase_pixel(p0 + j, stripes[j], fine, cue);
+                (*c, *q) = (u * plan.coord_scale, quality);
             }
         }
     }
