@@ -66,13 +66,18 @@ fn binary_ply(path: &Path, claimed: u64, vertices: &[[f32; 3]]) {
 
 /// A binary STL of one triangle (a reference mesh for `report trueness`).
 fn one_triangle_stl(path: &Path) {
+    triangle_stl(path, 10.0);
+}
+
+/// A binary STL of one right triangle with legs of `side` mm.
+fn triangle_stl(path: &Path, side: f32) {
     let mut bytes = vec![0u8; 80];
     bytes.extend_from_slice(&1u32.to_le_bytes());
     for v in [
         [0.0f32, 0.0, 1.0],
         [0.0, 0.0, 0.0],
-        [10.0, 0.0, 0.0],
-        [0.0, 10.0, 0.0],
+        [side, 0.0, 0.0],
+        [0.0, side, 0.0],
     ] {
         for c in v {
             bytes.extend_from_slice(&c.to_le_bytes());
@@ -427,4 +432,139 @@ fn a_bad_report_path_leaves_no_cloud_behind() {
     );
     assert!(!out.exists(), "the cloud was written without its report");
     no_leftovers(dir.path());
+}
+
+#[test]
+fn trueness_cost_grows_with_points_and_triangles_not_area_or_distance() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (ply, stl, out) = (
+        dir.path().join("c.ply"),
+        dir.path().join("r.stl"),
+        dir.path().join("t.json"),
+    );
+    // One triangle of 10 m legs (25 samples per mm² would be 1.25e9), and a cloud of 137,000
+    // points (a view's worth) 1 m above it and beside it.
+    triangle_stl(&stl, 10_000.0);
+    let cloud: Vec<[f32; 3]> = (0..137_000)
+        .map(|i| [20_000.0 + (i % 370) as f32, (i / 370) as f32, 1000.0])
+        .collect();
+    binary_ply(&ply, cloud.len() as u64, &cloud);
+    let (code, err, took) = run(&[
+        "report",
+        "trueness",
+        s(&ply),
+        "--reference",
+        s(&stl),
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(took < Duration::from_secs(10), "took {took:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).expect("report")).expect("json");
+    // The nearest reference point of (20000 + a, b, 1000) is on the hypotenuse or a corner:
+    // every distance is at least the height of 1000 mm.
+    assert!(
+        report["mean_abs_mm"].as_f64().expect("mean") >= 1000.0,
+        "{report}"
+    );
+}
+
+fn kamino_xml() -> PathBuf {
+    shared().join("data/structured-light/kamino410-procam-capture0/calibration_result.xml")
+}
+
+#[test]
+fn a_calibration_with_a_zero_focal_length_is_refused_at_import() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = std::fs::read_to_string(kamino_xml()).expect("xml");
+    // The first number of cam_int's data is fx.
+    let at = text.find("<cam_int").expect("cam_int");
+    let data = at + text[at..].find("<data>").expect("data") + "<data>".len();
+    let end = data
+        + text[data..]
+            .find(|c: char| c.is_ascii_digit())
+            .expect("a number");
+    let stop = end
+        + text[end..]
+            .find(|c: char| c.is_whitespace())
+            .expect("number end");
+    let bad = format!("{}0.{}", &text[..end], &text[stop..]);
+    let xml = dir.path().join("fx0.xml");
+    std::fs::write(&xml, bad).expect("write");
+    let out = dir.path().join("rig.json");
+    refused(
+        &[
+            "rig",
+            "import",
+            s(&xml),
+            "--projector-size",
+            "2048x1536",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["fx0.xml", "cam_int", "focal"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_size_the_file_stores_is_not_overridden_silently() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("rig.json");
+    // The file stores the camera's 1280x1024 (img_shape).
+    refused(
+        &[
+            "rig",
+            "import",
+            s(&kamino_xml()),
+            "--camera-size",
+            "640x480",
+            "--projector-size",
+            "2048x1536",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &[
+            "calibration_result.xml",
+            "img_shape",
+            "1280x1024",
+            "640x480",
+        ],
+    );
+    // It does not store the projector's: without it the flag to give is named.
+    refused(
+        &["rig", "import", s(&kamino_xml()), "-o", s(&out)],
+        3,
+        &["--projector-size"],
+    );
+    assert!(!out.exists());
+    // A JSON rig's projector size is the rig's own: another one given is refused too.
+    let (code, err, _) = run(&[
+        "rig",
+        "import",
+        s(&kamino_xml()),
+        "--projector-size",
+        "2048x1536",
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let m = edited_skull(dir.path(), |_| {});
+    refused(
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&out),
+            "--projector-size",
+            "800x600",
+            "-o",
+            s(&dir.path().join("c.ply")),
+        ],
+        3,
+        &["rig.json", "projector", "800x600"],
+    );
 }

@@ -118,6 +118,13 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
         total.normals_s,
         write_s
     );
+    if points.is_empty() {
+        // The cloud is kept (an empty cloud is a valid answer), but the user is told why.
+        eprintln!(
+            "arch3d: warning: no point reconstructed: every pixel was dark (white − black ≤ decode.shadow_threshold = {}) or failed its decode; check the manifest's decode thresholds and the exposure",
+            manifest.decode.shadow_threshold
+        );
+    }
     Ok(())
 }
 

@@ -137,9 +137,6 @@ fn size(
     given: Option<(u32, u32)>,
     what: &str,
 ) -> Result<(u32, u32)> {
-    if let Some(s) = given {
-        return Ok(s);
-    }
     let as_size = |key: &str, v: f64| -> Result<u32> {
         if v >= 1.0 && v.fract() == 0.0 && v < 1e6 {
             Ok(v as u32)
@@ -151,20 +148,40 @@ fn size(
             ))
         }
     };
-    match keys {
-        SizeKeys::WidthHeight(w, h) => Ok((
-            as_size(w, fs.numbers(w, 1)?[0])?,
-            as_size(h, fs.numbers(h, 1)?[0])?,
-        )),
+    let (key, stored) = match keys {
+        SizeKeys::WidthHeight(w, h) => (
+            w,
+            (
+                as_size(w, fs.numbers(w, 1)?[0])?,
+                as_size(h, fs.numbers(h, 1)?[0])?,
+            ),
+        ),
         SizeKeys::RowsCols(k) => {
             let v = fs.numbers(k, 2)?;
-            Ok((as_size(k, v[1])?, as_size(k, v[0])?))
+            (k, (as_size(k, v[1])?, as_size(k, v[0])?))
         }
-        SizeKeys::Absent => Err(Error::invalid(
+        SizeKeys::Absent => {
+            return given.ok_or_else(|| {
+                Error::invalid(
+                    &fs.path,
+                    format!("{what} size"),
+                    format!("not stored in this file: give it with --{what}-size WIDTHxHEIGHT"),
+                )
+            })
+        }
+    };
+    // A size the file stores is the calibration's: another one given is a mistake, not an
+    // override.
+    match given {
+        Some(g) if g != stored => Err(Error::invalid(
             &fs.path,
-            format!("{what} size"),
-            "not stored in this file: give it on the command line",
+            key,
+            format!(
+                "the file stores a {what} of {}x{}, but {}x{} was given (--{what}-size is for files that lack it)",
+                stored.0, stored.1, g.0, g.1
+            ),
         )),
+        _ => Ok(stored),
     }
 }
 
@@ -179,6 +196,13 @@ pub fn import_procam(
     let (pw, ph) = size(fs, layout.projector_size, sizes.projector, "projector")?;
     let model = |m: &str, d: &str, w: u32, h: u32| -> Result<PinholeModel> {
         let (fx, fy, cx, cy) = fs.camera_matrix(m)?;
+        if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite()) {
+            return Err(Error::invalid(
+                &fs.path,
+                m,
+                format!("focal lengths fx {fx}, fy {fy} must be positive"),
+            ));
+        }
         Ok(PinholeModel {
             width: w,
             height: h,

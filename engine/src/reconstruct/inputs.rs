@@ -17,8 +17,25 @@ use crate::rig::Rig;
 pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
     let text =
         crate::fsutil::read_to_string_limited(path, crate::fsutil::limits::CALIBRATION_BYTES)?;
-    if text.trim_start().starts_with('{') {
-        return Rig::from_json_text(path, &text);
+    let is_json = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+    if is_json || text.trim_start().starts_with('{') {
+        let rig = Rig::from_json_text(path, &text)?;
+        // The sizes an arch3d rig stores are the calibration's: another one is a mistake.
+        if let (Some((w, h)), Some(p)) = (sizes.projector, &rig.projector) {
+            if (p.model.width, p.model.height) != (w, h) {
+                return Err(Error::invalid(
+                    path,
+                    "projector.model.width",
+                    format!(
+                        "the rig's projector is {}x{}, but {w}x{h} was given (the capture's projector or --projector-size)",
+                        p.model.width, p.model.height
+                    ),
+                ));
+            }
+        }
+        return Ok(rig);
     }
     let fs = FileStorage::parse(path, &text)?;
     let layout = opencv::detect_layout(&fs)?;

@@ -96,22 +96,36 @@ impl Grid {
     fn flat(&self, i: [usize; 3]) -> usize {
         (i[2] * self.dims[1] + i[1]) * self.dims[0] + i[0]
     }
-    /// Visits the items of the cells within `ring` cells of p's cell (Chebyshev shell `ring`).
+    /// Visits the items of the cells within `ring` cells of p's cell (Chebyshev shell `ring`),
+    /// in z, y, x order; only the shell's own cells are visited (6·(2r+1)² of them, not the
+    /// (2r+1)³ of the block).
     fn shell(&self, p: &Point3<f64>, ring: usize, mut f: impl FnMut(u32)) {
         let c = self.index(p);
         let r = ring as isize;
+        let in_grid = |k: usize, q: isize| q >= 0 && q < self.dims[k] as isize;
         for dz in -r..=r {
+            let z = c[2] as isize + dz;
+            if !in_grid(2, z) {
+                continue;
+            }
             for dy in -r..=r {
-                for dx in -r..=r {
-                    if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                let y = c[1] as isize + dy;
+                if !in_grid(1, y) {
+                    continue;
+                }
+                // Inside the shell's z and y faces every x is on the shell; elsewhere only the
+                // two x faces are.
+                let full = dz.abs() == r || dy.abs() == r;
+                let step = if full || r == 0 { 1 } else { 2 * r as usize };
+                for dx in (-r..=r).step_by(step) {
+                    let x = c[0] as isize + dx;
+                    if !in_grid(0, x) {
                         continue;
                     }
-                    let q = [c[0] as isize + dx, c[1] as isize + dy, c[2] as isize + dz];
-                    if (0..3).any(|k| q[k] < 0 || q[k] >= self.dims[k] as isize) {
-                        continue;
-                    }
-                    let key = self.flat([q[0] as usize, q[1] as usize, q[2] as usize]);
-                    if let Some(items) = self.cells.get(&key) {
+                    if let Some(items) = self
+                        .cells
+                        .get(&self.flat([x as usize, y as usize, z as usize]))
+                    {
                         for &i in items {
                             f(i);
                         }
@@ -120,6 +134,23 @@ impl Grid {
             }
         }
     }
+
+    /// A lower bound on the distance from `p` to anything in a cell beyond `ring` shells of
+    /// p's cell: along some axis such a cell lies `ring` cells past p's own, on top of how far
+    /// p lies outside the grid along each axis.
+    fn beyond(&self, p: &Point3<f64>, ring: usize) -> f64 {
+        let gap: [f64; 3] = [0, 1, 2].map(|k| {
+            let lo = self.origin[k];
+            let hi = lo + self.dims[k] as f64 * self.cell;
+            (lo - p[k]).max(p[k] - hi).max(0.0)
+        });
+        let all: f64 = gap.iter().map(|g| g * g).sum();
+        (0..3)
+            .map(|k| all - gap[k] * gap[k] + (gap[k] + ring as f64 * self.cell).powi(2))
+            .fold(f64::INFINITY, f64::min)
+            .sqrt()
+    }
+
     fn max_ring(&self) -> usize {
         self.dims.iter().copied().max().unwrap_or(1)
     }
@@ -175,8 +206,8 @@ impl<'a> Reference<'a> {
                     best = Some((d, q, t as usize));
                 }
             });
-            // Everything beyond this shell is at least `ring` cells away.
-            if best.is_some_and(|(d, _, _)| d <= ring as f64 * grid.cell) {
+            // Everything beyond this shell is at least `beyond` away.
+            if best.is_some_and(|(d, _, _)| d <= grid.beyond(p, ring)) {
                 return best;
             }
         }
@@ -263,20 +294,31 @@ impl TruenessReport {
         }
     }
 
-    /// A short human summary.
+    /// A short human summary: distances in µm below a millimetre, in mm above.
     pub fn summary(&self) -> String {
         format!(
-            "{} points: RMS {:.1} µm, mean |d| {:.1} µm, bias {:+.1} µm, p90 {:.1} µm; within ±25/50/100 µm: {:.1} / {:.1} / {:.1} %; reference covered {:.1} %",
+            "{} points: RMS {}, mean |d| {}, bias {}, p90 {}; within ±25/50/100 µm: {:.1} / {:.1} / {:.1} %; reference covered {:.1} %",
             self.points,
-            1e3 * self.rms_mm,
-            1e3 * self.mean_abs_mm,
-            1e3 * self.mean_signed_mm,
-            1e3 * self.abs_percentiles_mm[1],
+            length(self.rms_mm, false),
+            length(self.mean_abs_mm, false),
+            length(self.mean_signed_mm, true),
+            length(self.abs_percentiles_mm[1], false),
             100.0 * self.within[0],
             100.0 * self.within[1],
             100.0 * self.within[2],
             100.0 * self.coverage
         )
+    }
+}
+
+/// `mm` for a person: µm to 0.1 below a millimetre, mm to 0.001 above; with `signed` a sign
+/// always.
+fn length(mm: f64, signed: bool) -> String {
+    match (mm.abs() < 1.0, signed) {
+        (true, false) => format!("{:.1} µm", 1e3 * mm),
+        (true, true) => format!("{:+.1} µm", 1e3 * mm),
+        (false, false) => format!("{mm:.3} mm"),
+        (false, true) => format!("{mm:+.3} mm"),
     }
 }
 
@@ -447,6 +489,9 @@ pub fn trueness_with_coverage(
     }
 }
 
+/// The densest coverage lattice of one triangle: 64 samples a side (2,080 samples).
+const MAX_LATTICE: usize = 64;
+
 /// The share of `target`'s area within `options.coverage_radius_mm` of some point: the surface
 /// is sampled at `options.coverage_density_per_mm2`, each sample standing for its area.
 pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &TruenessOptions) -> f64 {
@@ -458,7 +503,10 @@ pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &Truenes
     for t in 0..target.triangles.len() {
         let [a, b, c] = target.corners(t);
         let area = target.area(t);
-        let k = ((area * options.coverage_density_per_mm2).sqrt().ceil() as usize).max(1);
+        // At most MAX_LATTICE² / 2 samples a triangle, so that the cost grows with the
+        // triangles and not with their area (a reference of a few huge triangles).
+        let k = ((area * options.coverage_density_per_mm2).sqrt().ceil() as usize)
+            .clamp(1, MAX_LATTICE);
         // A k×k barycentric lattice of sample points, each standing for area / k².
         for i in 0..k {
             for j in 0..k - i {
@@ -488,5 +536,99 @@ pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &Truenes
         covered / total
     } else {
         0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bumpy 20 × 20 mm sheet of 800 triangles.
+    fn sheet() -> TriangleMesh {
+        let mut m = TriangleMesh::default();
+        let n = 21;
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = (i as f64, j as f64);
+                m.vertices
+                    .push(Point3::new(x, y, 0.3 * (x / 3.0).sin() * (y / 4.0).cos()));
+            }
+        }
+        for j in 0..n - 1 {
+            for i in 0..n - 1 {
+                let k = (j * n + i) as u32;
+                let n = n as u32;
+                m.triangles.push([k, k + 1, k + n + 1]);
+                m.triangles.push([k, k + n + 1, k + n]);
+            }
+        }
+        m
+    }
+
+    /// The nearest point by visiting every triangle.
+    fn brute_force(m: &TriangleMesh, p: &Point3<f64>) -> f64 {
+        (0..m.triangles.len())
+            .map(|t| {
+                let [a, b, c] = m.corners(t);
+                (p - closest_on_triangle(p, &a, &b, &c)).norm()
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Near and far points alike get the exact nearest distance (the far ones, outside the
+    /// grids, by the bound that counts how far outside they are).
+    #[test]
+    fn closest_is_exact_near_and_far() {
+        let m = sheet();
+        let r = Reference::new(&m);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for scale in [1.0, 30.0, 1e4] {
+            for _ in 0..200 {
+                let p = Point3::new(
+                    10.0 + scale * (next() - 0.5),
+                    10.0 + scale * (next() - 0.5),
+                    scale * (next() - 0.5),
+                );
+                let (d, _, _) = r.closest(&p).expect("a nearest triangle");
+                let want = brute_force(&m, &p);
+                assert!(
+                    (d.abs() - want).abs() <= 1e-9 * want.max(1.0),
+                    "{p:?}: {d} vs {want}"
+                );
+            }
+        }
+    }
+
+    /// One triangle of half a square metre is sampled at most 2,080 times, not 25 per mm², and
+    /// its covered share stays area-weighted.
+    #[test]
+    fn coverage_of_a_huge_triangle_is_bounded_and_area_weighted() {
+        let mut m = TriangleMesh::default();
+        m.vertices = vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1000.0, 0.0, 0.0),
+            Point3::new(0.0, 1000.0, 0.0),
+        ];
+        m.triangles = vec![[0, 1, 2]];
+        // Points on a 1-mm grid over the half x < 500 of the triangle.
+        let mut points = Vec::new();
+        for i in 0..500 {
+            for j in 0..1000 - i {
+                points.push(Point3::new(i as f64 + 0.5, j as f64 + 0.5, 0.0));
+            }
+        }
+        let options = TruenessOptions {
+            coverage_radius_mm: 8.0,
+            ..TruenessOptions::default()
+        };
+        let share = coverage(&points, &m, &options);
+        // The half x < 500 of the triangle holds 3/4 of its area.
+        assert!((share - 0.75).abs() < 0.03, "coverage {share}");
     }
 }
