@@ -568,3 +568,132 @@ fn a_size_the_file_stores_is_not_overridden_silently() {
         &["rig.json", "projector", "800x600"],
     );
 }
+
+fn stereo_samples() -> PathBuf {
+    shared().join("data/calibration/opencv-samples-stereo")
+}
+
+#[test]
+fn an_implausible_stereo_pair_is_refused_saying_why() {
+    let d = stereo_samples();
+    let side = |name: &str, order: &[u32]| -> Vec<String> {
+        order
+            .iter()
+            .map(|k| d.join(format!("{name}{k:02}.jpg")).display().to_string())
+            .collect()
+    };
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("stereo.json");
+    let run_pair = |left: Vec<String>, right: Vec<String>, needles: &[&str]| {
+        let mut args: Vec<String> = ["calibrate", "stereo", "--left"].map(String::from).to_vec();
+        args.extend(left);
+        args.push("--right".into());
+        args.extend(right);
+        args.extend(["--board", "9x6", "--square", "25", "-o"].map(String::from));
+        args.push(s(&out).to_string());
+        refused(
+            &args.iter().map(String::as_str).collect::<Vec<_>>(),
+            5,
+            needles,
+        );
+        assert!(!out.exists());
+    };
+    let order = [1, 2, 3, 4, 5, 6];
+    // The right images in the reverse order: no rigid pair fits them.
+    run_pair(
+        side("left", &order),
+        side("right", &[6, 5, 4, 3, 2, 1]),
+        &["same order", "RMS"],
+    );
+    // The left images on both sides: no baseline.
+    run_pair(
+        side("left", &order),
+        side("left", &order),
+        &["one viewpoint", "baseline"],
+    );
+}
+
+#[test]
+fn a_view_whose_corners_collapsed_is_named() {
+    let d = stereo_samples();
+    let text = std::fs::read_to_string(d.join("opencv-corners/corners_classic_subpix5_left.json"))
+        .expect("corners");
+    let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let images = v["images"].as_object_mut().expect("images");
+    let first = images.keys().next().expect("a view").clone();
+    let n = images[&first].as_array().expect("corners").len();
+    images[&first] = serde_json::json!(vec![[100.0, 100.0]; n]);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let corners = dir.path().join("corners.json");
+    std::fs::write(&corners, v.to_string()).expect("write");
+    let out = dir.path().join("cam.json");
+    refused(
+        &[
+            "calibrate",
+            "camera",
+            "--corners",
+            s(&corners),
+            "--board",
+            "9x6",
+            "--square",
+            "25",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &[&first, "corners", "collapsed"],
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_best_fit_that_finds_no_surface_is_reported_with_a_warning() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (ply, stl, out) = (
+        dir.path().join("c.ply"),
+        dir.path().join("r.stl"),
+        dir.path().join("t.json"),
+    );
+    one_triangle_stl(&stl);
+    let cloud: Vec<[f32; 3]> = (0..400)
+        .map(|i| [500.0 + (i % 20) as f32, (i / 20) as f32, 300.0])
+        .collect();
+    binary_ply(&ply, cloud.len() as u64, &cloud);
+    let (code, err, _) = run(&[
+        "report",
+        "trueness",
+        s(&ply),
+        "--reference",
+        s(&stl),
+        "--best-fit",
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "the report is kept: {err}");
+    assert!(out.exists());
+    assert!(
+        err.contains("warning") && err.contains("not found the surface"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_threshold_that_leaves_no_point_warns() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("c.ply");
+    let m = edited_skull(dir.path(), |m| m["decode"]["shadow_threshold"] = 255.into());
+    let (code, err, _) = run(&[
+        "reconstruct",
+        s(&m),
+        "--rig",
+        s(&skull_rig()),
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "an empty cloud is an answer: {err}");
+    assert!(out.exists());
+    assert!(
+        err.contains("warning: no point") && err.contains("shadow_threshold = 255"),
+        "{err}"
+    );
+}

@@ -211,6 +211,22 @@ pub fn calibrate_planar(
             set.views.len()
         )));
     }
+    // A view whose corners collapsed to a point (a wrong corner file) would be fitted exactly
+    // and pull the distortion anywhere.
+    for v in &set.views {
+        let spread = v
+            .corners
+            .iter()
+            .map(|p| (p - v.corners[0]).norm())
+            .fold(0.0, f64::max);
+        if !(spread >= MIN_VIEW_SPREAD_PX) {
+            return Err(Error::invalid(
+                &v.name,
+                "corners",
+                format!("span {spread:.2e} px: the corners collapsed to a point"),
+            ));
+        }
+    }
     if objects.len() != set.views.len()
         || objects
             .iter()
@@ -382,6 +398,10 @@ impl CameraCalibration {
         }
     }
 }
+
+/// The least distance, in pixels, between a view's first corner and its farthest: a board spans
+/// tens of pixels at the least.
+const MIN_VIEW_SPREAD_PX: f64 = 2.0;
 
 /// `arch3d-calibration-report/1`: what a camera calibration reached, parameter by parameter.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

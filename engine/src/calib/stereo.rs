@@ -184,8 +184,41 @@ fn align_half_turns(
     out
 }
 
+/// The largest RMS reprojection error of a stereo pair that is not a wrong pairing: subpixel
+/// chessboard corners of one rigid pair refine to below a pixel; views paired in the wrong
+/// order leave tens of pixels.
+pub const MAX_PAIR_RMS_PX: f64 = 3.0;
+
+/// The shortest baseline, as a share of the board's diagonal, of a pair that is two viewpoints:
+/// the same images on both sides give zero, and below a hundredth of the board's size the depth
+/// error would be a hundred times the corners' own.
+pub const MIN_BASELINE_BOARD_SHARE: f64 = 0.01;
+
+/// An error unless a refined pair is plausibly two cameras seeing one board.
+fn check_plausible(board: &Board, rms_px: f64, baseline: f64) -> Result<()> {
+    if !(rms_px <= MAX_PAIR_RMS_PX) {
+        return Err(Error::solve_reached(
+            format!(
+                "the views do not fit one rigid pair (RMS above {MAX_PAIR_RMS_PX} px): are the left and right images given in the same order?"
+            ),
+            format!("RMS {rms_px:.2} px, baseline {baseline:.1}"),
+        ));
+    }
+    let diagonal =
+        board.square * f64::from(board.cols.max(1) - 1).hypot(f64::from(board.rows.max(1) - 1));
+    if !(baseline >= MIN_BASELINE_BOARD_SHARE * diagonal) {
+        return Err(Error::solve_reached(
+            "the two sides see the board from one viewpoint (the same images on both sides?)",
+            format!("baseline {baseline:.3}, board diagonal {diagonal:.1}"),
+        ));
+    }
+    Ok(())
+}
+
 /// Calibrates a stereo pair from corners of the same board views (view i of `left` pairs with
 /// view i of `right`); `fixed` holds the intrinsics given instead of estimating them.
+/// Refuses a result that is not two cameras seeing one board ([`MAX_PAIR_RMS_PX`],
+/// [`MIN_BASELINE_BOARD_SHARE`]).
 pub fn calibrate_stereo(
     board: &Board,
     left: &CornerSet,
@@ -255,11 +288,13 @@ pub fn calibrate_stereo(
         + dir.y * dir.y * sd[1] * sd[1]
         + dir.z * dir.z * sd[2] * sd[2])
         .sqrt();
+    let rms_px = (rep.sum_squares / n).sqrt();
+    check_plausible(board, rms_px, t.translation.vector.norm())?;
     Ok(StereoCalibration {
         left: model_of(&rep.x, 0, left.image_size),
         right: model_of(&rep.x, INTR, right.image_size),
         t_right_left: Isometry3::from_parts(Translation3::from(t.translation.vector), t.rotation),
-        rms_px: (rep.sum_squares / n).sqrt(),
+        rms_px,
         baseline_std,
         iterations: rep.iterations,
     })
