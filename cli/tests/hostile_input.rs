@@ -697,3 +697,64 @@ fn a_threshold_that_leaves_no_point_warns() {
         "{err}"
     );
 }
+
+#[test]
+fn a_corrupt_png_chunk_is_named_readably() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let png = dir.path().join("bad.png");
+    let mut bytes = std::fs::read(
+        shared().join("data/structured-light/kamino410-procam-capture0/capture_0/graycode_41.png"),
+    )
+    .expect("png");
+    bytes[37] = 0x8f; // the first byte of the chunk type after IHDR
+    std::fs::write(&png, bytes).expect("write");
+    let out = dir.path().join("c.json");
+    let (code, err, _) = run(&[
+        "calibrate",
+        "camera",
+        "--images",
+        s(&png),
+        s(&png),
+        s(&png),
+        "--board",
+        "9x7",
+        "--square",
+        "75",
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(code, 3, "{err}");
+    assert!(err.contains("bad.png") && err.contains("chunk '"), "{err}");
+    assert!(!err.contains("ChunkType {"), "{err}");
+}
+
+#[test]
+fn a_repository_manifest_reads_its_shared_frames_from_any_directory() {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let manifest = repo.join("tests/data/skull_2x3.capture.json");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("c.ply");
+    // From a folder with no `../shared`, and with no ARCH3D_SHARED: the manifest's own
+    // ancestors lead to the shared data beside the repository.
+    let status = Command::new(BIN)
+        .args([
+            "reconstruct",
+            s(&manifest),
+            "--rig",
+            s(&skull_rig()),
+            "--compute",
+            "cpu",
+            "-o",
+            s(&out),
+        ])
+        .current_dir(dir.path())
+        .env_remove("ARCH3D_SHARED")
+        .output()
+        .expect("run");
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(out.exists());
+}

@@ -18,11 +18,41 @@ pub const CAPTURE_FORMAT: &str = "arch3d-capture/1";
 /// Environment variable naming the shared data root that `shared:` frame roots resolve against.
 pub const SHARED_ENV: &str = "ARCH3D_SHARED";
 
-/// Where `shared:` paths point.
+/// Where `shared:` paths point: `ARCH3D_SHARED`, else `../shared` (beside the repository when
+/// run from its root; [`CaptureManifest::load`] also looks beside the manifest's ancestors).
 pub fn shared_root() -> PathBuf {
     std::env::var_os(SHARED_ENV)
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("../shared"))
+}
+
+/// The folder a `shared:REL` frame root of the manifest at `manifest` names: under `shared`
+/// when that holds it, else under the first `shared/` folder beside one of the manifest's
+/// ancestors (a repository's manifests, run from any directory), else an error that says what
+/// to set.
+fn resolve_shared(manifest: &Path, shared: &Path, rel: &str) -> Result<PathBuf> {
+    if shared.join(rel).is_dir() {
+        return Ok(shared.join(rel));
+    }
+    let dir = std::fs::canonicalize(manifest)
+        .ok()
+        .and_then(|m| m.parent().map(Path::to_path_buf));
+    if let Some(dir) = dir {
+        for ancestor in dir.ancestors() {
+            let candidate = ancestor.join("shared").join(rel);
+            if candidate.is_dir() {
+                return Ok(candidate);
+            }
+        }
+    }
+    Err(Error::invalid(
+        manifest,
+        "frames_root",
+        format!(
+            "'shared:{rel}' is neither under {} nor beside the manifest's folders: set {SHARED_ENV} to the shared data folder",
+            shared.display()
+        ),
+    ))
 }
 
 /// One camera's frames in a capture.
@@ -95,7 +125,7 @@ impl CaptureManifest {
         let frames_root = match root.map.get("frames_root").and_then(Value::as_str) {
             None => base.to_path_buf(),
             Some(r) => match r.strip_prefix("shared:") {
-                Some(rel) => shared.join(rel),
+                Some(rel) => resolve_shared(path, shared, rel)?,
                 None => base.join(r),
             },
         };

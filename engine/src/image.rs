@@ -52,11 +52,32 @@ fn check_declared_size(path: &Path, width: u32, height: u32) -> Result<()> {
     Ok(())
 }
 
+/// A PNG decoder's message for a person: a chunk type it prints as a Rust structure
+/// (`ChunkType { type: \u{8f}DAT, critical: true, … }`) becomes its four bytes, quoted.
+fn readable(message: &str) -> String {
+    let Some(start) = message.find("ChunkType {") else {
+        return message.to_string();
+    };
+    let end = message[start..]
+        .find('}')
+        .map_or(message.len(), |e| start + e + 1);
+    let kind = message[start..end]
+        .split("type: ")
+        .nth(1)
+        .and_then(|t| t.split(',').next())
+        .unwrap_or("?");
+    format!("{}chunk '{kind}'{}", &message[..start], &message[end..])
+}
+
 /// Reads a PNG as grey; errors name the file.
 pub fn read_png(path: &Path) -> Result<GrayImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let bad = |field: &str, e: &dyn std::fmt::Display| {
-        Error::invalid(path, field, format!("cannot decode PNG: {e}"))
+        Error::invalid(
+            path,
+            field,
+            format!("cannot decode PNG: {}", readable(&e.to_string())),
+        )
     };
     // The decoder's own limit: at most 16-bit RGBA at the largest size allowed.
     let limits = png::Limits {

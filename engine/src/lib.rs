@@ -25,6 +25,7 @@ pub mod rig;
 pub mod scan;
 pub mod solve;
 pub mod stage;
+pub mod words;
 
 pub use arch3d_kernels as kernels;
 pub use error::{Error, Result};

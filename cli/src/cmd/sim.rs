@@ -270,8 +270,8 @@ pub fn sim_scan(a: SimScanArgs, threads: usize) -> Result<()> {
     let t = Instant::now();
     let out = run_simulation(&config, &a.output, threads)?;
     println!(
-        "simulated {} views of the {} arch ({} triangles) in {:.1} s -> {}",
-        out.views.len(),
+        "simulated {} of the {} arch ({} triangles) in {:.1} s -> {}",
+        arch3d_engine::words::count(out.views.len(), "view"),
         a.arch,
         out.arch.mesh.triangles.len(),
         t.elapsed().as_secs_f64(),
@@ -365,8 +365,8 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     };
     formats::write(&a.output.join("report.json"), &report)?;
     println!(
-        "demo: {} views, {} points -> {}",
-        sim.views.len(),
+        "demo: {}, {} points -> {}",
+        arch3d_engine::words::count(sim.views.len(), "view"),
         merged.len(),
         merged_path.display()
     );

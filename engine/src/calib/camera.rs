@@ -207,8 +207,8 @@ pub fn calibrate_planar(
 ) -> Result<CameraCalibration> {
     if set.views.len() < 3 {
         return Err(Error::solve(format!(
-            "{} views with a board: calibration needs at least 3 (is the board given as inner corners, one fewer than its squares each way?)",
-            set.views.len()
+            "{} with a board: calibration needs at least 3 (is the board given as inner corners, one fewer than its squares each way?)",
+            crate::words::count(set.views.len(), "view")
         )));
     }
     // A view whose corners collapsed to a point (a wrong corner file) would be fitted exactly

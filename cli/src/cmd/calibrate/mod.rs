@@ -173,8 +173,8 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
     }
     let m = &cal.model;
     println!(
-        "{} views, RMS {:.6} px: fx {:.4} fy {:.4} cx {:.4} cy {:.4} dist {:?} -> {}",
-        set.views.len(),
+        "{}, RMS {:.6} px: fx {:.4} fy {:.4} cx {:.4} cy {:.4} dist {:?} -> {}",
+        arch3d_engine::words::count(set.views.len(), "view"),
         cal.rms_px,
         m.fx,
         m.fy,
