@@ -758,3 +758,81 @@ fn a_repository_manifest_reads_its_shared_frames_from_any_directory() {
     );
     assert!(out.exists());
 }
+
+/// The README's chain for one simulated view: `sim scan`, `reconstruct --place` (the view's
+/// stage pose and the scan's filters from its manifest), `report trueness` against the truth.
+#[test]
+fn a_simulated_view_placed_by_its_stage_pose_is_true_to_the_arch() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scan = dir.path().join("scan");
+    let (code, err, _) = run(&[
+        "sim",
+        "scan",
+        "--arch",
+        "upper",
+        "--views",
+        "1",
+        "--seed",
+        "3",
+        "--preset",
+        "arch3d-paper",
+        "--tilt-deg",
+        "8",
+        "-o",
+        s(&scan),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (view, cloud, report) = (
+        scan.join("view_000/capture.json"),
+        dir.path().join("v.ply"),
+        dir.path().join("t.json"),
+    );
+    let (code, err, _) = run(&[
+        "reconstruct",
+        s(&view),
+        "--rig",
+        s(&scan.join("rig.json")),
+        "--place",
+        "-o",
+        s(&cloud),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, err, _) = run(&[
+        "report",
+        "trueness",
+        s(&cloud),
+        "--reference",
+        s(&scan.join("truth/arch.stl")),
+        "-o",
+        s(&report),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("json");
+    let rms = t["rms_mm"].as_f64().expect("rms");
+    // Placed by the nominal stage calibration (the simulated stage has axis errors and
+    // backlash): tens of µm, where a view left in the scanner frame is tens of mm off.
+    assert!(rms < 0.1, "RMS {rms} mm");
+    assert!(t["points"].as_u64().expect("points") > 10_000, "{t}");
+}
+
+#[test]
+fn place_without_a_pose_in_the_manifest_is_refused_by_field() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let m = edited_skull(dir.path(), |_| {});
+    let out = dir.path().join("c.ply");
+    refused(
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&skull_rig()),
+            "--place",
+            "-o",
+            s(&out),
+        ],
+        3,
+        &["capture.json", "view_pose.T_arch_scanner"],
+    );
+    assert!(!out.exists());
+}

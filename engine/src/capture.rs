@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use arch3d_kernels::decode::{FrameView, Samples};
 use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{Error, Result};
@@ -90,6 +91,54 @@ pub struct CaptureManifest {
     pub decode: DecodeParams,
     /// Optional pose of this view.
     pub view_pose: Option<ViewPose>,
+    /// The reconstruction filters the scanner's working volume calls for (none by default).
+    pub filters: Filters,
+}
+
+/// The filters a reconstruction of a capture should apply, as the scanner that made it knows
+/// them (the manifest's optional `reconstruct` object; each field optional).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Filters {
+    /// Least cosine between a point's normal and its viewing ray (grazing points are noise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_incidence_cosine: Option<f32>,
+    /// The working volume as camera-frame depths [near, far], mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_range_mm: Option<[f32; 2]>,
+    /// Least range-image neighbours (of 8) a point needs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_support: Option<u32>,
+}
+
+impl Filters {
+    /// Whether no filter is set.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The first value outside its range, as (field, why).
+    fn out_of_range(&self) -> Option<(&'static str, String)> {
+        if let Some(c) = self
+            .min_incidence_cosine
+            .filter(|c| !(0.0..=1.0).contains(c))
+        {
+            return Some(("min_incidence_cosine", format!("{c} is not in 0..=1")));
+        }
+        if let Some([n, f]) = self.depth_range_mm.filter(|[n, f]| !(*n >= 0.0 && n < f)) {
+            return Some((
+                "depth_range_mm",
+                format!("[{n}, {f}] is not 0 <= near < far"),
+            ));
+        }
+        if let Some(k) = self.min_support.filter(|k| *k > 8) {
+            return Some((
+                "min_support",
+                format!("{k} is more than the 8 neighbours a pixel has"),
+            ));
+        }
+        None
+    }
 }
 
 impl CaptureManifest {
@@ -180,6 +229,14 @@ impl CaptureManifest {
             None | Some(Value::Null) => None,
             Some(_) => Some(read_view_pose(root.object("view_pose", "view_pose")?)?),
         };
+        let filters: Filters = match root.map.get("reconstruct") {
+            None | Some(Value::Null) => Filters::default(),
+            Some(v) => serde_json::from_value(v.clone())
+                .map_err(|e| root.error("reconstruct", e.to_string()))?,
+        };
+        if let Some((field, why)) = filters.out_of_range() {
+            return Err(root.error(&format!("reconstruct.{field}"), why));
+        }
         Ok(Self {
             path: path.to_path_buf(),
             codec,
@@ -188,6 +245,7 @@ impl CaptureManifest {
             cameras,
             decode,
             view_pose,
+            filters,
         })
     }
 }
@@ -219,7 +277,7 @@ pub fn manifest_json(
     bit_depth: u32,
     cameras: &[(String, Vec<String>)],
     decode: &DecodeParams,
-    view_pose: Option<&ViewPose>,
+    (view_pose, filters): (Option<&ViewPose>, &Filters),
 ) -> Value {
     let mut doc = serde_json::json!({
         "format": CAPTURE_FORMAT,
@@ -241,6 +299,9 @@ pub fn manifest_json(
             p.insert("T_arch_scanner".into(), crate::stage::pose_json(t));
         }
         doc["view_pose"] = Value::Object(p);
+    }
+    if !filters.is_empty() {
+        doc["reconstruct"] = serde_json::to_value(filters).unwrap_or(Value::Null);
     }
     doc
 }

@@ -31,6 +31,11 @@ pub(crate) struct ReconstructArgs {
     /// Optional JSON report.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Write the points in the arch (model) frame, by the view's `T_arch_scanner` that the
+    /// manifest records (`arch3d sim scan` writes it from the stage position and the stage
+    /// calibration), instead of the scanner frame.
+    #[arg(long)]
+    place: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -66,7 +71,20 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     fsutil::check_writable(std::iter::once(a.output.as_path()).chain(a.report.as_deref()))?;
     let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
     let compute = compute_from(a.compute.as_deref())?;
-    let rec = Reconstructor::new(compute)?;
+    // The filters the manifest's scanner calls for (a simulated scan's working volume).
+    let rec = Reconstructor::new(compute)?.with_filters(&manifest.filters);
+    let placement = if a.place {
+        let t = manifest.view_pose.as_ref().and_then(|p| p.t_arch_scanner);
+        Some(t.ok_or_else(|| {
+            Error::invalid(
+                &manifest.path,
+                "view_pose.T_arch_scanner",
+                "--place needs the view's pose in the manifest",
+            )
+        })?)
+    } else {
+        None
+    };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
     let mut points = Vec::new();
@@ -89,10 +107,18 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     }
     bar.set_message("writing");
     let t = Instant::now();
+    if let Some(t_arch_scanner) = &placement {
+        reconstruct::transform_points(&mut points, t_arch_scanner);
+    }
     let comment = format!(
-        "arch3d reconstruct {}\nunits {} in the scanner frame",
+        "arch3d reconstruct {}\nunits {} in the {} frame",
         manifest.path.display(),
-        rig.length_unit
+        rig.length_unit,
+        if placement.is_some() {
+            "arch"
+        } else {
+            "scanner"
+        }
     );
     ply::write_cloud(&a.output, &points, manifest.cameras.len() > 1, &comment)?;
     let write_s = t.elapsed().as_secs_f64();

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::{Plate, Scanner};
-use crate::capture::{manifest_json, ViewPose};
+use crate::capture::{manifest_json, Filters, ViewPose};
 use crate::error::{Error, Result};
 use crate::fsutil;
 use crate::image::{write_png, GrayImage};
 use crate::patterns::{Codec, DecodeParams};
+use crate::stage::StageCalibration;
 
 /// What to capture.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,6 +29,11 @@ pub struct ScanPlan {
     pub settle_timeout: Duration,
     /// Pause between two stage polls.
     pub poll_interval: Duration,
+    /// The stage's calibration, when known: each manifest then records the view's
+    /// `T_arch_scanner` by it (what `arch3d reconstruct --place` applies).
+    pub stage_calibration: Option<StageCalibration>,
+    /// The reconstruction filters written into each manifest.
+    pub filters: Filters,
 }
 
 /// One captured view.
@@ -105,7 +111,10 @@ pub fn capture_views<S: Scanner + ?Sized>(
             .and_then(|cams| {
                 let pose = ViewPose {
                     stage_steps: Some(steps.to_vec()),
-                    t_arch_scanner: None,
+                    t_arch_scanner: plan
+                        .stage_calibration
+                        .as_ref()
+                        .map(|c| c.t_arch_scanner(steps, plan.tilt_rad, plan.plate)),
                 };
                 let doc = manifest_json(
                     &plan.codec,
@@ -113,7 +122,7 @@ pub fn capture_views<S: Scanner + ?Sized>(
                     bit_depth,
                     &cams,
                     &plan.decode,
-                    Some(&pose),
+                    (Some(&pose), &plan.filters),
                 );
                 fsutil::write_json(&partial.join("capture.json"), &doc)?;
                 std::fs::rename(&partial, &final_dir).map_err(|e| Error::io(&final_dir, e))
@@ -278,6 +287,8 @@ mod tests {
             plate: Plate::Lower,
             settle_timeout: Duration::from_millis(200),
             poll_interval: Duration::from_millis(1),
+            stage_calibration: None,
+            filters: Filters::default(),
         }
     }
 

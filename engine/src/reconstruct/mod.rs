@@ -142,6 +142,20 @@ impl Reconstructor {
         self
     }
 
+    /// With the filters a capture's manifest calls for (those it leaves unset keep theirs).
+    pub fn with_filters(mut self, filters: &crate::capture::Filters) -> Self {
+        if let Some(c) = filters.min_incidence_cosine {
+            self = self.with_min_incidence_cosine(c);
+        }
+        if let Some([near, far]) = filters.depth_range_mm {
+            self = self.with_depth_range(near, far);
+        }
+        if let Some(k) = filters.min_support {
+            self = self.with_min_support(k);
+        }
+        self
+    }
+
     /// The reusable buffers (still good after a panic elsewhere: every use overwrites them).
     fn scratch(&self) -> std::sync::MutexGuard<'_, Scratch> {
         self.scratch

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use arch3d_engine::capture::Filters;
 use arch3d_engine::device::{capture_views, CaptureProgress, Plate, ScanPlan, ViewCapture};
 use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
@@ -20,6 +21,7 @@ use super::optics::Scene;
 use super::rig::{preset_rig, Preset, RigGeometry};
 use super::scanner::{PoseTruth, SimScanner};
 use super::stage::{SimStage, StageFaults};
+use super::sweep::SIM_MIN_SUPPORT;
 
 /// Motor steps per mm of the simulated lead screws' travel: 1 mm pitch, 200 full steps per turn.
 pub const STEPS_PER_MM: f64 = 200.0;
@@ -286,6 +288,8 @@ pub fn simulate_scan(
         plate,
         settle_timeout: Duration::from_secs(10),
         poll_interval: Duration::from_millis(2),
+        stage_calibration: Some(calibration.clone()),
+        filters: sim_filters(&rig),
     };
     let views = capture_views(&mut scanner, &plan, out_dir, &mut |p| {
         progress(SimProgress::Capture(p))
@@ -365,6 +369,18 @@ pub fn simulate_scan(
         tilt_rad: config.tilt_rad,
         working_depth_mm: working_depth(&rig),
     })
+}
+
+/// The filters a reconstruction of a simulated view applies (the demo's): points seen at more
+/// than 75° from their normal, outside the rig's working volume, or with fewer than
+/// [`SIM_MIN_SUPPORT`] neighbours are dropped.
+pub fn sim_filters(rig: &RigGeometry) -> Filters {
+    let (near, far) = working_depth(rig);
+    Filters {
+        min_incidence_cosine: Some(arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE),
+        depth_range_mm: Some([near as f32, far as f32]),
+        min_support: Some(SIM_MIN_SUPPORT),
+    }
 }
 
 /// The rig's working volume along the cameras' axes: their distance to the focus point ± 25 mm

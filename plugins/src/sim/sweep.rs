@@ -16,8 +16,7 @@ use super::effects::Effects;
 use super::optics::Scene;
 use super::rig::Preset;
 use super::scan::{
-    config_rig, plate_for, sim_scanner, stage_calibration, steps_over, submesh, working_depth,
-    SimScanConfig,
+    config_rig, plate_for, sim_scanner, stage_calibration, steps_over, submesh, SimScanConfig,
 };
 use super::stage::StageFaults;
 
@@ -132,12 +131,9 @@ pub fn single_view(
         cameras: Vec::new(),
         decode: sim_decode_params(),
         view_pose: Some(ViewPose::default()),
+        filters: super::scan::sim_filters(&rig),
     };
-    let (near, far) = working_depth(&rig);
-    let rec = Reconstructor::new(Compute::Cpu { threads })?
-        .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
-        .with_depth_range(near as f32, far as f32)
-        .with_min_support(SIM_MIN_SUPPORT);
+    let rec = Reconstructor::new(Compute::Cpu { threads })?.with_filters(&manifest.filters);
     let mut points = Vec::new();
     for (k, s) in samples.into_iter().enumerate() {
         let stack = FrameStack {
