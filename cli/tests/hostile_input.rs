@@ -2,7 +2,7 @@
 //! naming the file and the field and the exit code of its class, leaves no output or temporary
 //! file behind, and never replaces a device or a link it is asked to write to. Endless input
 //! (`/dev/zero`) is refused as a device; a regular file over a reader's size limit is refused
-//! by size (unit-tested in `fsutil`).
+//! by size (unit-tested in `fsutil`). Every case runs in 2 GiB of address space and under 10 s.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -10,10 +10,14 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
 
-/// Exit code, standard error and wall time of `arch3d args` on the CPU path.
+/// Exit code, standard error and wall time of `arch3d args` on the CPU path, with its address
+/// space limited to 2 GiB (`ulimit -v`): a case that needs more aborts, and fails its test.
 fn run(args: &[&str]) -> (i32, String, Duration) {
     let t = Instant::now();
-    let out = Command::new(BIN)
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 2097152 && exec \"$0\" \"$@\"")
+        .arg(BIN)
         .args(args)
         .env("ARCH3D_COMPUTE", "cpu")
         .output()
@@ -835,4 +839,24 @@ fn place_without_a_pose_in_the_manifest_is_refused_by_field() {
         &["capture.json", "view_pose.T_arch_scanner"],
     );
     assert!(!out.exists());
+}
+
+#[test]
+fn a_json_rig_that_is_not_json_is_called_so() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let rig = dir.path().join("rig.json");
+    std::fs::write(&rig, "cameras: [oops").expect("write");
+    let m = edited_skull(dir.path(), |_| {});
+    refused(
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&rig),
+            "-o",
+            s(&dir.path().join("c.ply")),
+        ],
+        3,
+        &["rig.json", "not valid JSON"],
+    );
 }
