@@ -163,6 +163,7 @@ fn trueness(surface: &dyn Surface, noise_dn: f64) -> (f64, usize) {
         }],
         decode: DecodeParams::default(),
         view_pose: None,
+        filters: Default::default(),
     };
     let (points, _, _) = Reconstructor::new(Compute::cpu())
         .expect("cpu path")

@@ -363,6 +363,7 @@ fn trueness_of_a_reconstructed_sphere_agrees_with_the_analytic_distance() {
         cameras: Vec::new(),
         decode: arch3d_plugins::sim::sweep::sim_decode_params(),
         view_pose: None,
+        filters: Default::default(),
     };
     // The simulator's filters, so that the comparison is over a cloud as the demo makes it.
     let rec = Reconstructor::new(Compute::Cpu { threads: 2 })
