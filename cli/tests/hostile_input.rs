@@ -176,15 +176,16 @@ fn a_board_of_absurd_size_is_refused() {
     );
 }
 
-#[test]
-fn a_ply_header_claiming_billions_of_vertices_is_refused() {
+/// `report trueness` of a binary cloud of `vertices` whose header claims `claimed`, against a
+/// small triangle: refused with exit 3 and every needle, writing nothing.
+fn trueness_of_a_bad_cloud_is_refused(claimed: u64, vertices: &[[f32; 3]], needles: &[&str]) {
     let dir = tempfile::tempdir().expect("temp dir");
     let (ply, stl, out) = (
         dir.path().join("c.ply"),
         dir.path().join("r.stl"),
         dir.path().join("t.json"),
     );
-    binary_ply(&ply, 4_000_000_000, &[[1.0, 1.0, 0.0]]);
+    binary_ply(&ply, claimed, vertices);
     one_triangle_stl(&stl);
     refused(
         &[
@@ -197,35 +198,27 @@ fn a_ply_header_claiming_billions_of_vertices_is_refused() {
             s(&out),
         ],
         3,
-        &["c.ply", "element vertex", "4000000000"],
+        needles,
     );
     assert!(!out.exists());
 }
 
 #[test]
-fn a_non_finite_vertex_is_named() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let (ply, stl, out) = (
-        dir.path().join("c.ply"),
-        dir.path().join("r.stl"),
-        dir.path().join("t.json"),
+fn a_ply_header_claiming_billions_of_vertices_is_refused() {
+    trueness_of_a_bad_cloud_is_refused(
+        4_000_000_000,
+        &[[1.0, 1.0, 0.0]],
+        &["c.ply", "element vertex", "4000000000"],
     );
-    binary_ply(&ply, 2, &[[1.0, 1.0, 0.0], [f32::NAN, 1.0, 0.0]]);
-    one_triangle_stl(&stl);
-    refused(
-        &[
-            "report",
-            "trueness",
-            s(&ply),
-            "--reference",
-            s(&stl),
-            "-o",
-            s(&out),
-        ],
-        3,
+}
+
+#[test]
+fn a_non_finite_vertex_is_named() {
+    trueness_of_a_bad_cloud_is_refused(
+        2,
+        &[[1.0, 1.0, 0.0], [f32::NAN, 1.0, 0.0]],
         &["c.ply", "vertex 1.x", "not finite"],
     );
-    assert!(!out.exists());
 }
 
 #[test]
