@@ -83,11 +83,13 @@ pub struct PoseRowMajor {
 impl PoseRowMajor {
     /// The matrix and vector of `t`.
     pub fn of(t: &nalgebra::Isometry3<f64>) -> Self {
-        let r = t.rotation.to_rotation_matrix();
-        let m = r.matrix();
+        let PoseJson {
+            rotation,
+            translation,
+        } = PoseJson::of(t);
         Self {
-            rotation_row_major: (0..9).map(|i| m[(i / 3, i % 3)]).collect(),
-            translation: [t.translation.x, t.translation.y, t.translation.z],
+            rotation_row_major: rotation.concat(),
+            translation,
         }
     }
 }

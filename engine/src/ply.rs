@@ -225,12 +225,27 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
     }
     let enc = enc.ok_or_else(|| bad("format", "missing".into()))?;
     let count = count.ok_or_else(|| bad("element vertex", "missing".into()))?;
-    // Each vertex takes at least a byte per property (binary) or two (ASCII: a digit and a
-    // separator): a count the file cannot hold is refused before anything is allocated.
-    if count.saturating_mul(props.len().max(1)) as u64 > file_len {
+    if props.is_empty() {
+        return Err(bad("element vertex", "no vertex properties".into()));
+    }
+    // The header admitted known types only.
+    let sizes: Vec<usize> = props
+        .iter()
+        .map(|(ty, _)| scalar_size(ty).unwrap_or(0))
+        .collect();
+    let stride: usize = sizes.iter().sum();
+    // Each vertex takes its record's bytes (binary) or at least a byte per property (ASCII): a
+    // count the file cannot hold is refused before anything is allocated.
+    let least = match enc {
+        Encoding::Ascii => props.len(),
+        _ => stride,
+    };
+    if count.saturating_mul(least) as u64 > file_len {
         return Err(bad(
             "element vertex",
-            format!("{count} vertices do not fit a file of {file_len} bytes"),
+            format!(
+                "{count} vertices of at least {least} bytes do not fit a file of {file_len} bytes"
+            ),
         ));
     }
     let mut rows = Vec::with_capacity(count);
@@ -254,25 +269,6 @@ pub fn read_vertices(path: &Path) -> Result<PlyVertices> {
             }
         }
         _ => {
-            let mut sizes = Vec::with_capacity(props.len());
-            for (ty, name) in &props {
-                let size = scalar_size(ty).ok_or_else(|| {
-                    bad(&format!("property {name}"), format!("unknown type '{ty}'"))
-                })?;
-                sizes.push(size);
-            }
-            let stride: usize = sizes.iter().sum();
-            if stride == 0 {
-                return Err(bad("element vertex", "no vertex properties".into()));
-            }
-            if stride.saturating_mul(count) as u64 > file_len {
-                return Err(bad(
-                    "element vertex",
-                    format!(
-                        "{count} vertices of {stride} bytes do not fit a file of {file_len} bytes"
-                    ),
-                ));
-            }
             let mut buf = vec![0u8; stride * count];
             r.read_exact(&mut buf)
                 .map_err(|_| bad("vertex data", format!("file ends before {count} vertices")))?;

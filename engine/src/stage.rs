@@ -123,14 +123,11 @@ impl StageCalibration {
     }
 }
 
-/// A pose as `{"rotation_row_major": [9 numbers], "translation": [3 numbers]}` (mm).
+/// A pose as `{"rotation_row_major": [9 numbers], "translation": [3 numbers]}` (mm): the
+/// layout of [`crate::formats::PoseRowMajor`].
 pub fn pose_json(t: &Isometry3<f64>) -> Value {
-    let r = t.rotation.to_rotation_matrix();
-    let m = r.matrix();
-    json!({
-        "rotation_row_major": (0..9).map(|i| m[(i / 3, i % 3)]).collect::<Vec<_>>(),
-        "translation": [t.translation.x, t.translation.y, t.translation.z],
-    })
+    // Plain numbers serialise without error (a non-finite one becomes null, as json! made it).
+    serde_json::to_value(crate::formats::PoseRowMajor::of(t)).unwrap_or(Value::Null)
 }
 
 /// Reads the pose `key` of `f` written by [`pose_json`].

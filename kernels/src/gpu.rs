@@ -167,62 +167,84 @@ fn pad4(data: &[u8]) -> Vec<u8> {
     v
 }
 
-/// The shader module of `source` and the bind group layout of its `bindings` (group 0, compute
-/// stage), as the shader declares them.
-pub fn module_and_layout(
-    ctx: &GpuContext,
-    label: &str,
-    source: &str,
-    bindings: &[Binding],
-) -> (wgpu::ShaderModule, wgpu::BindGroupLayout) {
-    let module = ctx
-        .device
-        .create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(label),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
-    let entries: Vec<_> = bindings
-        .iter()
-        .map(|b| wgpu::BindGroupLayoutEntry {
-            binding: b.binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: match b.kind {
-                    BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
-                    BindingKind::StorageRead => {
-                        wgpu::BufferBindingType::Storage { read_only: true }
-                    }
-                    BindingKind::StorageReadWrite => {
-                        wgpu::BufferBindingType::Storage { read_only: false }
-                    }
-                },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        })
-        .collect();
-    let layout = ctx
-        .device
-        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some(label),
-            entries: &entries,
-        });
-    (module, layout)
+/// A shader compiled for one device with the bind group layout of its bindings (group 0,
+/// compute stage, as the shader declares them) and the pipeline layout of that one group: what
+/// each of its entry points needs.
+pub struct Program {
+    module: wgpu::ShaderModule,
+    /// The bind group layout of the shader's bindings.
+    pub layout: wgpu::BindGroupLayout,
+    pipeline_layout: wgpu::PipelineLayout,
 }
 
-/// A pipeline layout of the one bind group `layout`.
-pub fn pipeline_layout(
-    ctx: &GpuContext,
-    label: &str,
-    layout: &wgpu::BindGroupLayout,
-) -> wgpu::PipelineLayout {
-    ctx.device
-        .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some(label),
-            bind_group_layouts: &[Some(layout)],
-            immediate_size: 0,
-        })
+impl Program {
+    /// Compiles `source` and lays out its `bindings`.
+    pub fn new(ctx: &GpuContext, label: &str, source: &str, bindings: &[Binding]) -> Self {
+        let module = ctx
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(label),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            });
+        let entries: Vec<_> = bindings
+            .iter()
+            .map(|b| wgpu::BindGroupLayoutEntry {
+                binding: b.binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: match b.kind {
+                        BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                        BindingKind::StorageRead => {
+                            wgpu::BufferBindingType::Storage { read_only: true }
+                        }
+                        BindingKind::StorageReadWrite => {
+                            wgpu::BufferBindingType::Storage { read_only: false }
+                        }
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let layout = ctx
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(label),
+                entries: &entries,
+            });
+        let pipeline_layout = ctx
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(label),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        Self {
+            module,
+            layout,
+            pipeline_layout,
+        }
+    }
+
+    /// The compute pipeline of entry point `entry`, whose workgroups are `workgroup_size`
+    /// invocations along x (the shader's `WORKGROUP_SIZE`).
+    pub fn pipeline(&self, ctx: &GpuContext, entry: &str, workgroup_size: u32) -> Pipeline {
+        let pipeline = ctx
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&self.pipeline_layout),
+                module: &self.module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        Pipeline {
+            pipeline,
+            workgroup_size,
+        }
+    }
 }
 
 /// A bind group of `buffers`, the k-th bound at the shader's binding named `names[k].0` (the
@@ -248,31 +270,6 @@ pub fn bind_group<const N: usize>(
         layout,
         entries: &entries,
     })
-}
-
-/// A compute pipeline for `entry` of `module`, whose workgroups are `workgroup_size`
-/// invocations along x (the shader's `WORKGROUP_SIZE`).
-pub fn pipeline(
-    ctx: &GpuContext,
-    layout: &wgpu::PipelineLayout,
-    module: &wgpu::ShaderModule,
-    entry: &str,
-    workgroup_size: u32,
-) -> Pipeline {
-    let pipeline = ctx
-        .device
-        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(entry),
-            layout: Some(layout),
-            module,
-            entry_point: Some(entry),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-    Pipeline {
-        pipeline,
-        workgroup_size,
-    }
 }
 
 /// A compute pipeline and its workgroup size.

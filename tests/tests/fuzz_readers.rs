@@ -101,22 +101,6 @@ fn mutate(seed: &[u8], rng: &mut Rng, text: bool) -> Vec<u8> {
     b
 }
 
-/// CRC-32 (IEEE) as PNG chunks use it.
-fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in data {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
-
 /// Rewrites the CRC of every PNG chunk whose length still fits, so that a mutation reaches the
 /// decoder behind the checksum (half the cases), not only the checksum test.
 fn fix_png_crcs(b: &mut [u8], rng: &mut Rng) {
@@ -129,7 +113,7 @@ fn fix_png_crcs(b: &mut [u8], rng: &mut Rng) {
         let Some(end) = (at + 8).checked_add(len).filter(|e| e + 4 <= b.len()) else {
             return;
         };
-        let crc = crc32(&b[at + 4..end]);
+        let crc = crc32fast::hash(&b[at + 4..end]);
         b[end..end + 4].copy_from_slice(&crc.to_be_bytes());
         at = end + 4;
     }

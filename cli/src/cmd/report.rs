@@ -79,22 +79,10 @@ fn report_trueness(a: TruenessArgs) -> Result<()> {
     let rep = trueness(&points, &reference, &options);
     formats::write(&a.output, &rep.to_file())?;
     println!("{}", rep.summary());
-    // A best fit that leaves more than a hundredth of the reference's size has not found the
-    // surface (ICP converges to the nearest minimum): the report is kept, the user told.
-    let (lo, hi) = reference.vertices.iter().fold(
-        (
-            nalgebra::Point3::from([f64::INFINITY; 3]),
-            nalgebra::Point3::from([f64::NEG_INFINITY; 3]),
-        ),
-        |(lo, hi), v| (lo.inf(v), hi.sup(v)),
-    );
-    let size = (hi - lo).norm();
-    if a.best_fit && !(rep.rms_mm <= 0.01 * size) {
-        eprintln!(
-            "arch3d: warning: after the best fit the RMS is {:.3} mm, more than 1 % of the reference's {size:.1} mm: \
-             the fit has likely not found the surface; start the cloud near the reference (or fit without --best-fit)",
-            rep.rms_mm
-        );
+    if a.best_fit {
+        if let Some(why) = rep.doubtful_fit(&reference) {
+            eprintln!("arch3d: warning: {why}");
+        }
     }
     Ok(())
 }

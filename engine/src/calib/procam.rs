@@ -92,12 +92,7 @@ pub fn projector_from_captures(
             continue;
         };
         size.get_or_insert((stack.width, stack.height));
-        let plans: Vec<_> = m
-            .codec
-            .plans(pw, ph, &m.decode)
-            .into_iter()
-            .map(|(_, p)| p)
-            .collect();
+        let (_, plans) = crate::reconstruct::axes_and_plans(&m);
         let d = arch3d_kernels::decode::decode(compute, &stack.view(), &plans)?;
         if d.len() != 2 {
             return Err(Error::invalid(

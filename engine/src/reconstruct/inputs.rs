@@ -42,10 +42,9 @@ pub fn load_rig(path: &Path, sizes: SizeOverrides) -> Result<Rig> {
     opencv::import_procam(&fs, &layout, sizes, "mm")
 }
 
-/// The error of a codec without columns, which triangulation needs.
 /// The decode plans of `manifest`'s codec for its projector, and the axis each decodes, in
 /// codec order.
-pub(super) fn axes_and_plans(manifest: &CaptureManifest) -> (Vec<Axis>, Vec<AxisPlan>) {
+pub(crate) fn axes_and_plans(manifest: &CaptureManifest) -> (Vec<Axis>, Vec<AxisPlan>) {
     let (pw, ph) = manifest.projector_size;
     manifest
         .codec
@@ -54,6 +53,7 @@ pub(super) fn axes_and_plans(manifest: &CaptureManifest) -> (Vec<Axis>, Vec<Axis
         .unzip()
 }
 
+/// The error of a codec without columns, which triangulation needs.
 pub(super) fn no_columns() -> Error {
     Error::Usage("triangulation needs projector columns; the codec codes rows only".into())
 }

@@ -25,8 +25,9 @@ mod packing;
 mod report;
 
 use bands::{begin_pass, par_bands, workers, BandInput, BandState, BandWorker};
-use inputs::{axes_and_plans, decoded_input, no_columns};
+pub(crate) use inputs::axes_and_plans;
 pub use inputs::{check_frame_size, load_rig, match_cameras, setup_for};
+use inputs::{decoded_input, no_columns};
 pub use packing::transform_points;
 use packing::{Packer, PACK_BAND_ROWS};
 pub use report::{CameraRecord, ReconstructReport, Timings};

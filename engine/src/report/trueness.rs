@@ -294,6 +294,27 @@ impl TruenessReport {
         }
     }
 
+    /// Why a best fit onto `reference` is not to be trusted, or `None`: one that leaves an RMS
+    /// above a hundredth of the reference's size has not found the surface (ICP converges to
+    /// the nearest minimum from wherever the cloud starts).
+    pub fn doubtful_fit(&self, reference: &TriangleMesh) -> Option<String> {
+        let (lo, hi) = reference.vertices.iter().fold(
+            (
+                Point3::from([f64::INFINITY; 3]),
+                Point3::from([f64::NEG_INFINITY; 3]),
+            ),
+            |(lo, hi), v| (lo.inf(v), hi.sup(v)),
+        );
+        let size = (hi - lo).norm();
+        (!(self.rms_mm <= 0.01 * size)).then(|| {
+            format!(
+                "after the best fit the RMS is {:.3} mm, more than 1 % of the reference's {size:.1} mm: \
+                 the fit has likely not found the surface; start the cloud near the reference (or fit without --best-fit)",
+                self.rms_mm
+            )
+        })
+    }
+
     /// A short human summary: distances in µm below a millimetre, in mm above.
     pub fn summary(&self) -> String {
         format!(

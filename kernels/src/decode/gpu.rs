@@ -97,14 +97,12 @@ impl DecodeKernel {
     }
 
     fn build(ctx: &GpuContext) -> Self {
-        let (module, layout) =
-            gpu::module_and_layout(ctx, "decode", shader::SOURCE, shader::BINDINGS);
-        let pl = gpu::pipeline_layout(ctx, "decode", &layout);
+        let program = gpu::Program::new(ctx, "decode", shader::SOURCE, shader::BINDINGS);
         Self {
-            classify: gpu::pipeline(ctx, &pl, &module, "classify", shader::WORKGROUP_SIZE),
-            crossings: gpu::pipeline(ctx, &pl, &module, "crossings", shader::WORKGROUP_SIZE),
-            refine: gpu::pipeline(ctx, &pl, &module, "refine", shader::WORKGROUP_SIZE),
-            layout,
+            classify: program.pipeline(ctx, "classify", shader::WORKGROUP_SIZE),
+            crossings: program.pipeline(ctx, "crossings", shader::WORKGROUP_SIZE),
+            refine: program.pipeline(ctx, "refine", shader::WORKGROUP_SIZE),
+            layout: program.layout,
         }
     }
 

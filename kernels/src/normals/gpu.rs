@@ -41,11 +41,12 @@ impl NormalsKernel {
     /// Compiles the kernel for `ctx`.
     pub fn new(ctx: &GpuContext) -> Result<Self, Error> {
         ctx.checked("compiling normals.wgsl", || {
-            let (module, layout) =
-                gpu::module_and_layout(ctx, "normals", shader::SOURCE, shader::BINDINGS);
-            let pl = gpu::pipeline_layout(ctx, "normals", &layout);
-            let pipeline = gpu::pipeline(ctx, &pl, &module, "normals", shader::WORKGROUP_SIZE);
-            Self { layout, pipeline }
+            let program = gpu::Program::new(ctx, "normals", shader::SOURCE, shader::BINDINGS);
+            let pipeline = program.pipeline(ctx, "normals", shader::WORKGROUP_SIZE);
+            Self {
+                layout: program.layout,
+                pipeline,
+            }
         })
     }
 

@@ -81,11 +81,12 @@ impl TriangulateKernel {
     /// Compiles the kernel for `ctx`.
     pub fn new(ctx: &GpuContext) -> Result<Self, Error> {
         ctx.checked("compiling triangulate.wgsl", || {
-            let (module, layout) =
-                gpu::module_and_layout(ctx, "triangulate", shader::SOURCE, shader::BINDINGS);
-            let pl = gpu::pipeline_layout(ctx, "triangulate", &layout);
-            let pipeline = gpu::pipeline(ctx, &pl, &module, "triangulate", shader::WORKGROUP_SIZE);
-            Self { layout, pipeline }
+            let program = gpu::Program::new(ctx, "triangulate", shader::SOURCE, shader::BINDINGS);
+            let pipeline = program.pipeline(ctx, "triangulate", shader::WORKGROUP_SIZE);
+            Self {
+                layout: program.layout,
+                pipeline,
+            }
         })
     }
 
