@@ -1,7 +1,9 @@
 //! Projector calibration the Moreno–Taubin way on Gray-code captures rendered for a known
 //! camera, projector and board poses, and on kamino410's real capture.
 
-use arch3d_engine::calib::projector::{calibrate_projector, local_homography_corners, DecodedPose};
+use arch3d_engine::calib::projector::{
+    calibrate_projector, local_homography_corners, DecodedPose, Dropped, ProjectorCalibration,
+};
 use arch3d_engine::calib::{Board, CameraOptions, CornerSet, CornerView};
 use arch3d_engine::camera::PinholeModel;
 use arch3d_engine::capture::FrameStack;
@@ -157,7 +159,16 @@ fn decode(stack: &FrameStack, codec: &Codec) -> Vec<AxisDecode> {
     decode_cpu(&stack.view(), &plans, 2).unwrap()
 }
 
-fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
+/// Renders and decodes every pose, then blanks the decoding (quality 0) over a 31-pixel square
+/// around each `(pose, corner)` of `blank`, as a specular highlight or a shadow would; returns
+/// the camera corners, the decodings and the notices the calibration gave.
+fn calibrate_blanked(
+    noise: f64,
+    blank: &[(usize, usize)],
+) -> (
+    arch3d_engine::Result<ProjectorCalibration>,
+    Vec<Dropped>,
+) {
     let codec = Codec::GrayInverse {
         axes: Axes::Both,
         step: 1,
@@ -166,14 +177,29 @@ fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
     let mut views = Vec::new();
     let mut decoded = Vec::new();
     for (i, pose) in poses().iter().enumerate() {
-        let corners = (0..BOARD.corner_count())
+        let corners: Vec<Point2<f64>> = (0..BOARD.corner_count())
             .map(|k| cam.project(&(pose * BOARD.point(k))).unwrap())
             .collect();
+        let mut d = decode(&render(&codec, pose, noise, 3 + i as u64), &codec);
+        for &(_, k) in blank.iter().filter(|(p, _)| *p == i) {
+            let (cx, cy) = (corners[k].x.round() as i64, corners[k].y.round() as i64);
+            for y in cy - 15..=cy + 15 {
+                for x in cx - 15..=cx + 15 {
+                    if x < 0 || y < 0 || x >= i64::from(SIZE.0) || y >= i64::from(SIZE.1) {
+                        continue;
+                    }
+                    let idx = (y * i64::from(SIZE.0) + x) as usize;
+                    for axis in d.iter_mut() {
+                        axis.quality[idx] = 0.0;
+                    }
+                }
+            }
+        }
         views.push(CornerView {
             name: format!("pose{i}"),
             corners,
         });
-        decoded.push(decode(&render(&codec, pose, noise, 3 + i as u64), &codec));
+        decoded.push(d);
     }
     let poses: Vec<DecodedPose> = decoded
         .iter()
@@ -187,19 +213,40 @@ fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
         image_size: SIZE,
         views,
     };
-    let cal =
-        calibrate_projector(&BOARD, &set, &poses, SIZE, 7, &CameraOptions::default()).unwrap();
-    assert!(
-        cal.dropped_views.is_empty(),
-        "dropped {:?}",
-        cal.dropped_views
+    let mut notices = Vec::new();
+    let cal = calibrate_projector(
+        &BOARD,
+        &set,
+        &poses,
+        SIZE,
+        7,
+        &CameraOptions::default(),
+        &mut |d| notices.push(d.clone()),
     );
-    // Reprojection against the true projector corners (board corners through the true chain).
+    (cal, notices)
+}
+
+/// The calibrated projector, its corners' RMS distance from the true projector corners and the
+/// pair's RMS.
+fn accuracy(cal: &ProjectorCalibration) -> (PinholeModel, f64, f64) {
     let truth = projector();
     let mut sq = 0.0;
     let mut n = 0.0;
-    for (view, pose) in cal.projector_corners.views.iter().zip(crate::poses()) {
-        for (k, c) in view.corners.iter().enumerate() {
+    for view in &cal.projector_corners.views {
+        let i: usize = view.name["pose".len()..].parse().unwrap();
+        let pose = crate::poses()[i];
+        // The corners kept are the board's minus those dropped from this pose, in order.
+        let dropped: Vec<usize> = cal
+            .dropped
+            .iter()
+            .filter_map(|d| match d {
+                Dropped::Corners { view: v, corners } if *v == view.name => Some(corners.clone()),
+                _ => None,
+            })
+            .flatten()
+            .collect();
+        let kept = (0..BOARD.corner_count()).filter(|k| !dropped.contains(k));
+        for (c, k) in view.corners.iter().zip(kept) {
             let t = truth
                 .project(&(t_proj_cam() * (pose * BOARD.point(k))))
                 .unwrap();
@@ -207,7 +254,65 @@ fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
             n += 1.0;
         }
     }
-    (cal.pair.right, (sq / n).sqrt(), cal.pair.rms_px)
+    (cal.pair.right.clone(), (sq / n).sqrt(), cal.pair.rms_px)
+}
+
+fn calibrate(noise: f64) -> (PinholeModel, f64, f64) {
+    let (cal, notices) = calibrate_blanked(noise, &[]);
+    assert!(notices.is_empty(), "dropped {notices:?}");
+    let cal = cal.unwrap();
+    assert_eq!(cal.poses_used, 5);
+    accuracy(&cal)
+}
+
+/// A corner whose window does not decode costs that corner, not its pose (issue 18): the fit
+/// keeps all five poses, says which corners it left out, and is as accurate as without the
+/// loss.
+#[test]
+fn moreno_taubin_drops_the_corner_not_the_pose() {
+    let (cal, notices) = calibrate_blanked(0.0, &[(1, 0), (3, 20), (3, 21)]);
+    let cal = cal.expect("calibration");
+    assert_eq!(cal.poses_used, 5, "{notices:?}");
+    assert_eq!(
+        notices,
+        vec![
+            Dropped::Corners {
+                view: "pose1".into(),
+                corners: vec![0]
+            },
+            Dropped::Corners {
+                view: "pose3".into(),
+                corners: vec![20, 21]
+            },
+        ]
+    );
+    let (p, corner_rms, _) = accuracy(&cal);
+    let t = projector();
+    for (a, b) in [(p.fx, t.fx), (p.fy, t.fy), (p.cx, t.cx), (p.cy, t.cy)] {
+        assert!((a - b).abs() <= 1e-3 * b.abs(), "{a} vs {b}");
+    }
+    assert!(corner_rms <= 0.05, "{corner_rms}");
+}
+
+/// When too few corners are left the calibration fails, but each dropped corner and pose has
+/// been told before the failure.
+#[test]
+fn moreno_taubin_says_what_it_dropped_before_failing() {
+    // Poses 0, 1 and 2 keep 4 corners each (fewer than MIN_POSE_CORNERS): two poses are left.
+    let blank: Vec<(usize, usize)> = (0..3)
+        .flat_map(|p| (4..BOARD.corner_count()).map(move |k| (p, k)))
+        .collect();
+    let (cal, notices) = calibrate_blanked(0.0, &blank);
+    let err = cal.err().expect("two poses cannot calibrate").to_string();
+    assert!(err.contains("2 views"), "{err}");
+    let poses_dropped: Vec<&Dropped> = notices
+        .iter()
+        .filter(|d| matches!(d, Dropped::Pose { .. }))
+        .collect();
+    assert_eq!(poses_dropped.len(), 3, "{notices:?}");
+    assert!(poses_dropped
+        .iter()
+        .all(|d| matches!(d, Dropped::Pose { mapped: 4, .. })));
 }
 
 #[test]

@@ -25,22 +25,23 @@ pub struct CapturesCalibration {
     pub calibration: ProjectorCalibration,
     /// cam0 and the projector (`T_scanner_proj` from the joint refinement).
     pub rig: Rig,
-    /// Poses the joint refinement used.
-    pub poses_used: usize,
-    /// Captures left out before the fit, with why.
+    /// Captures left out before the fit, with why (corners and poses the fit left out are in
+    /// `calibration.dropped`).
     pub skipped: Vec<(PathBuf, String)>,
 }
 
 /// Calibrates camera and projector from `captures` (one `arch3d-capture/1` manifest per board
 /// pose, coding columns and rows, with a white frame to find `board` in), decoded on
 /// `compute`; `window` is the half size of each corner's homography window in camera pixels
-/// (default: image width / 180).
+/// (default: image width / 180). Every capture, pose or corner left out is told to `notice` when
+/// it is left out, before any fit, so that a user hears of it even when the fit then fails.
 pub fn projector_from_captures(
     captures: &[PathBuf],
     board: &Board,
     window: Option<usize>,
     compute: &Compute,
     threads: usize,
+    notice: &mut dyn FnMut(&str),
 ) -> Result<CapturesCalibration> {
     if captures.len() < 3 {
         return Err(Error::Usage(format!(
@@ -85,10 +86,9 @@ pub fn projector_from_captures(
             pixels: &px[white as usize * n..(white as usize + 1) * n],
         };
         let Some(corners) = find_chessboard(&gray, board) else {
-            skipped.push((
-                path.clone(),
-                "no board found in the white frame".to_string(),
-            ));
+            let why = "no board found in the white frame";
+            notice(&format!("{}: left out: {why}", path.display()));
+            skipped.push((path.clone(), why.to_string()));
             continue;
         };
         size.get_or_insert((stack.width, stack.height));
@@ -127,6 +127,7 @@ pub fn projector_from_captures(
         projector_size,
         half,
         &CameraOptions::default(),
+        &mut |d| notice(&d.to_string()),
     )?;
     let rig = Rig {
         cameras: vec![RigDevice {
@@ -142,7 +143,6 @@ pub fn projector_from_captures(
         length_unit: "mm".into(),
     };
     Ok(CapturesCalibration {
-        poses_used: poses.len(),
         calibration,
         rig,
         skipped,

@@ -7,9 +7,9 @@
 use arch3d_kernels::decode::AxisDecode;
 use nalgebra::{Point2, Vector3};
 
-use crate::calib::camera::{calibrate_camera, CameraCalibration, CameraOptions};
+use crate::calib::camera::{calibrate_planar, CameraCalibration, CameraOptions};
 use crate::calib::corners::{Board, CornerSet, CornerView};
-use crate::calib::stereo::{calibrate_stereo, StereoCalibration};
+use crate::calib::stereo::{calibrate_stereo_planar, StereoCalibration};
 use crate::calib::zhang::homography;
 use crate::error::{Error, Result};
 
@@ -63,20 +63,65 @@ pub fn local_homography_corners(
         .collect()
 }
 
+/// What [`calibrate_projector`] left out of one pose, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Dropped {
+    /// Corners (row-major board indices) whose window did not decode.
+    Corners {
+        /// The pose.
+        view: String,
+        /// The corners left out.
+        corners: Vec<usize>,
+    },
+    /// A pose left with fewer than [`MIN_POSE_CORNERS`] mapped corners.
+    Pose {
+        /// The pose.
+        view: String,
+        /// Corners that did map.
+        mapped: usize,
+    },
+}
+
+impl std::fmt::Display for Dropped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Dropped::Corners { view, corners } => write!(
+                f,
+                "{view}: left out {} ({corners:?}): fewer than half of each window decoded",
+                crate::words::count(corners.len(), "corner")
+            ),
+            Dropped::Pose { view, mapped } => write!(
+                f,
+                "{view}: left out the pose: only {} mapped into the projector (at least {MIN_POSE_CORNERS} needed)",
+                crate::words::count(*mapped, "corner")
+            ),
+        }
+    }
+}
+
+/// The fewest corners that keep a pose: its homography needs 4, and with fewer than 8 one bad
+/// corner would bend the pose without a trace in the residuals.
+pub const MIN_POSE_CORNERS: usize = 8;
+
 /// The result of [`calibrate_projector`].
 pub struct ProjectorCalibration {
-    /// The projector's corners per view (pose), in projector pixels.
+    /// The projector's corners per view (pose), in projector pixels, of the corners kept.
     pub projector_corners: CornerSet,
     /// The projector calibrated alone.
     pub projector: CameraCalibration,
     /// Camera and projector refined jointly ("left" = camera, "right" = projector).
     pub pair: StereoCalibration,
-    /// Views left out because a corner's window did not decode.
-    pub dropped_views: Vec<String>,
+    /// Poses the joint refinement used.
+    pub poses_used: usize,
+    /// Corners and poses left out, each also reported to `notice` as it was dropped.
+    pub dropped: Vec<Dropped>,
 }
 
 /// Calibrates the projector from the camera's corners of each pose and that pose's decoded
-/// Gray-code capture; `half` is the homography window's half size in camera pixels.
+/// Gray-code capture; `half` is the homography window's half size in camera pixels. A corner
+/// whose window did not decode is left out of its pose (a pose keeps the rest unless fewer than
+/// [`MIN_POSE_CORNERS`] remain); each is told to `notice` before any fit, so a user learns what
+/// was dropped even when too little is left to calibrate.
 pub fn calibrate_projector(
     board: &Board,
     camera_corners: &CornerSet,
@@ -84,6 +129,7 @@ pub fn calibrate_projector(
     projector_size: (u32, u32),
     half: usize,
     options: &CameraOptions,
+    notice: &mut dyn FnMut(&Dropped),
 ) -> Result<ProjectorCalibration> {
     if decoded.len() != camera_corners.views.len() {
         return Err(Error::Usage(format!(
@@ -92,23 +138,39 @@ pub fn calibrate_projector(
             camera_corners.views.len()
         )));
     }
+    let mut objects = Vec::new();
     let mut cam_views = Vec::new();
     let mut proj_views = Vec::new();
-    let mut dropped_views = Vec::new();
+    let mut dropped = Vec::new();
+    let mut drop = |d: Dropped| {
+        notice(&d);
+        dropped.push(d);
+    };
     for (view, dec) in camera_corners.views.iter().zip(decoded) {
-        let mapped: Option<Vec<Point2<f64>>> = local_homography_corners(&view.corners, dec, half)
-            .into_iter()
-            .collect();
-        match mapped {
-            Some(p) => {
-                proj_views.push(CornerView {
-                    name: view.name.clone(),
-                    corners: p,
-                });
-                cam_views.push(view.clone());
-            }
-            None => dropped_views.push(view.name.clone()),
+        let mapped = local_homography_corners(&view.corners, dec, half);
+        let kept: Vec<usize> = (0..mapped.len()).filter(|&k| mapped[k].is_some()).collect();
+        if kept.len() < mapped.len() {
+            drop(Dropped::Corners {
+                view: view.name.clone(),
+                corners: (0..mapped.len()).filter(|&k| mapped[k].is_none()).collect(),
+            });
         }
+        if kept.len() < MIN_POSE_CORNERS {
+            drop(Dropped::Pose {
+                view: view.name.clone(),
+                mapped: kept.len(),
+            });
+            continue;
+        }
+        objects.push(kept.iter().map(|&k| board.point(k)).collect::<Vec<_>>());
+        cam_views.push(CornerView {
+            name: view.name.clone(),
+            corners: kept.iter().map(|&k| view.corners[k]).collect(),
+        });
+        proj_views.push(CornerView {
+            name: view.name.clone(),
+            corners: kept.iter().filter_map(|&k| mapped[k]).collect(),
+        });
     }
     let projector_corners = CornerSet {
         image_size: projector_size,
@@ -118,13 +180,14 @@ pub fn calibrate_projector(
         image_size: camera_corners.image_size,
         views: cam_views,
     };
-    let projector = calibrate_camera(board, &projector_corners, options)?;
-    let pair = calibrate_stereo(board, &cameras, &projector_corners, options, None)?;
+    let projector = calibrate_planar(&objects, &projector_corners, options)?;
+    let pair = calibrate_stereo_planar(board, &objects, &cameras, &projector_corners, options)?;
     Ok(ProjectorCalibration {
+        poses_used: projector_corners.views.len(),
         projector_corners,
         projector,
         pair,
-        dropped_views,
+        dropped,
     })
 }
 
@@ -216,7 +279,7 @@ pub fn calibrate_projector_arch3d(
     projector_size: (u32, u32),
     options: &CameraOptions,
 ) -> Result<Arch3dCalibration> {
-    use crate::calib::camera::{board_pose, calibrate_planar, refine_pose};
+    use crate::calib::camera::{board_pose, refine_pose};
     let mut objects = Vec::new();
     let mut cam_points = Vec::new();
     let mut poses = Vec::new();

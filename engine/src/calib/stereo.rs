@@ -3,7 +3,7 @@
 
 use nalgebra::{DMatrix, Isometry3, Point3, Translation3, Vector3};
 
-use crate::calib::camera::{calibrate_camera, CameraOptions};
+use crate::calib::camera::{calibrate_planar, CameraCalibration, CameraOptions};
 use crate::calib::corners::{Board, CornerSet};
 use crate::calib::params::{pack_pose, skew, step_pose, unpack_pose};
 use crate::camera::PinholeModel;
@@ -30,7 +30,8 @@ pub struct StereoCalibration {
 const INTR: usize = 9;
 
 struct Pair<'a> {
-    board: Vec<Point3<f64>>,
+    /// Per view, the board points both cameras' corners of that view see, in order.
+    objects: &'a [Vec<Point3<f64>>],
     left: &'a CornerSet,
     right: &'a CornerSet,
 }
@@ -45,7 +46,7 @@ impl LeastSquares for Pair<'_> {
         2 * INTR + 6 + 6 * self.left.views.len()
     }
     fn residual_count(&self) -> usize {
-        4 * self.board.len() * self.left.views.len()
+        4 * self.objects.iter().map(Vec::len).sum::<usize>()
     }
     fn residuals_per_observation(&self) -> usize {
         2
@@ -62,7 +63,7 @@ impl LeastSquares for Pair<'_> {
         for v in 0..self.left.views.len() {
             let o = 2 * INTR + 6 + 6 * v;
             let pose = unpack_pose(x, o);
-            for (k, p) in self.board.iter().enumerate() {
+            for (k, p) in self.objects[v].iter().enumerate() {
                 let pl = pose * p;
                 let pr = rel * pl;
                 for (side, (model, q, obs)) in [
@@ -216,9 +217,9 @@ fn check_plausible(board: &Board, rms_px: f64, baseline: f64) -> Result<()> {
 }
 
 /// Calibrates a stereo pair from corners of the same board views (view i of `left` pairs with
-/// view i of `right`); `fixed` holds the intrinsics given instead of estimating them.
-/// Refuses a result that is not two cameras seeing one board ([`MAX_PAIR_RMS_PX`],
-/// [`MIN_BASELINE_BOARD_SHARE`]).
+/// view i of `right`, every inner corner seen); `fixed` holds the intrinsics given instead of
+/// estimating them. Refuses a result that is not two cameras seeing one board
+/// ([`MAX_PAIR_RMS_PX`], [`MIN_BASELINE_BOARD_SHARE`]).
 pub fn calibrate_stereo(
     board: &Board,
     left: &CornerSet,
@@ -226,6 +227,37 @@ pub fn calibrate_stereo(
     options: &CameraOptions,
     fixed: Option<(PinholeModel, PinholeModel)>,
 ) -> Result<StereoCalibration> {
+    check_pairs(left, right)?;
+    let objects = vec![
+        (0..board.corner_count())
+            .map(|k| board.point(k))
+            .collect::<Vec<_>>();
+        left.views.len()
+    ];
+    let cl = calibrate_planar(&objects, left, options)?;
+    let mut cr = calibrate_planar(&objects, right, options)?;
+    let right = &align_half_turns(board, &cl.poses, &mut cr.poses, right);
+    refine_pair(board, &objects, (left, right), (cl, cr), options, fixed)
+}
+
+/// Calibrates a stereo pair from views in which each side saw the same subset of the board's
+/// corners, numbered alike on both sides (as when one side's corners are mapped from the
+/// other's): per view, `objects` are the board points and `left`/`right` the pixels where
+/// each camera saw them. Refuses an implausible result as [`calibrate_stereo`] does.
+pub fn calibrate_stereo_planar(
+    board: &Board,
+    objects: &[Vec<Point3<f64>>],
+    left: &CornerSet,
+    right: &CornerSet,
+    options: &CameraOptions,
+) -> Result<StereoCalibration> {
+    check_pairs(left, right)?;
+    let cl = calibrate_planar(objects, left, options)?;
+    let cr = calibrate_planar(objects, right, options)?;
+    refine_pair(board, objects, (left, right), (cl, cr), options, None)
+}
+
+fn check_pairs(left: &CornerSet, right: &CornerSet) -> Result<()> {
     if left.views.len() != right.views.len() {
         return Err(Error::Usage(format!(
             "{} left views but {} right views: stereo needs pairs",
@@ -233,10 +265,19 @@ pub fn calibrate_stereo(
             right.views.len()
         )));
     }
-    let cl = calibrate_camera(board, left, options)?;
-    let mut cr = calibrate_camera(board, right, options)?;
-    let right = &align_half_turns(board, &cl.poses, &mut cr.poses, right);
-    let (ml, mr) = fixed.unwrap_or((cl.model, cr.model));
+    Ok(())
+}
+
+/// Refines both cameras and `T_right_left` jointly from the single-camera calibrations.
+fn refine_pair(
+    board: &Board,
+    objects: &[Vec<Point3<f64>>],
+    (left, right): (&CornerSet, &CornerSet),
+    (cl, cr): (CameraCalibration, CameraCalibration),
+    options: &CameraOptions,
+    fixed: Option<(PinholeModel, PinholeModel)>,
+) -> Result<StereoCalibration> {
+    let (ml, mr) = fixed.unwrap_or((cl.model.clone(), cr.model.clone()));
     // Start T_right_left from the per-view estimates: the one of median x translation.
     let rels: Vec<Isometry3<f64>> = cl
         .poses
@@ -259,7 +300,7 @@ pub fn calibrate_stereo(
         x0.extend(pack_pose(p));
     }
     let problem = Pair {
-        board: (0..board.corner_count()).map(|k| board.point(k)).collect(),
+        objects,
         left,
         right,
     };

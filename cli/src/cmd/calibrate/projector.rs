@@ -88,19 +88,20 @@ pub(crate) fn run(command: ProjectorCommand) -> Result<()> {
 fn moreno_taubin(a: MorenoTaubinArgs) -> Result<()> {
     let board = board_arg(a.board, a.square)?;
     let compute = compute_from(a.compute.as_deref())?;
-    let out = procam::projector_from_captures(&a.captures, &board, a.window, &compute, threads())?;
-    for (path, why) in &out.skipped {
-        println!("left out {}: {why}", path.display());
-    }
-    for v in &out.calibration.dropped_views {
-        println!("left out {v}: a corner's window did not decode");
-    }
+    let out = procam::projector_from_captures(
+        &a.captures,
+        &board,
+        a.window,
+        &compute,
+        threads(),
+        &mut |line| eprintln!("{line}"),
+    )?;
     out.rig.save(&a.output)?;
     let pair = &out.calibration.pair;
     let p = &pair.right;
     println!(
-        "{} poses, camera–projector RMS {:.4} px: projector fx {:.3} fy {:.3} cx {:.3} cy {:.3}, baseline {:.3} mm -> {}",
-        out.poses_used,
+        "{}, camera–projector RMS {:.4} px: projector fx {:.3} fy {:.3} cx {:.3} cy {:.3}, baseline {:.3} mm -> {}",
+        arch3d_engine::words::count(out.calibration.poses_used, "pose"),
         pair.rms_px,
         p.fx,
         p.fy,
