@@ -101,13 +101,12 @@ fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
     out
 }
 
-#[test]
-fn a_png_declaring_a_huge_size_is_refused_before_decoding() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let png = dir.path().join("huge.png");
+/// A grey PNG whose header declares `width` × `height` over one tiny compressed row: what a
+/// corrupt or hostile file looks like to a decoder that trusts its header.
+fn forged_png(path: &Path, width: u32, height: u32) {
     let mut ihdr = Vec::new();
-    ihdr.extend_from_slice(&30000u32.to_be_bytes());
-    ihdr.extend_from_slice(&30000u32.to_be_bytes());
+    ihdr.extend_from_slice(&width.to_be_bytes());
+    ihdr.extend_from_slice(&height.to_be_bytes());
     ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit grey
     let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
     bytes.extend(chunk(b"IHDR", &ihdr));
@@ -116,7 +115,14 @@ fn a_png_declaring_a_huge_size_is_refused_before_decoding() {
         &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
     ));
     bytes.extend(chunk(b"IEND", &[]));
-    std::fs::write(&png, bytes).expect("write png");
+    std::fs::write(path, bytes).expect("write png");
+}
+
+#[test]
+fn a_png_declaring_a_huge_size_is_refused_before_decoding() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let png = dir.path().join("huge.png");
+    forged_png(&png, 30000, 30000);
     let out = dir.path().join("cam.json");
     refused(
         &[
@@ -136,6 +142,45 @@ fn a_png_declaring_a_huge_size_is_refused_before_decoding() {
     );
     assert!(!out.exists());
     no_leftovers(dir.path());
+}
+
+/// A frame whose header declares another size than the rig's camera (here 9000 × 9000, under
+/// the image limit, which decoding would cost 81 MB a frame) is refused from its header, and an
+/// odd image among calibration images before any is decoded.
+#[test]
+fn a_frame_of_the_wrong_size_is_refused_from_its_header() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let png = dir.path().join("odd.png");
+    forged_png(&png, 9000, 9000);
+    let out = dir.path().join("c.ply");
+    let frames = png.display().to_string();
+    let m = edited_skull(dir.path(), |m| {
+        m["cameras"][0]["frames"][0] = frames.into();
+    });
+    refused(
+        &["reconstruct", s(&m), "--rig", s(&skull_rig()), "-o", s(&out)],
+        3,
+        &["odd.png", "size", "9000x9000", "camera 'cam0'"],
+    );
+    assert!(!out.exists());
+    let left = stereo_samples().join("left01.jpg");
+    refused(
+        &[
+            "calibrate",
+            "camera",
+            "--images",
+            s(&left),
+            s(&png),
+            "--board",
+            "9x6",
+            "--square",
+            "25",
+            "-o",
+            s(&dir.path().join("cam.json")),
+        ],
+        3,
+        &["odd.png", "size", "9000x9000", "left01.jpg"],
+    );
 }
 
 #[test]

@@ -325,6 +325,8 @@ impl FrameStack {
     /// Loads every file (in parallel over `threads`), checking that all have one size and the
     /// manifest's bit depth.
     pub fn load(files: &[PathBuf], bit_depth: u32, threads: usize) -> Result<Self> {
+        // Every header first: a frame of another size is refused before any is decoded.
+        crate::image::common_size(files, threads)?;
         let images = arch3d_kernels::par::map(files, threads, |f| read_png(f))
             .into_iter()
             .collect::<Result<Vec<_>>>()?;

@@ -69,6 +69,71 @@ fn readable(message: &str) -> String {
     format!("{}chunk '{kind}'{}", &message[..start], &message[end..])
 }
 
+/// The width and height a PNG or JPEG file's header declares, read without decoding its pixels
+/// (so that a frame of the wrong size costs nothing to refuse); errors name the file.
+pub fn declared_size(path: &Path) -> Result<(u32, u32)> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let size = if is_jpeg(path)? {
+        let mut decoder = jpeg_decoder::Decoder::new(std::io::BufReader::new(file));
+        decoder
+            .read_info()
+            .map_err(|e| Error::invalid(path, "header", format!("cannot decode JPEG: {e}")))?;
+        let info = decoder
+            .info()
+            .ok_or_else(|| Error::invalid(path, "header", "JPEG without frame info"))?;
+        (u32::from(info.width), u32::from(info.height))
+    } else {
+        let reader = png::Decoder::new(std::io::BufReader::new(file))
+            .read_info()
+            .map_err(|e| {
+                Error::invalid(
+                    path,
+                    "header",
+                    format!("cannot decode PNG: {}", readable(&e.to_string())),
+                )
+            })?;
+        (reader.info().width, reader.info().height)
+    };
+    check_declared_size(path, size.0, size.1)?;
+    Ok(size)
+}
+
+/// The one size every file's header declares, read without decoding (so a set with one odd
+/// image is refused before any is decoded); the error names the first file that differs.
+pub fn common_size(files: &[std::path::PathBuf], threads: usize) -> Result<(u32, u32)> {
+    let first = files
+        .first()
+        .ok_or_else(|| Error::Usage("no image files given".into()))?;
+    let size = declared_size(first)?;
+    let declared = arch3d_kernels::par::map(files, threads, |f| declared_size(f));
+    for (file, d) in files.iter().zip(declared) {
+        let (w, h) = d?;
+        if (w, h) != size {
+            return Err(Error::invalid(
+                file,
+                "size",
+                format!(
+                    "{w}x{h}, but the first image ({}) is {}x{}",
+                    first.display(),
+                    size.0,
+                    size.1
+                ),
+            ));
+        }
+    }
+    Ok(size)
+}
+
+/// Whether a file starts as a JPEG does (else it is read as PNG).
+fn is_jpeg(path: &Path) -> Result<bool> {
+    use std::io::Read;
+    let mut magic = [0u8; 3];
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    f.read_exact(&mut magic)
+        .map_err(|e| Error::invalid(path, "header", format!("too short for an image: {e}")))?;
+    Ok(magic == [0xFF, 0xD8, 0xFF])
+}
+
 /// Reads a PNG as grey; errors name the file.
 pub fn read_png(path: &Path) -> Result<GrayImage> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
@@ -151,14 +216,7 @@ fn to_gray<T: Copy>(
 
 /// Reads a grey image from a PNG or JPEG file (told by its first bytes); errors name the file.
 pub fn read_image(path: &Path) -> Result<GrayImage> {
-    let mut magic = [0u8; 3];
-    {
-        use std::io::Read;
-        let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        f.read_exact(&mut magic)
-            .map_err(|e| Error::invalid(path, "header", format!("too short for an image: {e}")))?;
-    }
-    if magic == [0xFF, 0xD8, 0xFF] {
+    if is_jpeg(path)? {
         read_jpeg(path)
     } else {
         read_png(path)

@@ -63,8 +63,8 @@ fn bench_reconstruct(a: BenchArgs) -> Result<()> {
         .cameras
         .first()
         .ok_or_else(|| Error::Usage("capture has no camera".into()))?;
+    reconstruct::check_frame_size(&cam.files, &a.rig, &rig, cams[0])?;
     let stack = FrameStack::load(&cam.files, manifest.bit_depth, threads())?;
-    reconstruct::check_frame_size(&stack, &a.rig, &rig, cams[0], &cam.files[0])?;
     let cpu = Compute::cpu();
     let threads = match cpu {
         Compute::Cpu { threads } => threads,

@@ -94,9 +94,9 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     for (cam_frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
         bar.set_message(format!("{}: loading frames", cam_frames.name));
         let t = Instant::now();
+        reconstruct::check_frame_size(&cam_frames.files, &a.rig, &rig, rig_index)?;
         let stack = FrameStack::load(&cam_frames.files, manifest.bit_depth, threads())?;
         load_s += t.elapsed().as_secs_f64();
-        reconstruct::check_frame_size(&stack, &a.rig, &rig, rig_index, &cam_frames.files[0])?;
         bar.set_message(format!("{}: decoding and triangulating", cam_frames.name));
         let (c, times) =
             rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut points)?;

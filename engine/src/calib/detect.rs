@@ -466,6 +466,7 @@ pub fn detect_in_files(
         .map(|n| n.get())
         .unwrap_or(1)
         .max(1);
+    crate::image::common_size(files, threads)?;
     let results = arch3d_kernels::par::map(files, threads, |f| one(f));
     let mut views = Vec::new();
     let mut missing = Vec::new();

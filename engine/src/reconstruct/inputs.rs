@@ -6,7 +6,7 @@ use std::path::Path;
 use arch3d_kernels::decode::{AxisDecode, AxisPlan};
 use arch3d_kernels::triangulate::{Decoded, TriangulateSetup};
 
-use crate::capture::{CaptureManifest, FrameStack};
+use crate::capture::CaptureManifest;
 use crate::error::{Error, Result};
 use crate::opencv::{self, FileStorage, SizeOverrides};
 use crate::patterns::Axis;
@@ -126,23 +126,26 @@ pub fn match_cameras(manifest: &CaptureManifest, rig_path: &Path, rig: &Rig) -> 
         .collect()
 }
 
-/// Checks that frames have the size of their rig camera.
+/// Checks, from its header alone, that a camera's first frame has the size of its rig camera
+/// (the others are held to the first as they load), so that a capture of the wrong size is
+/// refused before anything is decoded.
 pub fn check_frame_size(
-    stack: &FrameStack,
+    frames: &[std::path::PathBuf],
     rig_path: &Path,
     rig: &Rig,
     camera: usize,
-    first_frame: &Path,
 ) -> Result<()> {
+    let first_frame = frames
+        .first()
+        .ok_or_else(|| Error::Usage("a capture needs at least one frame".into()))?;
     let m = &rig.cameras[camera].model;
-    if (m.width, m.height) != (stack.width, stack.height) {
+    let (width, height) = crate::image::declared_size(first_frame)?;
+    if (m.width, m.height) != (width, height) {
         return Err(Error::invalid(
             first_frame,
             "size",
             format!(
-                "{}x{}, but camera '{}' of rig {} is {}x{}",
-                stack.width,
-                stack.height,
+                "{width}x{height}, but camera '{}' of rig {} is {}x{}",
                 rig.cameras[camera].name,
                 rig_path.display(),
                 m.width,

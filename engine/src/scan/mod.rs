@@ -93,6 +93,7 @@ pub fn reconstruct_views(
         let mut count = 0;
         for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
             cancel.check()?;
+            reconstruct::check_frame_size(&frames.files, rig_path, rig, rig_index)?;
             let stack = FrameStack::load(&frames.files, manifest.bit_depth, threads)?;
             let start = out.points.len();
             reconstructor.reconstruct_camera_into(
