@@ -158,7 +158,14 @@ fn a_frame_of_the_wrong_size_is_refused_from_its_header() {
         m["cameras"][0]["frames"][0] = frames.into();
     });
     refused(
-        &["reconstruct", s(&m), "--rig", s(&skull_rig()), "-o", s(&out)],
+        &[
+            "reconstruct",
+            s(&m),
+            "--rig",
+            s(&skull_rig()),
+            "-o",
+            s(&out),
+        ],
         3,
         &["odd.png", "size", "9000x9000", "camera 'cam0'"],
     );

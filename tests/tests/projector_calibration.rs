@@ -165,10 +165,7 @@ fn decode(stack: &FrameStack, codec: &Codec) -> Vec<AxisDecode> {
 fn calibrate_blanked(
     noise: f64,
     blank: &[(usize, usize)],
-) -> (
-    arch3d_engine::Result<ProjectorCalibration>,
-    Vec<Dropped>,
-) {
+) -> (arch3d_engine::Result<ProjectorCalibration>, Vec<Dropped>) {
     let codec = Codec::GrayInverse {
         axes: Axes::Both,
         step: 1,
