@@ -11,6 +11,7 @@ pub mod contract;
 pub mod decode;
 mod gpu;
 mod math;
+pub mod nn;
 pub mod normals;
 pub mod par;
 pub mod triangulate;

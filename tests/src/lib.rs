@@ -2,6 +2,7 @@
 //! keyed by camera pixel, and the comparison metrics the tests assert on.
 
 pub mod board;
+pub mod bunny;
 
 use std::path::PathBuf;
 
