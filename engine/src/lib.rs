@@ -20,6 +20,7 @@ pub mod opencv;
 pub mod patterns;
 pub mod ply;
 pub mod reconstruct;
+pub mod register;
 pub mod report;
 pub mod rig;
 pub mod scan;

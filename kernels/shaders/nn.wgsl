@@ -1,9 +1,11 @@
 // Nearest neighbours by a spatial hash: target points are counted into hashed grid cells,
 // the counts prefix-summed and the point indices scattered cell by cell (a counting sort on
-// the device); each query then searches the 27 cells around it for the nearest target within
-// a radius. The cell is at least the radius, so every target within it lies in those cells;
-// hashing bounds memory by the point count, not by the extent. CPU mirror:
-// kernels/src/nn/cpu.rs.
+// the device); each query then searches shells of cells around its own (Chebyshev distance
+// 0, 1, … up to `shells`, whose reach covers the radius) for the nearest target within the
+// radius, and stops after the first shell that leaves no closer target possible. Hashing
+// bounds memory by the point count, not by the extent; shells keep a wide radius (ICP's
+// coarse levels) from scanning thousands of candidates when the nearest is close.
+// CPU mirror: kernels/src/nn/cpu.rs.
 
 struct GridParams {
     origin_cell: vec4<f32>,  // grid origin xyz (mm), cell side (mm)
@@ -12,6 +14,7 @@ struct GridParams {
     rot1: vec4<f32>,         // translation in w (mm)
     rot2: vec4<f32>,
     limits: vec4<f32>,       // radius² (mm²), unused ×3
+    search: vec4<u32>,       // shells, query stride (only every stride-th query is matched), unused ×2
 }
 
 @group(0) @binding(0) var<uniform> gp: GridParams;
@@ -26,6 +29,8 @@ struct GridParams {
 const WORKGROUP_SIZE: u32 = 64u;
 // The index of "no target within the radius".
 const NO_MATCH: u32 = 0xffffffffu;
+// A shell's reach is shrunk by this share against f32 rounding at cell boundaries.
+const REACH_MARGIN: f32 = 1e-5;
 // Hash multipliers of the cell coordinates (Teschner et al. 2003).
 const HASH_X: u32 = 73856093u;
 const HASH_Y: u32 = 19349663u;
@@ -110,8 +115,9 @@ fn grid_scatter(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workg
     }
 }
 
-// For each valid query (w > 0), moved by the transform: the nearest target within the radius
-// (ties to the lower index) and the squared distance's bits, or NO_MATCH.
+// For each valid query (w > 0) whose index is a multiple of the stride, moved by the transform:
+// the nearest target within the radius (ties to the lower index) and the squared distance's
+// bits, or NO_MATCH.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn nn_query(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroups) n: vec3<u32>) {
     let i = invocation(id, n);
@@ -119,28 +125,40 @@ fn nn_query(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgroup
     let q = queries[i];
     var best = NO_MATCH;
     var best_d2 = gp.limits.x;
-    if (q.w > 0.0) {
+    if (q.w > 0.0 && i % gp.search.y == 0u) {
         let p = vec3<f32>(
             dot(gp.rot0.xyz, q.xyz) + gp.rot0.w,
             dot(gp.rot1.xyz, q.xyz) + gp.rot1.w,
             dot(gp.rot2.xyz, q.xyz) + gp.rot2.w,
         );
         let c = cell_of(p);
-        for (var dz = -1; dz <= 1; dz++) {
-            for (var dy = -1; dy <= 1; dy++) {
-                for (var dx = -1; dx <= 1; dx++) {
-                    let b = bucket(c + vec3<i32>(dx, dy, dz));
-                    for (var s = cell_start[b]; s < cell_start[b + 1u]; s++) {
-                        let t = sorted_index[s];
-                        let d = grid_points[t].xyz - p;
-                        let d2 = dot(d, d);
-                        if (d2 < best_d2 || (d2 == best_d2 && t < best)) {
-                            best = t;
-                            best_d2 = d2;
+        let shells = i32(gp.search.x);
+        for (var k = 0; k <= shells; k++) {
+            // The cells at Chebyshev distance k: whole rows on the two faces in z and y, the
+            // two ends of each row elsewhere.
+            for (var dz = -k; dz <= k; dz++) {
+                for (var dy = -k; dy <= k; dy++) {
+                    let face = abs(dz) == k || abs(dy) == k;
+                    var dx = -k;
+                    loop {
+                        let b = bucket(c + vec3<i32>(dx, dy, dz));
+                        for (var s = cell_start[b]; s < cell_start[b + 1u]; s++) {
+                            let t = sorted_index[s];
+                            let d = grid_points[t].xyz - p;
+                            let d2 = dot(d, d);
+                            if (d2 < best_d2 || (d2 == best_d2 && t < best)) {
+                                best = t;
+                                best_d2 = d2;
+                            }
                         }
+                        if (face || k == 0) { dx += 1; } else { dx += 2 * k; }
+                        if (dx > k) { break; }
                     }
                 }
             }
+            // Every target not yet seen is at least k cells away.
+            let reach = f32(k) * gp.origin_cell.w * (1.0 - REACH_MARGIN);
+            if (best != NO_MATCH && best_d2 < reach * reach) { break; }
         }
     }
     nearest[i] = vec2<u32>(best, bitcast<u32>(best_d2));

@@ -272,7 +272,8 @@ pub fn bind_group<const N: usize>(
     })
 }
 
-/// A compute pipeline and its workgroup size.
+/// A compute pipeline and its workgroup size (a shared handle: clones are cheap).
+#[derive(Clone)]
 pub struct Pipeline {
     pipeline: wgpu::ComputePipeline,
     workgroup_size: u32,

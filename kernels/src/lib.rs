@@ -10,6 +10,7 @@ pub mod context;
 pub mod contract;
 pub mod decode;
 mod gpu;
+pub mod icp;
 mod math;
 pub mod nn;
 pub mod normals;

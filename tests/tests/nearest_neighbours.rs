@@ -3,7 +3,9 @@
 //! k-d tree would be, without a tree's own code to trust: it compares every query with every
 //! target.
 
-use arch3d_engine::kernels::nn::{nearest, nearest_cpu, GridSpec, Match, PointGrid, Rigid34};
+use arch3d_engine::kernels::nn::{
+    nearest, nearest_cpu, GridSpec, Match, NnKernel, PointGrid, Rigid34, CELL_OVER_RADIUS,
+};
 use arch3d_engine::kernels::Compute;
 use arch3d_tests::{bunny, gpu_or_skip};
 
@@ -22,6 +24,18 @@ fn exhaustive(targets: &[[f32; 4]], q: [f32; 3], radius: f32) -> Option<Match> {
     }
     best
 }
+
+/// (radius, cell) in mm: one shell with cells a little over the radius, and several shells of
+/// finer cells (ICP's coarse levels on the finest level's grid), the radius a whole number of
+/// cells or not.
+const LAYOUTS: [(f32, f32); 6] = [
+    (0.5, 0.5 * CELL_OVER_RADIUS),
+    (2.0, 2.0 * CELL_OVER_RADIUS),
+    (10.0, 10.0 * CELL_OVER_RADIUS),
+    (10.0, CELL_OVER_RADIUS),
+    (3.0, CELL_OVER_RADIUS),
+    (2.5, 0.7),
+];
 
 /// bun045 carried near bun000 by its true pose: queries at sub-millimetre distances from
 /// targets, some with none within the radius (the parts bun000 does not see).
@@ -51,17 +65,19 @@ fn agree(a: Option<Match>, b: Option<Match>) -> bool {
 #[test]
 fn the_mirror_finds_the_exhaustive_nearest_neighbour() {
     let (targets, queries, t) = scans();
-    for radius in [0.5f32, 2.0, 10.0] {
-        let grid = PointGrid::build(&targets, GridSpec::for_points(&targets, radius).unwrap());
-        let got = nearest_cpu(&grid, &queries, &t, 2);
+    for (radius, cell) in LAYOUTS {
+        let spec = GridSpec::for_points_with_cell(&targets, radius, cell).unwrap();
+        let grid = PointGrid::build(&targets, spec);
+        let got = nearest_cpu(&grid, &queries, &t, 1, 2);
         let mut matched = 0;
         for (q, g) in queries.iter().zip(&got) {
             let want = exhaustive(&targets, t.apply([q[0], q[1], q[2]]), radius);
-            assert_eq!(*g, want, "radius {radius}: query {q:?}");
+            assert_eq!(*g, want, "radius {radius}, cell {cell}: query {q:?}");
             matched += usize::from(want.is_some());
         }
         eprintln!(
-            "radius {radius} mm: {matched} of {} queries matched, every one as the exhaustive search",
+            "radius {radius} mm, {} shells of {cell} mm: {matched} of {} queries matched, every one as the exhaustive search",
+            spec.shells,
             queries.len()
         );
         // Both outcomes occur: the test exercises matches and misses alike.
@@ -105,9 +121,17 @@ fn gpu_matches_the_mirror() {
         return;
     };
     let (targets, queries, t) = scans();
-    for radius in [0.5f32, 2.0, 10.0] {
-        let g = nearest(&gpu, &targets, &queries, &t, radius).expect("gpu");
-        let c = nearest(&Compute::cpu(), &targets, &queries, &t, radius).expect("cpu");
+    let Compute::Gpu(ctx) = &gpu else {
+        unreachable!("gpu_or_skip gives the GPU path")
+    };
+    let kernel = NnKernel::new(ctx).expect("kernel");
+    for (radius, cell) in LAYOUTS {
+        let spec = GridSpec::for_points_with_cell(&targets, radius, cell).unwrap();
+        let g = kernel
+            .build(ctx, &targets, spec, &queries)
+            .and_then(|mut grid| grid.nearest(ctx, &t, 1))
+            .expect("gpu");
+        let c = nearest_cpu(&PointGrid::build(&targets, spec), &queries, &t, 1, 2);
         let same = g.iter().zip(&c).filter(|(a, b)| a == b).count();
         let disagree: Vec<_> = g
             .iter()
@@ -117,11 +141,14 @@ fn gpu_matches_the_mirror() {
             .take(5)
             .collect();
         eprintln!(
-            "radius {radius} mm: {same} of {} identical on {}, the rest ties",
+            "radius {radius} mm, cell {cell} mm: {same} of {} identical on {}, the rest ties",
             queries.len(),
             gpu.describe()
         );
-        assert!(disagree.is_empty(), "radius {radius}: {disagree:?}");
+        assert!(
+            disagree.is_empty(),
+            "radius {radius}, cell {cell}: {disagree:?}"
+        );
     }
 }
 

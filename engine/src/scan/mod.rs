@@ -42,7 +42,7 @@ impl Cancel {
     }
 
     /// [`crate::Error::Cancelled`] once the flag is raised.
-    fn check(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         if self.is_cancelled() {
             return Err(crate::Error::Cancelled);
         }

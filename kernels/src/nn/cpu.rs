@@ -2,6 +2,7 @@
 //! same 27-cell query with the same tie rule, so the two agree neighbour for neighbour.
 
 use super::{GridSpec, Match, Rigid34};
+use crate::contract::nn::REACH_MARGIN;
 
 /// A hashed grid over target points, built as the device builds it.
 pub struct PointGrid<'a> {
@@ -45,64 +46,102 @@ impl<'a> PointGrid<'a> {
         &self.spec
     }
 
-    /// Calls `f(index, squared distance)` for every target in the 27 cells around `p` (each
-    /// bucket once; a target may be up to two cells from `p`, farther than the radius).
+    /// Calls `f(index, squared distance)` once for every target in the cells within the
+    /// grid's shells of `p`'s cell: every target within the radius, and some beyond it.
     pub fn for_each_candidate(&self, p: [f32; 3], mut f: impl FnMut(u32, f32)) {
         let c = self.spec.cell_of(p);
-        let mut seen = [u32::MAX; 27];
-        let mut n = 0;
-        for dz in -1i32..=1 {
-            for dy in -1i32..=1 {
-                for dx in -1i32..=1 {
-                    let b = self.spec.bucket([
-                        c[0].wrapping_add(dx),
-                        c[1].wrapping_add(dy),
-                        c[2].wrapping_add(dz),
-                    ]);
-                    if seen[..n].contains(&b) {
-                        continue;
-                    }
-                    seen[n] = b;
-                    n += 1;
-                    let b = b as usize;
-                    for &t in &self.sorted[self.start[b] as usize..self.start[b + 1] as usize] {
-                        let g = self.points[t as usize];
-                        let d = [g[0] - p[0], g[1] - p[1], g[2] - p[2]];
-                        f(t, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-                    }
+        let k = self.spec.shells as i32;
+        let mut buckets = Vec::with_capacity((2 * k as usize + 1).pow(3));
+        for dz in -k..=k {
+            for dy in -k..=k {
+                for dx in -k..=k {
+                    buckets.push(self.spec.bucket(offset(c, [dx, dy, dz])));
                 }
             }
         }
+        // Cells that share a bucket: each bucket's targets once.
+        buckets.sort_unstable();
+        buckets.dedup();
+        for b in buckets {
+            self.bucket_targets(b, p, &mut f);
+        }
     }
 
-    /// The nearest target to `p` within the grid's radius (ties to the lower index).
+    fn bucket_targets(&self, b: u32, p: [f32; 3], f: &mut impl FnMut(u32, f32)) {
+        let b = b as usize;
+        for &t in &self.sorted[self.start[b] as usize..self.start[b + 1] as usize] {
+            let g = self.points[t as usize];
+            let d = [g[0] - p[0], g[1] - p[1], g[2] - p[2]];
+            f(t, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        }
+    }
+
+    /// The nearest target to `p` within the grid's radius (ties to the lower index), searched
+    /// shell by shell as the shader searches.
     pub fn nearest(&self, p: [f32; 3]) -> Option<Match> {
         let mut best: Option<Match> = None;
         let limit = self.spec.radius * self.spec.radius;
-        self.for_each_candidate(p, |t, d2| {
-            let better = match best {
-                None => d2 <= limit,
-                Some(b) => d2 < b.distance2 || (d2 == b.distance2 && t < b.index),
-            };
-            if better {
-                best = Some(Match {
-                    index: t,
-                    distance2: d2,
-                });
+        let c = self.spec.cell_of(p);
+        for k in 0..=self.spec.shells as i32 {
+            for dz in -k..=k {
+                for dy in -k..=k {
+                    let face = dz.abs() == k || dy.abs() == k;
+                    let mut dx = -k;
+                    loop {
+                        let b = self.spec.bucket(offset(c, [dx, dy, dz]));
+                        self.bucket_targets(b, p, &mut |t, d2| consider(&mut best, limit, t, d2));
+                        dx += if face || k == 0 { 1 } else { 2 * k };
+                        if dx > k {
+                            break;
+                        }
+                    }
+                }
             }
-        });
+            let reach = k as f32 * self.spec.cell * (1.0 - REACH_MARGIN);
+            if best.is_some_and(|b| b.distance2 < reach * reach) {
+                break;
+            }
+        }
         best
     }
 }
 
-/// [`super::nearest`] on the CPU: each valid query moved by `transform`, matched in `grid`.
+/// Keeps target `t` at squared distance `d2` as `best` when it is within `limit` (the squared
+/// radius) and nearer, or as near and of a lower index: the shader's rule.
+fn consider(best: &mut Option<Match>, limit: f32, t: u32, d2: f32) {
+    let better = match *best {
+        None => d2 <= limit,
+        Some(b) => d2 < b.distance2 || (d2 == b.distance2 && t < b.index),
+    };
+    if better {
+        *best = Some(Match {
+            index: t,
+            distance2: d2,
+        });
+    }
+}
+
+/// Cell `c` moved by `d` (wrapping, as WGSL's i32 adds).
+fn offset(c: [i32; 3], d: [i32; 3]) -> [i32; 3] {
+    [
+        c[0].wrapping_add(d[0]),
+        c[1].wrapping_add(d[1]),
+        c[2].wrapping_add(d[2]),
+    ]
+}
+
+/// [`super::nearest`] on the CPU: each valid query whose index is a multiple of `stride`,
+/// moved by `transform`, matched in `grid`; `None` for the others.
 pub fn nearest_cpu(
     grid: &PointGrid,
     queries: &[[f32; 4]],
     transform: &Rigid34,
+    stride: usize,
     threads: usize,
 ) -> Vec<Option<Match>> {
-    crate::par::map(queries, threads, |q| {
-        (q[3] > 0.0).then(|| grid.nearest(transform.apply([q[0], q[1], q[2]])))?
+    let indexed: Vec<(usize, &[f32; 4])> = queries.iter().enumerate().collect();
+    crate::par::map(&indexed, threads, |&(i, q)| {
+        (q[3] > 0.0 && i % stride.max(1) == 0)
+            .then(|| grid.nearest(transform.apply([q[0], q[1], q[2]])))?
     })
 }

@@ -33,17 +33,22 @@ pub(crate) struct GridParams {
     rot2: [f32; 4],
     /// Radius², unused ×3.
     limits: [f32; 4],
+    /// Shells, query stride, unused ×2.
+    search: [u32; 4],
 }
 /// The host's `GridParams` field by field, checked against the shader's at compile time.
-pub(crate) const GRIDPARAMS_FIELDS: &[(&str, usize)] =
-    host_fields!(GridParams, [origin_cell, sizes, rot0, rot1, rot2, limits]);
+pub(crate) const GRIDPARAMS_FIELDS: &[(&str, usize)] = host_fields!(
+    GridParams,
+    [origin_cell, sizes, rot0, rot1, rot2, limits, search]
+);
 const _: () = contract::assert_struct(
     &shader::GRIDPARAMS,
     std::mem::size_of::<GridParams>(),
     GRIDPARAMS_FIELDS,
 );
 
-/// The compiled nearest-neighbour pipelines for one device.
+/// The compiled nearest-neighbour pipelines for one device (shared handles: clones are cheap).
+#[derive(Clone)]
 pub struct NnKernel {
     layout: wgpu::BindGroupLayout,
     clear: gpu::Pipeline,
@@ -54,8 +59,9 @@ pub struct NnKernel {
 }
 
 /// Targets, their grid and the queries, resident on the device.
-pub struct DeviceGrid<'k> {
-    kernel: &'k NnKernel,
+pub struct DeviceGrid {
+    kernel: NnKernel,
+    spec: GridSpec,
     params: GridParams,
     uniform: wgpu::Buffer,
     /// The targets (vec4, w > 0 valid).
@@ -98,13 +104,13 @@ impl NnKernel {
 
     /// Uploads `targets` and `queries` and builds the grid of `spec` over the targets on the
     /// device.
-    pub fn build<'k>(
-        &'k self,
+    pub fn build(
+        &self,
         ctx: &GpuContext,
         targets: &[[f32; 4]],
         spec: GridSpec,
         queries: &[[f32; 4]],
-    ) -> Result<DeviceGrid<'k>, Error> {
+    ) -> Result<DeviceGrid, Error> {
         let limit = ctx.max_binding_bytes();
         for (what, bytes) in [
             ("targets", 16 * targets.len() as u64),
@@ -130,6 +136,7 @@ impl NnKernel {
                 rot1: Rigid34::IDENTITY.0[1],
                 rot2: Rigid34::IDENTITY.0[2],
                 limits: [spec.radius * spec.radius, 0.0, 0.0, 0.0],
+                search: [spec.shells, 1, 0, 0],
             };
             let uniform = ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("grid params"),
@@ -161,16 +168,9 @@ impl NnKernel {
                     &matches,
                 ],
             );
-            let mut encoder = ctx.device.create_command_encoder(&Default::default());
-            let n = targets.len() as u32;
-            gpu::dispatch(ctx, &mut encoder, &self.clear, &bind, table + 1);
-            gpu::dispatch(ctx, &mut encoder, &self.count, &bind, n);
-            gpu::dispatch(ctx, &mut encoder, &self.scan, &bind, 1);
-            gpu::dispatch(ctx, &mut encoder, &self.clear, &bind, table + 1);
-            gpu::dispatch(ctx, &mut encoder, &self.scatter, &bind, n);
-            ctx.queue.submit([encoder.finish()]);
-            DeviceGrid {
-                kernel: self,
+            let grid = DeviceGrid {
+                kernel: self.clone(),
+                spec,
                 params,
                 uniform,
                 points,
@@ -178,18 +178,55 @@ impl NnKernel {
                 matches,
                 bind,
                 query_count: queries.len(),
-            }
+            };
+            grid.sort(ctx);
+            grid
         })
     }
 }
 
-impl DeviceGrid<'_> {
-    /// Submits the query of every query point moved by `transform`; its results land in
-    /// [`Self::matches`], for a later kernel or [`Self::nearest`] to read.
-    pub fn submit_query(&mut self, ctx: &GpuContext, transform: &Rigid34) {
+impl DeviceGrid {
+    /// Submits the counting sort of the targets into the grid of the current parameters.
+    fn sort(&self, ctx: &GpuContext) {
+        let (n, table) = (self.params.sizes[0], self.params.sizes[1]);
+        let k = &self.kernel;
+        let mut encoder = ctx.device.create_command_encoder(&Default::default());
+        gpu::dispatch(ctx, &mut encoder, &k.clear, &self.bind, table + 1);
+        gpu::dispatch(ctx, &mut encoder, &k.count, &self.bind, n);
+        gpu::dispatch(ctx, &mut encoder, &k.scan, &self.bind, 1);
+        gpu::dispatch(ctx, &mut encoder, &k.clear, &self.bind, table + 1);
+        gpu::dispatch(ctx, &mut encoder, &k.scatter, &self.bind, n);
+        ctx.queue.submit([encoder.finish()]);
+    }
+
+    /// Lays the grid out anew over the same targets (ICP's next level: cells of its radius),
+    /// reusing every buffer; `spec` must have the table size the grid was built with
+    /// ([`GridSpec::for_points`] gives it for the same targets).
+    pub fn relayout(&mut self, ctx: &GpuContext, spec: GridSpec) -> Result<(), Error> {
+        if spec.table_size != self.spec.table_size {
+            return Err(Error::Input(format!(
+                "grid of {} buckets laid out with {}",
+                self.spec.table_size, spec.table_size
+            )));
+        }
+        self.spec = spec;
+        self.params.origin_cell = [spec.origin[0], spec.origin[1], spec.origin[2], spec.cell];
+        self.params.limits[0] = spec.radius * spec.radius;
+        self.params.search[0] = spec.shells;
+        ctx.checked("laying out the nearest-neighbour grid", || {
+            ctx.queue
+                .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
+            self.sort(ctx);
+        })
+    }
+
+    /// Submits the query of every `stride`-th query point moved by `transform`; its results
+    /// land in [`Self::matches`], for a later kernel or [`Self::nearest`] to read.
+    pub fn submit_query(&mut self, ctx: &GpuContext, transform: &Rigid34, stride: u32) {
         self.params.rot0 = transform.0[0];
         self.params.rot1 = transform.0[1];
         self.params.rot2 = transform.0[2];
+        self.params.search[1] = stride.max(1);
         ctx.queue
             .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
         let mut encoder = ctx.device.create_command_encoder(&Default::default());
@@ -208,9 +245,10 @@ impl DeviceGrid<'_> {
         &mut self,
         ctx: &GpuContext,
         transform: &Rigid34,
+        stride: u32,
     ) -> Result<Vec<Option<Match>>, Error> {
         ctx.checked("nearest neighbours on the GPU", || {
-            self.submit_query(ctx, transform);
+            self.submit_query(ctx, transform, stride);
             let raw = gpu::read_back::<[u32; 2]>(ctx, &self.matches, self.query_count)?;
             Ok(raw
                 .into_iter()
@@ -222,6 +260,11 @@ impl DeviceGrid<'_> {
                 })
                 .collect())
         })?
+    }
+
+    /// The grid's layout.
+    pub fn spec(&self) -> GridSpec {
+        self.spec
     }
 
     /// How many queries the grid answers.

@@ -1,8 +1,8 @@
 //! Nearest-neighbours kernel (`shaders/nn.wgsl`): target points hashed into grid cells by a
 //! counting sort (count, prefix sum, scatter), then for each query — moved by a rigid
-//! transform — the nearest target within a radius. The cell is a little over the radius, so
-//! the 27 cells around a query hold every target within it; the table has a power-of-two size
-//! of about twice the targets, so memory grows with the points, never with their extent. This
+//! transform — the nearest target within a radius, searched shell by shell of cells around
+//! the query's own until no closer target is possible. The table has a power-of-two size of
+//! about twice the targets, so memory grows with the points, never with their extent. This
 //! file holds the layout and the entry point; `gpu.rs` the dispatch and `cpu.rs` the mirror.
 
 use crate::context::Compute;
@@ -14,9 +14,14 @@ pub(crate) mod gpu;
 pub use cpu::{nearest_cpu, PointGrid};
 pub use gpu::{DeviceGrid, NnKernel};
 
-/// The grid's cell side over the radius: above 1 so that a target within the radius of a
-/// query is never more than one cell away, even where f32 rounding moves a cell boundary.
+/// The grid's cell side over the radius it is built for: above 1 so that a radius that is a
+/// whole number of cells never needs the shell beyond, even where f32 rounding moves a cell
+/// boundary.
 pub const CELL_OVER_RADIUS: f32 = 1.001;
+
+/// The most shells a query searches: a radius up to 64 cells (a wider one wants a coarser
+/// grid, or the search would visit over two million cells).
+pub const MAX_SHELLS: u32 = 64;
 
 /// A hashed grid's layout, shared by the device and the mirror.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,16 +32,30 @@ pub struct GridSpec {
     pub cell: f32,
     /// The search radius, mm.
     pub radius: f32,
+    /// Shells of cells a query searches at most: ⌊radius / cell⌋ + 1, so that every target
+    /// within the radius is in them.
+    pub shells: u32,
     /// Buckets, a power of two.
     pub table_size: u32,
 }
 
 impl GridSpec {
-    /// The layout for `points` (valid where w > 0) and a search `radius` in mm.
+    /// The layout for `points` (valid where w > 0) and a search `radius` in mm, with cells a
+    /// little over the radius (one shell).
     pub fn for_points(points: &[[f32; 4]], radius: f32) -> Result<Self, Error> {
-        if !(radius > 0.0 && radius.is_finite()) {
+        Self::for_points_with_cell(points, radius, radius * CELL_OVER_RADIUS)
+    }
+
+    /// The layout for `points` with cells of `cell` mm and a search `radius` in mm (several
+    /// shells where the radius spans several cells).
+    pub fn for_points_with_cell(
+        points: &[[f32; 4]],
+        radius: f32,
+        cell: f32,
+    ) -> Result<Self, Error> {
+        if !(cell > 0.0 && cell.is_finite()) {
             return Err(Error::Input(format!(
-                "nearest-neighbour radius {radius} mm: must be positive and finite"
+                "nearest-neighbour cell {cell} mm: must be positive and finite"
             )));
         }
         let mut origin = [f32::INFINITY; 3];
@@ -59,11 +78,44 @@ impl GridSpec {
         if points.len() >= u32::MAX as usize / 2 {
             return Err(Error::TooLarge(format!("{} target points", points.len())));
         }
-        Ok(Self {
+        Self {
             origin,
-            cell: radius * CELL_OVER_RADIUS,
-            radius,
+            cell,
+            radius: cell,
+            shells: 1,
             table_size: (2 * valid).next_power_of_two().max(64) as u32,
+        }
+        .with_radius(radius)
+    }
+
+    /// The same targets' grid laid out for another `radius` (mm), one shell of cells a little
+    /// over it, as [`Self::for_points`] lays it out (the origin and table do not depend on it).
+    pub fn with_cells_of(self, radius: f32) -> Result<Self, Error> {
+        Self {
+            cell: radius * CELL_OVER_RADIUS,
+            ..self
+        }
+        .with_radius(radius)
+    }
+
+    /// The same grid searched within another `radius` (mm): the cells stay, the shells follow.
+    pub fn with_radius(self, radius: f32) -> Result<Self, Error> {
+        if !(radius > 0.0 && radius.is_finite() && self.cell > 0.0 && self.cell.is_finite()) {
+            return Err(Error::Input(format!(
+                "nearest-neighbour radius {radius} mm: must be positive and finite"
+            )));
+        }
+        let shells = (radius / self.cell).floor() + 1.0;
+        if shells > MAX_SHELLS as f32 {
+            return Err(Error::Input(format!(
+                "nearest-neighbour radius {radius} mm is over {MAX_SHELLS} cells of {} mm",
+                self.cell
+            )));
+        }
+        Ok(Self {
+            radius,
+            shells: shells as u32,
+            ..self
         })
     }
 
@@ -125,12 +177,13 @@ pub fn nearest(
         Compute::Gpu(ctx) => {
             let kernel = NnKernel::new(ctx)?;
             let mut grid = kernel.build(ctx, targets, spec, queries)?;
-            grid.nearest(ctx, transform)
+            grid.nearest(ctx, transform, 1)
         }
         Compute::Cpu { threads } => Ok(nearest_cpu(
             &PointGrid::build(targets, spec),
             queries,
             transform,
+            1,
             *threads,
         )),
     }
