@@ -6,7 +6,7 @@ pub mod corners;
 pub mod detect;
 pub mod dlt;
 pub mod handeye;
-mod params;
+pub(crate) mod params;
 pub mod procam;
 pub mod projector;
 pub mod stereo;

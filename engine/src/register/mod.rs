@@ -1,10 +1,15 @@
 //! Registration: views brought into one frame. Pairwise ICP (point to plane or point to point,
-//! robust, coarse to fine) on the `nn` and `icp` kernels, normals for clouds that carry none,
-//! and the error of a pose against a reference.
+//! robust, coarse to fine) on the `nn` and `icp` kernels, every view refined together over
+//! the pairs that overlap (a pose graph), normals for clouds that carry none, and the error of
+//! a pose against a reference.
 
+mod graph;
 mod icp;
 mod normals;
 
+pub use graph::{
+    register_views, GraphOptions, GraphProgress, PairEdge, ViewCloud, ViewsRegistration,
+};
 pub use icp::{register_pair, rigid34, IcpOptions, IcpProgress, PairRegistration};
 pub use normals::{estimate_normals, MIN_NORMAL_NEIGHBOURS};
 
