@@ -6,6 +6,7 @@ mod bench;
 mod calibrate;
 mod patterns;
 mod reconstruct;
+mod register;
 mod report;
 mod sim;
 
@@ -44,6 +45,11 @@ enum Command {
     /// Calibrations; each writes an arch3d-rig/1 file.
     #[command(subcommand)]
     Calibrate(calibrate::CalibrateCommand),
+    /// Register one cloud onto another (ICP): writes arch3d-pose/1.
+    Register(register::RegisterArgs),
+    /// Register every view together (pairwise ICP, then one joint refinement): writes
+    /// arch3d-view-poses/1.
+    RegisterViews(register::RegisterViewsArgs),
     /// Reports on reconstructions.
     #[command(subcommand)]
     Report(report::ReportCommand),
@@ -63,6 +69,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rig(c) => reconstruct::rig(c),
         Command::Bench(c) => bench::run(c),
         Command::Calibrate(c) => calibrate::run(c),
+        Command::Register(a) => register::register(a),
+        Command::RegisterViews(a) => register::register_views(a),
         Command::Report(c) => report::run(c),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),

@@ -3,15 +3,24 @@
 //! the pairs that overlap (a pose graph), normals for clouds that carry none, and the error of
 //! a pose against a reference.
 
+mod cloud;
+mod files;
 mod graph;
 mod icp;
 mod normals;
+mod pipeline;
 
+pub use cloud::{load_cloud, typical_spacing, Cloud, Units};
+pub use files::{
+    checked_pose, read_pair_pose, read_view_poses, PairPoseFile, PairRecord, ViewPose,
+    ViewPosesFile, ORTHONORMAL_TOLERANCE,
+};
 pub use graph::{
     register_views, GraphOptions, GraphProgress, PairEdge, ViewCloud, ViewsRegistration,
 };
 pub use icp::{register_pair, rigid34, IcpOptions, IcpProgress, PairRegistration};
 pub use normals::{estimate_normals, MIN_NORMAL_NEIGHBOURS};
+pub use pipeline::{normals_of, register_clouds, register_view_files, NORMAL_RADIUS_OVER_SPACING};
 
 pub use arch3d_kernels::icp::Metric;
 
