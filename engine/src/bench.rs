@@ -1,7 +1,10 @@
-//! Benchmark of decode + triangulate with the frames already in memory, beside the
-//! memory-bandwidth floor: one plain pass that reads every frame byte once.
+//! Benchmarks: decode + triangulate with the frames already in memory, beside the
+//! memory-bandwidth floor (one plain pass that reads every frame byte once); pairwise ICP on
+//! each compute path (`scripts/bench_registration.sh` runs it beside Open3D's).
 
 use std::time::Instant;
+
+use arch3d_kernels::Compute;
 
 use crate::capture::{CaptureManifest, FrameStack};
 use crate::error::Result;
@@ -238,4 +241,106 @@ impl BenchReport {
                 .collect(),
         }
     }
+}
+
+/// `arch3d-bench-register/1`: pairwise ICP timed on each compute path from each start.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchRegister {
+    /// `"arch3d-bench-register/1"`.
+    pub format: String,
+    /// The cloud moved.
+    pub source: std::path::PathBuf,
+    /// The cloud it was moved onto.
+    pub target: std::path::PathBuf,
+    /// Seconds to estimate the target's normals (once, outside the timed runs).
+    pub normals_s: f64,
+    /// One entry per path and start.
+    pub runs: Vec<BenchRegisterRun>,
+}
+
+impl crate::formats::Versioned for BenchRegister {
+    const FORMAT: &'static str = "arch3d-bench-register/1";
+}
+
+/// One path from one start in [`BenchRegister`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchRegisterRun {
+    /// The compute path, as it describes itself.
+    pub path: String,
+    /// The start: `identity` or the pose file's name.
+    pub start: String,
+    /// Median seconds of the timed runs (ICP alone: the clouds and normals are in memory).
+    pub median_s: f64,
+    /// Every timed run's seconds.
+    pub runs_s: Vec<f64>,
+    /// The result.
+    pub t_target_source: crate::formats::PoseJson,
+    /// Its RMS residual (mm).
+    pub rms_mm: f64,
+    /// Gauss–Newton steps.
+    pub iterations: usize,
+}
+
+/// Times [`crate::register::register_pair`] of `source` onto `target` (PLY, `units`) on each of
+/// `computes` from the identity and from each pose file in `starts`, `repeats` times after one
+/// warm-up.
+pub fn bench_register(
+    computes: &[Compute],
+    (source, target): (&std::path::Path, &std::path::Path),
+    starts: &[std::path::PathBuf],
+    units: crate::register::Units,
+    repeats: usize,
+) -> crate::Result<BenchRegister> {
+    use crate::register::{load_cloud, normals_of, read_pair_pose, register_pair, IcpOptions};
+    let src = load_cloud(source, units)?;
+    let dst = load_cloud(target, units)?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let t0 = Instant::now();
+    let normals = normals_of(&dst, threads)?;
+    let normals_s = t0.elapsed().as_secs_f64();
+    let mut from = vec![("identity".to_string(), nalgebra::Isometry3::identity())];
+    for s in starts {
+        from.push((s.display().to_string(), read_pair_pose(s)?));
+    }
+    let mut runs = Vec::new();
+    for compute in computes {
+        for (name, init) in &from {
+            let once = || {
+                let t = Instant::now();
+                let r = register_pair(
+                    compute,
+                    (&src.points, &dst.points, &normals),
+                    init,
+                    &IcpOptions::default(),
+                    (&mut |_| {}, &crate::scan::Cancel::new()),
+                )?;
+                Ok::<_, crate::Error>((t.elapsed().as_secs_f64(), r))
+            };
+            let (_, mut last) = once()?;
+            let mut times = Vec::with_capacity(repeats);
+            for _ in 0..repeats.max(1) {
+                let (t, r) = once()?;
+                times.push(t);
+                last = r;
+            }
+            let mut sorted = times.clone();
+            sorted.sort_by(f64::total_cmp);
+            runs.push(BenchRegisterRun {
+                path: compute.describe(),
+                start: name.clone(),
+                median_s: sorted[sorted.len() / 2],
+                runs_s: times,
+                t_target_source: crate::formats::PoseJson::of(&last.t_target_source),
+                rms_mm: last.rms_mm,
+                iterations: last.iterations,
+            });
+        }
+    }
+    Ok(BenchRegister {
+        format: <BenchRegister as crate::formats::Versioned>::FORMAT.into(),
+        source: source.to_path_buf(),
+        target: target.to_path_buf(),
+        normals_s,
+        runs,
+    })
 }

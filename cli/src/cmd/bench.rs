@@ -18,6 +18,71 @@ pub(crate) enum BenchCommand {
     Reconstruct(BenchArgs),
     /// Chessboard detection + camera calibration of a set of images.
     Calibrate(BenchCalibrateArgs),
+    /// Pairwise ICP (10, 3, 1 mm, point to plane) on the CPU mirror and the GPU, from the
+    /// identity and from each --init.
+    Register(BenchRegisterArgs),
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct BenchRegisterArgs {
+    /// The cloud to move (PLY).
+    source: PathBuf,
+    /// The cloud to move it onto (PLY).
+    target: PathBuf,
+    /// Also start from these poses (arch3d-pose/1).
+    #[arg(long)]
+    init: Vec<PathBuf>,
+    /// Lengths of the clouds.
+    #[arg(long, value_enum, default_value = "mm")]
+    units: super::register::UnitsArg,
+    /// Timed runs per path and start (after one warm-up).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Skip the GPU path.
+    #[arg(long)]
+    cpu_only: bool,
+    /// Also write the figures as JSON (arch3d-bench-register/1).
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn bench_register(a: BenchRegisterArgs) -> Result<()> {
+    let mut computes = vec![Compute::cpu()];
+    if !a.cpu_only {
+        match Compute::select(ComputeMode::Gpu) {
+            Ok(g) => computes.push(g),
+            Err(e) => println!("GPU path skipped: {e}"),
+        }
+    }
+    let b = bench::bench_register(
+        &computes,
+        (&a.source, &a.target),
+        &a.init,
+        a.units.into(),
+        a.repeats,
+    )?;
+    println!(
+        "target normals: {:.3} s (once, not timed below)",
+        b.normals_s
+    );
+    println!(
+        "{:<48} {:<28} {:>10} {:>10} {:>6}",
+        "path", "start", "median", "rms", "steps"
+    );
+    for r in &b.runs {
+        println!(
+            "{:<48} {:<28} {:>8.1}ms {:>8.4}mm {:>6}",
+            r.path,
+            r.start,
+            1e3 * r.median_s,
+            r.rms_mm,
+            r.iterations
+        );
+    }
+    if let Some(p) = &a.json {
+        formats::write(p, &b)?;
+    }
+    Ok(())
 }
 
 #[derive(Args, Debug)]
@@ -186,5 +251,6 @@ pub(crate) fn run(command: BenchCommand) -> Result<()> {
     match command {
         BenchCommand::Reconstruct(a) => bench_reconstruct(a),
         BenchCommand::Calibrate(a) => bench_calibrate(a),
+        BenchCommand::Register(a) => bench_register(a),
     }
 }

@@ -19,10 +19,13 @@ pub struct IcpOptions {
     pub schedule_mm: Vec<f64>,
     /// Most Gauss–Newton steps per level.
     pub max_iterations: usize,
-    /// A level ends when a step turns less than this (rad) …
+    /// The finest level ends when a step turns less than this (rad) …
     pub tolerance_rad: f64,
     /// … and moves less than this (mm).
     pub tolerance_mm: f64,
+    /// A coarser level ends when a step moves the source's farthest point by less than this
+    /// share of the level's radius (the next level resolves finer).
+    pub coarse_tolerance: f64,
     /// The smallest share of the source's valid points matched at the end for the pair to be
     /// taken as overlapping.
     pub min_overlap: f64,
@@ -30,15 +33,19 @@ pub struct IcpOptions {
 
 impl Default for IcpOptions {
     /// Point to plane over 10, 3 and 1 mm (the schedule the issue benchmarks against
-    /// Open3D), 30 steps a level, converged below 1e-7 rad and 1e-5 mm (a hundredth of a
-    /// micrometre across a 100 mm arch), and at least a tenth of the source overlapping.
+    /// Open3D), 30 steps a level, the finest converged below 1e-6 rad and 1e-4 mm (a tenth
+    /// of a micrometre across a 100 mm arch, under a hundredth of a view's noise), coarser
+    /// ones when a step moves the
+    /// points by under a hundredth of their radius, and at least a tenth of the source
+    /// overlapping.
     fn default() -> Self {
         Self {
             metric: Metric::PointToPlane,
             schedule_mm: vec![10.0, 3.0, 1.0],
             max_iterations: 30,
-            tolerance_rad: 1e-7,
-            tolerance_mm: 1e-5,
+            tolerance_rad: 1e-6,
+            tolerance_mm: 1e-4,
+            coarse_tolerance: 1e-2,
             min_overlap: 0.1,
         }
     }
@@ -110,6 +117,30 @@ fn increment_transform(d: &Vector6<f64>, centre: &Vector3<f64>) -> Isometry3<f64
     Isometry3::from_parts(Translation3::from(centre + v), rot) * Translation3::from(-centre)
 }
 
+/// Shells a coarse level searches: its cells a third of its radius, so that a query whose
+/// nearest target is close looks at a ninth of the candidates one radius-wide cell holds.
+const COARSE_SHELLS: f64 = 3.0;
+
+/// A level's grid cell (mm): a third of its radius, never finer than the finest level's
+/// (whose grid then serves every level below COARSE_SHELLS × finest).
+fn level_cell(radius: f64, finest: f64) -> f32 {
+    let cell = (radius / COARSE_SHELLS).max(finest) as f32;
+    cell * arch3d_kernels::nn::CELL_OVER_RADIUS
+}
+
+/// The farthest valid source point, moved by `t`, from the rotation centre (mm): how far a
+/// step's rotation moves a point at most, per radian.
+fn reach(source: &[[f32; 4]], t: &Isometry3<f64>, centre: &Vector3<f64>) -> f64 {
+    source
+        .iter()
+        .filter(|p| p[3] > 0.0)
+        .map(|p| {
+            let q = t * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            (q.coords - centre).norm()
+        })
+        .fold(0.0, f64::max)
+}
+
 /// The fewest source points a coarse level keeps.
 const MIN_COARSE_POINTS: usize = 2000;
 
@@ -153,14 +184,21 @@ pub fn register_pair(
         return Err(Error::Usage("the source cloud has no valid point".into()));
     }
     let finest = options.schedule_mm.iter().copied().fold(first, f64::min);
-    let mut session = IcpSession::new(compute, (source, target, target_normals), first as f32)?;
+    let mut session = IcpSession::new(
+        compute,
+        (source, target, target_normals),
+        level_cell(first, finest),
+        first as f32,
+    )?;
     let mut t = *init;
     let mut iterations = 0;
     let mut last = NormalEquations::default();
     for (level, &radius) in options.schedule_mm.iter().enumerate() {
         if level > 0 {
-            session.set_radius(radius as f32)?;
+            session.set_radius(level_cell(radius, finest), radius as f32)?;
         }
+        let last_level = level + 1 == options.schedule_mm.len();
+        let reach = reach(source, &t, &centre);
         let stride = sample_stride(radius, finest, valid);
         for iteration in 0..options.max_iterations {
             cancel.check()?;
@@ -195,7 +233,12 @@ pub fn register_pair(
                 Vector3::new(d[0], d[1], d[2]).norm(),
                 Vector3::new(d[3], d[4], d[5]).norm(),
             );
-            if turn < options.tolerance_rad && shift < options.tolerance_mm {
+            let done = if last_level {
+                turn < options.tolerance_rad && shift < options.tolerance_mm
+            } else {
+                turn * reach + shift < options.coarse_tolerance * radius
+            };
+            if done {
                 break;
             }
         }

@@ -4,7 +4,7 @@
 use super::{Linearisation, Metric, NormalEquations};
 use crate::contract::icp::SUMS;
 use crate::math::{cross, dot, sub};
-use crate::nn::{nearest_cpu, Match, PointGrid};
+use crate::nn::{Match, PointGrid};
 
 /// Tukey's biweight of a residual `r` at scale `k`, as the shader computes it.
 fn tukey(r: f32, k: f32) -> f32 {
@@ -65,7 +65,8 @@ fn contribution(s: [f32; 3], q: [f32; 3], n: [f32; 4], at: &Linearisation) -> [f
     acc
 }
 
-/// [`super::IcpSession::normal_equations`] on the CPU.
+/// [`super::IcpSession::normal_equations`] on the CPU: each thread matches its share of the
+/// source and sums what the matches contribute, in one pass.
 pub fn normal_equations_cpu(
     grid: &PointGrid,
     source: &[[f32; 4]],
@@ -74,24 +75,28 @@ pub fn normal_equations_cpu(
     at: &Linearisation,
     threads: usize,
 ) -> NormalEquations {
-    let matches = nearest_cpu(grid, source, &at.transform, at.stride as usize, threads);
+    let stride = at.stride.max(1) as usize;
     let chunk = source.len().div_ceil(threads.max(1)).max(1);
-    let parts: Vec<(usize, usize)> = (0..source.len())
-        .step_by(chunk)
-        .map(|a| (a, (a + chunk).min(source.len())))
-        .collect();
-    let sums = crate::par::map(&parts, threads, |&(a, b)| {
+    let parts: Vec<usize> = (0..source.len()).step_by(chunk).collect();
+    let sums = crate::par::map(&parts, threads, |&first| {
         let mut ne = NormalEquations::default();
-        for i in a..b {
-            if let Some(Match { index, .. }) = matches[i] {
-                let (s, t) = (source[i], target[index as usize]);
-                let c = contribution(
-                    [s[0], s[1], s[2]],
+        let last = (first + chunk).min(source.len());
+        // The first multiple of the stride at or after `first`.
+        let start = first.div_ceil(stride) * stride;
+        for i in (start..last).step_by(stride) {
+            let s = source[i];
+            if s[3] <= 0.0 {
+                continue;
+            }
+            let s = [s[0], s[1], s[2]];
+            if let Some(Match { index, .. }) = grid.nearest(at.transform.apply(s)) {
+                let t = target[index as usize];
+                ne.add_sums(&contribution(
+                    s,
                     [t[0], t[1], t[2]],
                     normals[index as usize],
                     at,
-                );
-                ne.add_sums(&c);
+                ));
             }
         }
         ne

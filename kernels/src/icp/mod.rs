@@ -116,7 +116,7 @@ pub enum IcpSession<'a> {
         /// The target normals.
         normals: &'a [[f32; 4]],
         /// The target's grid.
-        grid: PointGrid<'a>,
+        grid: PointGrid,
         /// Threads.
         threads: usize,
     },
@@ -124,10 +124,11 @@ pub enum IcpSession<'a> {
 
 impl<'a> IcpSession<'a> {
     /// Uploads (or keeps) `source`, `target` and `normals` (one per target; w > 0 where known)
-    /// and builds the target's grid for matches within `radius` mm.
+    /// and builds the target's grid with cells of `cell` mm for matches within `radius` mm.
     pub fn new(
         compute: &'a Compute,
         (source, target, normals): (&'a [[f32; 4]], &'a [[f32; 4]], &'a [[f32; 4]]),
+        cell: f32,
         radius: f32,
     ) -> Result<Self, Error> {
         if normals.len() != target.len() {
@@ -137,7 +138,7 @@ impl<'a> IcpSession<'a> {
                 target.len()
             )));
         }
-        let spec = GridSpec::for_points(target, radius)?;
+        let spec = GridSpec::for_points_with_cell(target, radius, cell)?;
         Ok(match compute {
             Compute::Gpu(ctx) => {
                 let grid = nn::NnKernel::new(ctx)?.build(ctx, target, spec, source)?;
@@ -154,17 +155,22 @@ impl<'a> IcpSession<'a> {
         })
     }
 
-    /// Matches within a new correspondence radius (mm) from now on: the grid is laid out
-    /// again with cells of that radius.
-    pub fn set_radius(&mut self, radius: f32) -> Result<(), Error> {
+    /// Matches within a new correspondence radius (mm) from now on, on a grid of `cell` mm
+    /// (laid out again only when the cell changes).
+    pub fn set_radius(&mut self, cell: f32, radius: f32) -> Result<(), Error> {
+        let current = match self {
+            IcpSession::Gpu { grid, .. } => grid.spec(),
+            IcpSession::Cpu { grid, .. } => *grid.spec(),
+        };
+        let spec = GridSpec { cell, ..current }.with_radius(radius)?;
         match self {
-            IcpSession::Gpu { ctx, grid, .. } => {
-                let spec = grid.spec().with_cells_of(radius)?;
-                grid.relayout(ctx, spec)
-            }
+            IcpSession::Gpu { ctx, grid, .. } => grid.relayout(ctx, spec),
             IcpSession::Cpu { target, grid, .. } => {
-                let spec = grid.spec().with_cells_of(radius)?;
-                *grid = PointGrid::build(target, spec);
+                if cell == current.cell {
+                    grid.set_spec(spec);
+                } else {
+                    *grid = PointGrid::build(target, spec);
+                }
                 Ok(())
             }
         }

@@ -5,19 +5,20 @@ use super::{GridSpec, Match, Rigid34};
 use crate::contract::nn::REACH_MARGIN;
 
 /// A hashed grid over target points, built as the device builds it.
-pub struct PointGrid<'a> {
+pub struct PointGrid {
     spec: GridSpec,
-    points: &'a [[f32; 4]],
     /// Per bucket, where its indices start in `sorted` (table size + 1 entries).
     start: Vec<u32>,
     /// Target indices, bucket by bucket.
     sorted: Vec<u32>,
+    /// The targets' coordinates in the same order (read in sequence, not by index).
+    sorted_xyz: Vec<[f32; 3]>,
 }
 
-impl<'a> PointGrid<'a> {
+impl PointGrid {
     /// Counts every valid target (w > 0) into its bucket, prefix-sums the counts and scatters
     /// the indices in target order.
-    pub fn build(points: &'a [[f32; 4]], spec: GridSpec) -> Self {
+    pub fn build(points: &[[f32; 4]], spec: GridSpec) -> Self {
         let table = spec.table_size as usize;
         let mut start = vec![0u32; table + 1];
         for p in points.iter().filter(|p| p[3] > 0.0) {
@@ -33,17 +34,34 @@ impl<'a> PointGrid<'a> {
             sorted[fill[b] as usize] = i as u32;
             fill[b] += 1;
         }
+        let sorted_xyz = sorted
+            .iter()
+            .map(|&i| {
+                let p = points[i as usize];
+                [p[0], p[1], p[2]]
+            })
+            .collect();
         Self {
             spec,
-            points,
             start,
             sorted,
+            sorted_xyz,
         }
     }
 
     /// The grid's layout.
     pub fn spec(&self) -> &GridSpec {
         &self.spec
+    }
+
+    /// Searches with `spec` from now on: the same cells (and origin and table) at another
+    /// radius. A different cell needs a new grid ([`Self::build`]).
+    pub fn set_spec(&mut self, spec: GridSpec) {
+        debug_assert_eq!(
+            (spec.cell, spec.origin, spec.table_size),
+            (self.spec.cell, self.spec.origin, self.spec.table_size)
+        );
+        self.spec = spec;
     }
 
     /// Calls `f(index, squared distance)` once for every target in the cells within the
@@ -68,9 +86,11 @@ impl<'a> PointGrid<'a> {
     }
 
     fn bucket_targets(&self, b: u32, p: [f32; 3], f: &mut impl FnMut(u32, f32)) {
-        let b = b as usize;
-        for &t in &self.sorted[self.start[b] as usize..self.start[b + 1] as usize] {
-            let g = self.points[t as usize];
+        let range = self.start[b as usize] as usize..self.start[b as usize + 1] as usize;
+        for (&t, g) in self.sorted[range.clone()]
+            .iter()
+            .zip(&self.sorted_xyz[range])
+        {
             let d = [g[0] - p[0], g[1] - p[1], g[2] - p[2]];
             f(t, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
         }

@@ -199,8 +199,8 @@ impl DeviceGrid {
         ctx.queue.submit([encoder.finish()]);
     }
 
-    /// Lays the grid out anew over the same targets (ICP's next level: cells of its radius),
-    /// reusing every buffer; `spec` must have the table size the grid was built with
+    /// Lays the grid out anew over the same targets (ICP's next level), reusing every buffer
+    /// and sorting again only when the cells changed; `spec` must have the table size the grid was built with
     /// ([`GridSpec::for_points`] gives it for the same targets).
     pub fn relayout(&mut self, ctx: &GpuContext, spec: GridSpec) -> Result<(), Error> {
         if spec.table_size != self.spec.table_size {
@@ -209,6 +209,7 @@ impl DeviceGrid {
                 self.spec.table_size, spec.table_size
             )));
         }
+        let resort = spec.cell != self.spec.cell || spec.origin != self.spec.origin;
         self.spec = spec;
         self.params.origin_cell = [spec.origin[0], spec.origin[1], spec.origin[2], spec.cell];
         self.params.limits[0] = spec.radius * spec.radius;
@@ -216,7 +217,9 @@ impl DeviceGrid {
         ctx.checked("laying out the nearest-neighbour grid", || {
             ctx.queue
                 .write_buffer(&self.uniform, 0, bytemuck::bytes_of(&self.params));
-            self.sort(ctx);
+            if resort {
+                self.sort(ctx);
+            }
         })
     }
 
