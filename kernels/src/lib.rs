@@ -16,6 +16,7 @@ pub mod nn;
 pub mod normals;
 pub mod par;
 pub mod triangulate;
+pub mod tsdf;
 pub mod view;
 
 pub use context::{Compute, ComputeMode, GpuContext};

@@ -337,16 +337,110 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         true,
         "arch3d demo: every view placed by its stage position, mm, arch frame",
     )?;
+
+    bar.reset();
+    bar.set_message("registering view pairs");
+    let t = Instant::now();
+    let mut placed = placed;
+    let registration = scan::register_placed(
+        rec.compute(),
+        &placed,
+        &scan::ScanRegistrationOptions::default(),
+        (
+            &mut |p| {
+                if let arch3d_engine::register::GraphProgress::Pairs { done, of } = p {
+                    bar.set_length(of as u64);
+                    bar.set_position(done as u64);
+                }
+            },
+            &scan::Cancel::new(),
+        ),
+    )?;
+    scan::apply_corrections(&mut placed, &registration.poses);
+    bar.finish_and_clear();
+    let register_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let fuse_options = arch3d_engine::fuse::FuseOptions::default();
+    let mut volume_bytes = 0;
+    let surface = scan::fuse_placed(
+        rec.compute(),
+        &rig,
+        &placed,
+        &fuse_options,
+        (
+            &mut |p| {
+                if let arch3d_engine::fuse::FuseProgress::Allocated { bytes, .. } = p {
+                    volume_bytes = bytes;
+                }
+            },
+            &scan::Cancel::new(),
+        ),
+    )?;
+    let fuse_s = t.elapsed().as_secs_f64();
+
     let t = Instant::now();
     let seen = TriangleMesh::load(&a.output.join("truth").join("seen.ply"))?;
     let measurable = TriangleMesh::load(&a.output.join("truth").join("measurable.ply"))?;
     let measures = scan::measure(&merged, &sim.arch.mesh, &seen, &measurable);
     let (placed_t, fitted) = (&measures.placed, &measures.fitted);
     let coverage_measurable = measures.coverage_of_measurable;
+    let mesh_points: Vec<ply::CloudPoint> = surface
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| ply::CloudPoint {
+            position: [v.x as f32, v.y as f32, v.z as f32],
+            normal: [0.0; 3],
+            quality: 1.0,
+            u: 0,
+            v: 0,
+            camera: 0,
+        })
+        .collect();
+    let mesh_measures = scan::measure(&mesh_points, &sim.arch.mesh, &seen, &measurable);
     let report_s = t.elapsed().as_secs_f64();
+    let mesh_files = vec![
+        a.output.join("arch.stl"),
+        a.output.join("arch.ply"),
+        a.output.join("arch.glb"),
+    ];
+    surface.mesh.write_stl(&mesh_files[0])?;
+    arch3d_engine::io::write_surface_ply(
+        &mesh_files[1],
+        &surface,
+        "arch3d demo: fused mesh, mm, arch frame; quality per vertex",
+    )?;
+    let truth_index = arch3d_engine::report::trueness::Reference::new(&sim.arch.mesh);
+    let deviation: Vec<f32> = surface
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| truth_index.closest(v).map_or(0.0, |(d, _, _)| d as f32))
+        .collect();
+    arch3d_engine::io::write_glb(
+        &mesh_files[2],
+        &surface,
+        &arch3d_engine::io::VertexColours::Deviation {
+            deviation_mm: deviation,
+            range_mm: 0.05,
+        },
+        &arch3d_engine::io::ScanMetadata {
+            units: "mm".into(),
+            frame: "arch".into(),
+            captures: placed
+                .views
+                .iter()
+                .map(|v| v.manifest.display().to_string())
+                .collect(),
+            trueness_rms_mm: Some(mesh_measures.placed.rms_mm),
+            voxel_um: fuse_options.voxel_um,
+            colours: "signed deviation from the ground truth, blue -50 µm, green 0, red +50 µm"
+                .into(),
+        },
+    )?;
     let report = scan::DemoReport {
         format: scan::DemoReport::FORMAT.into(),
-        views: placed.views,
+        views: placed.views.clone(),
         points_per_view_total: raw_points,
         points: merged.len(),
         merge_voxel_mm: MERGE_VOXEL_MM,
@@ -355,9 +449,30 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         coverage_reference: "truth/seen.ply (the arch surface the simulated views saw lit)".into(),
         coverage_of_measurable: coverage_measurable,
         coverage_measurable_reference: "truth/measurable.ply (lit within 75° of the normal)".into(),
+        registration: scan::RegistrationRecord {
+            pairs_tried: registration.edges.len(),
+            pairs_kept: registration
+                .edges
+                .iter()
+                .filter(|e| e.rejected.is_none())
+                .count(),
+            rms_mm: registration.rms_mm,
+        },
+        mesh: scan::MeshRecord {
+            files: mesh_files.clone(),
+            vertices: surface.mesh.vertices.len(),
+            triangles: surface.mesh.triangles.len(),
+            voxel_um: fuse_options.voxel_um,
+            volume_bytes,
+        },
+        trueness_mesh: mesh_measures.placed.to_file(),
+        trueness_mesh_best_fit: mesh_measures.fitted.to_file(),
+        coverage_mesh_of_measurable: mesh_measures.coverage_of_measurable,
         seconds: scan::DemoSeconds {
             simulate: simulate_s,
             reconstruct: reconstruct_s,
+            register: register_s,
+            fuse: fuse_s,
             report: report_s,
             total: started.elapsed().as_secs_f64(),
         },
@@ -380,7 +495,22 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         100.0 * coverage_measurable
     );
     println!(
-        "simulate {simulate_s:.1} s, reconstruct {reconstruct_s:.1} s, report {report_s:.1} s, total {:.1} s -> {}",
+        "registered over {} of {} pairs (RMS {:.4} mm); fused at {} µm into {} triangles -> {}",
+        report.registration.pairs_kept,
+        report.registration.pairs_tried,
+        report.registration.rms_mm,
+        fuse_options.voxel_um,
+        surface.mesh.triangles.len(),
+        mesh_files[0].display()
+    );
+    println!("the mesh as it is:\n{}", mesh_measures.placed.summary());
+    println!("the mesh after a best fit:\n{}", mesh_measures.fitted.summary());
+    println!(
+        "the mesh covers {:.1} % of the surface lit within 75° of its normal",
+        100.0 * mesh_measures.coverage_of_measurable
+    );
+    println!(
+        "simulate {simulate_s:.1} s, reconstruct {reconstruct_s:.1} s, register {register_s:.1} s, fuse {fuse_s:.1} s, report {report_s:.1} s, total {:.1} s -> {}",
         started.elapsed().as_secs_f64(),
         a.output.join("report.json").display()
     );

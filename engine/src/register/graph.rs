@@ -36,8 +36,21 @@ pub struct GraphOptions {
     pub max_pair_rms_mm: f64,
     /// Correspondences kept per pair for the refinement.
     pub samples_per_pair: usize,
-    /// The view whose pose stays as given.
+    /// The view whose pose stays as given (when there is no `prior`).
     pub anchor: usize,
+    /// How well the given poses are known (a stage's readings): every view is then pulled
+    /// towards its given pose by that much, and none is held, so that the whole keeps the
+    /// given poses' mean placement and size instead of the anchor's alone.
+    pub prior: Option<PosePrior>,
+}
+
+/// The standard deviations of the given poses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PosePrior {
+    /// Of each translation component (mm).
+    pub sigma_mm: f64,
+    /// Of each rotation component (rad).
+    pub sigma_rad: f64,
 }
 
 impl Default for GraphOptions {
@@ -59,6 +72,7 @@ impl Default for GraphOptions {
             max_pair_rms_mm: finest / 3.0,
             samples_per_pair: 2000,
             anchor: 0,
+            prior: None,
         }
     }
 }
@@ -128,6 +142,9 @@ struct Edge {
 struct Graph<'a> {
     views: usize,
     edges: &'a [Edge],
+    /// The given poses and the scales of their residuals (translation, rotation: the
+    /// correspondences' noise over the prior's), when they are a prior.
+    prior: Option<(&'a [Isometry3<f64>], f64, f64)>,
 }
 
 impl LeastSquares for Graph<'_> {
@@ -135,7 +152,8 @@ impl LeastSquares for Graph<'_> {
         6 * self.views
     }
     fn residual_count(&self) -> usize {
-        self.edges.iter().map(|e| e.pairs.len()).sum()
+        let prior = if self.prior.is_some() { 6 * self.views } else { 0 };
+        self.edges.iter().map(|e| e.pairs.len()).sum::<usize>() + prior
     }
     fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
         jac.fill(0.0);
@@ -158,6 +176,27 @@ impl LeastSquares for Graph<'_> {
                     jac[(row, 6 * e.source + 3 + k)] = -n[k];
                 }
                 row += 1;
+            }
+        }
+        // The prior: exp(δ)·given = pose, residual (rotation vector of δ, t − t_given), scaled
+        // into the correspondences' units; a left step moves δ's rotation by ω and t by
+        // ω × t + δt.
+        if let Some((given, s_t, s_r)) = self.prior {
+            for (v, (pose, g)) in poses.iter().zip(given).enumerate() {
+                let d = (pose.rotation * g.rotation.inverse()).scaled_axis();
+                let dt = pose.translation.vector - g.translation.vector;
+                let t = pose.translation.vector;
+                let tx = crate::calib::params::skew(&t);
+                for k in 0..3 {
+                    r[row + k] = s_r * d[k];
+                    jac[(row + k, 6 * v + k)] = s_r;
+                    r[row + 3 + k] = s_t * dt[k];
+                    jac[(row + 3 + k, 6 * v + 3 + k)] = s_t;
+                    for c in 0..3 {
+                        jac[(row + 3 + k, 6 * v + c)] = -s_t * tx[(k, c)];
+                    }
+                }
+                row += 6;
             }
         }
     }
@@ -199,8 +238,9 @@ fn correspondences(
 }
 
 /// Registers every view together from `initial` (`T_anchor_view` each, for example the stage's
-/// placements), on `compute`: pairwise ICP over every pair whose clouds come within the
-/// coarsest radius of each other, pairs that do not overlap or fit left out (and reported),
+/// placements), on `compute`: pairwise ICP over every pair whose bounding boxes, as placed,
+/// come within the coarsest radius of each other, pairs that do not overlap or fit left out
+/// (and reported),
 /// then a joint refinement over all pairs kept with the anchor fixed. Fails, naming it, when a
 /// view overlaps no other.
 pub fn register_views(
@@ -233,10 +273,33 @@ pub fn register_views(
     let pairs: Vec<(usize, usize)> = (0..views.len())
         .flat_map(|t| (t + 1..views.len()).map(move |s| (s, t)))
         .collect();
+    let coarsest = options.icp.schedule_mm.iter().copied().fold(0.0, f64::max);
+    let boxes: Vec<([f64; 3], [f64; 3])> = views
+        .iter()
+        .zip(initial)
+        .map(|(v, t)| bounds(v.points, t, coarsest))
+        .collect();
     let mut edges = Vec::new();
     let mut graph_edges = Vec::new();
     for (k, &(s, t)) in pairs.iter().enumerate() {
         cancel.check()?;
+        progress(GraphProgress::Pairs {
+            done: k,
+            of: pairs.len(),
+        });
+        if !overlap(&boxes[s], &boxes[t]) {
+            edges.push(PairEdge {
+                source: s,
+                target: t,
+                t_target_source: None,
+                rms_mm: None,
+                overlap: None,
+                rejected: Some(format!(
+                    "the views' bounds, placed as given, lie over {coarsest} mm apart"
+                )),
+            });
+            continue;
+        }
         let init = initial[t].inverse() * initial[s];
         let (src, dst) = (&views[s], &views[t]);
         let icp = register_pair(
@@ -288,42 +351,79 @@ pub fn register_views(
             }
         }
         edges.push(edge);
-        progress(GraphProgress::Pairs {
-            done: k + 1,
-            of: pairs.len(),
-        });
     }
+    progress(GraphProgress::Pairs {
+        done: pairs.len(),
+        of: pairs.len(),
+    });
     check_connected(views, &graph_edges, options.anchor)?;
     progress(GraphProgress::Refining);
     cancel.check()?;
+    // The correspondences' noise: the median kept pair's RMS residual.
+    let mut pair_rms: Vec<f64> = edges
+        .iter()
+        .filter(|e| e.rejected.is_none())
+        .filter_map(|e| e.rms_mm)
+        .collect();
+    pair_rms.sort_by(f64::total_cmp);
+    let noise = pair_rms.get(pair_rms.len() / 2).copied().unwrap_or(finest);
     let graph = Graph {
         views: views.len(),
         edges: &graph_edges,
+        prior: options
+            .prior
+            .map(|p| (initial, noise / p.sigma_mm, noise / p.sigma_rad)),
     };
-    let x0: Vec<f64> = initial_from_edges(initial, &graph_edges, options.anchor)
-        .iter()
-        .flat_map(pack_pose)
-        .collect();
+    // With a prior the given poses are near the optimum; without, chain the pairs from the
+    // anchor.
+    let start = if options.prior.is_some() {
+        initial.to_vec()
+    } else {
+        initial_from_edges(initial, &graph_edges, options.anchor)
+    };
+    let x0: Vec<f64> = start.iter().flat_map(pack_pose).collect();
     let mut lm = LmOptions::new(graph.parameter_count());
     lm.relative_tolerance = 1e-12;
     // Correspondences beyond the finest radius are outliers (a sliver the pair did not share).
     lm.loss = Loss::Huber {
         delta: finest / 3.0,
     };
-    for k in 0..6 {
-        let i = 6 * options.anchor + k;
-        lm.bounds[i] = (x0[i], x0[i]);
+    if options.prior.is_none() {
+        for k in 0..6 {
+            let i = 6 * options.anchor + k;
+            lm.bounds[i] = (x0[i], x0[i]);
+        }
     }
     let rep = levenberg_marquardt(&graph, &x0, &lm)?;
-    let n = rep.residuals.len().max(1) as f64;
+    let correspondences = graph.residual_count() - graph.prior.map_or(0, |_| 6 * views.len());
+    let sum_sq: f64 = rep.residuals[..correspondences].iter().map(|r| r * r).sum();
+    let n = correspondences.max(1) as f64;
     Ok(ViewsRegistration {
         poses: (0..views.len())
             .map(|v| unpack_pose(&rep.x, 6 * v))
             .collect(),
         edges,
-        rms_mm: (rep.sum_squares / n).sqrt(),
+        rms_mm: (sum_sq / n).sqrt(),
         iterations: rep.iterations,
     })
+}
+
+/// The bounding box of the valid `points` moved by `t`, grown by `margin` (mm).
+fn bounds(points: &[[f32; 4]], t: &Isometry3<f64>, margin: f64) -> ([f64; 3], [f64; 3]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in points.iter().filter(|p| p[3] > 0.0) {
+        let q = t * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        for k in 0..3 {
+            lo[k] = lo[k].min(q[k] - margin);
+            hi[k] = hi[k].max(q[k] + margin);
+        }
+    }
+    (lo, hi)
+}
+
+/// Whether two boxes intersect.
+fn overlap(a: &([f64; 3], [f64; 3]), b: &([f64; 3], [f64; 3])) -> bool {
+    (0..3).all(|k| a.0[k] <= b.1[k] && b.0[k] <= a.1[k])
 }
 
 /// An error naming the first view that no kept pair joins to the anchor.

@@ -4,6 +4,7 @@
 //! plugs in as another placer.
 
 mod place;
+mod refine;
 mod report;
 
 use std::path::{Path, PathBuf};
@@ -19,6 +20,7 @@ use crate::rig::Rig;
 use crate::Result;
 
 pub use place::{Placement, StagePlacer, ViewPlacer};
+pub use refine::{apply_corrections, fuse_placed, register_placed, ScanRegistrationOptions};
 
 /// A flag another thread (a viewer's button, a server's `$/cancelRequest`) raises to stop a
 /// pipeline; the pipeline looks at it between views and returns [`crate::Error::Cancelled`].
@@ -49,7 +51,7 @@ impl Cancel {
         Ok(())
     }
 }
-pub use report::{DemoReport, DemoSeconds, ViewRecord};
+pub use report::{DemoReport, DemoSeconds, MeshRecord, RegistrationRecord, ViewRecord};
 
 /// What the pipeline has done, for a progress display.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,6 +72,10 @@ pub struct PlacedViews {
     pub points: Vec<CloudPoint>,
     /// Per view: its manifest, stage position and point count.
     pub views: Vec<ViewRecord>,
+    /// Per view: `T_arch_scanner` it was placed by.
+    pub placements: Vec<nalgebra::Isometry3<f64>>,
+    /// Per view: its points' range in `points`.
+    pub ranges: Vec<std::ops::Range<usize>>,
 }
 
 /// Reconstructs every camera of each view in `manifests` (capture manifests of one rig, `rig`
@@ -91,6 +97,7 @@ pub fn reconstruct_views(
         let cams = reconstruct::match_cameras(&manifest, rig_path, rig)?;
         let placement = placer.place(&manifest)?;
         let mut count = 0;
+        let view_start = out.points.len();
         for (frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
             cancel.check()?;
             reconstruct::check_frame_size(&frames.files, rig_path, rig, rig_index)?;
@@ -106,6 +113,8 @@ pub fn reconstruct_views(
             reconstruct::transform_points(&mut out.points[start..], &placement.t_arch_scanner);
             count += out.points.len() - start;
         }
+        out.placements.push(placement.t_arch_scanner);
+        out.ranges.push(view_start..out.points.len());
         out.views.push(ViewRecord {
             manifest: path.clone(),
             stage_steps: placement.stage_steps,

@@ -1,4 +1,4 @@
-//! `arch3d-demo-report/1`: what `arch3d demo` measured.
+//! `arch3d-demo-report/2`: what `arch3d demo` measured.
 
 use std::path::PathBuf;
 
@@ -7,10 +7,11 @@ use serde::{Deserialize, Serialize};
 use crate::formats::Versioned;
 use crate::report::TruenessFile;
 
-/// `arch3d-demo-report/1`: a simulated scan reconstructed, placed, merged and measured.
+/// `arch3d-demo-report/2`: a simulated scan reconstructed, placed by the stage, registered,
+/// fused into a mesh, and measured at each step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoReport {
-    /// `arch3d-demo-report/1`.
+    /// `arch3d-demo-report/2`.
     pub format: String,
     /// Per view: its manifest, stage position and point count.
     pub views: Vec<ViewRecord>,
@@ -26,8 +27,18 @@ pub struct DemoReport {
     pub trueness_best_fit: TruenessFile,
     /// What the trueness reports' coverage is of.
     pub coverage_reference: String,
-    /// Share of the measurable surface covered.
+    /// Share of the measurable surface the stage-placed cloud covers.
     pub coverage_of_measurable: f64,
+    /// The views registered together.
+    pub registration: RegistrationRecord,
+    /// The fused mesh.
+    pub mesh: MeshRecord,
+    /// The mesh's trueness as it is (stage, registration and fusion, no best fit).
+    pub trueness_mesh: TruenessFile,
+    /// The mesh's trueness after a best fit.
+    pub trueness_mesh_best_fit: TruenessFile,
+    /// Share of the measurable surface the mesh covers.
+    pub coverage_mesh_of_measurable: f64,
     /// What the measurable surface is.
     pub coverage_measurable_reference: String,
     /// Wall times.
@@ -37,7 +48,33 @@ pub struct DemoReport {
 }
 
 impl Versioned for DemoReport {
-    const FORMAT: &'static str = "arch3d-demo-report/1";
+    const FORMAT: &'static str = "arch3d-demo-report/2";
+}
+
+/// The registration of a scan's views.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RegistrationRecord {
+    /// Pairs tried.
+    pub pairs_tried: usize,
+    /// Pairs kept in the joint refinement.
+    pub pairs_kept: usize,
+    /// RMS point-to-plane residual of the refinement, mm.
+    pub rms_mm: f64,
+}
+
+/// The fused mesh of a scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MeshRecord {
+    /// Files written (STL, PLY, GLB).
+    pub files: Vec<PathBuf>,
+    /// Vertices.
+    pub vertices: usize,
+    /// Triangles.
+    pub triangles: usize,
+    /// Voxel side of the fusion, µm.
+    pub voxel_um: f64,
+    /// Bytes the TSDF volume took.
+    pub volume_bytes: usize,
 }
 
 /// One view of a scan.
@@ -58,6 +95,8 @@ pub struct ViewRecord {
 pub struct DemoSeconds {
     pub simulate: f64,
     pub reconstruct: f64,
+    pub register: f64,
+    pub fuse: f64,
     pub report: f64,
     pub total: f64,
 }

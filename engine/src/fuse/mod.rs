@@ -1,0 +1,213 @@
+//! Fusion: every view's range images integrated into one sparse TSDF volume (the `tsdf`
+//! kernel, on the GPU or its mirror), weighted by decoding quality and incidence, and its zero
+//! level meshed (surface nets), islands removed.
+
+mod surface;
+mod volume;
+
+use arch3d_kernels::tsdf::{self, RangeImage, VolumeSpec};
+use arch3d_kernels::Compute;
+use nalgebra::{Isometry3, Point3};
+
+use crate::ply::CloudPoint;
+use crate::rig::Rig;
+use crate::scan::Cancel;
+use crate::{Error, Result};
+
+pub use surface::{extract_surface, remove_islands, SurfaceMesh};
+pub use volume::{Volume, VOXEL_BYTES};
+
+/// How views are fused and meshed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FuseOptions {
+    /// Voxel side (µm).
+    pub voxel_um: f64,
+    /// Truncation distance in voxels (at least 2: see `extract_surface`).
+    pub truncation_voxels: f64,
+    /// A voxel stops gaining weight here (measurements of one view weigh up to 1 each).
+    pub max_weight: f32,
+    /// The least weight a voxel needs to count as seen when meshing.
+    pub min_weight: f32,
+    /// Four pixels are interpolated only when their depths differ by at most this many pixel
+    /// footprints (depth / focal length).
+    pub max_depth_step_footprints: f64,
+    /// The most bytes the volume may take.
+    pub memory_budget_bytes: usize,
+    /// Components with fewer than this share of the largest one's triangles are removed.
+    pub island_share: f64,
+}
+
+impl Default for FuseOptions {
+    /// 50 µm voxels (a tenth of a cusp's fine detail, a quarter of the scanner's point
+    /// spacing), a truncation of 4 voxels (0.2 mm, several times the noise), weight up to 64,
+    /// a voxel counted as seen from a weight of 0.05 (one view's poor decode at a steep
+    /// angle), interpolation across depth steps of up to 12 footprints (a surface at 80° to the
+    /// view steps 5.7 a pixel, 8 across the four pixels' diagonal), a 2 GiB
+    /// budget, islands under 5 % of the arch removed.
+    fn default() -> Self {
+        Self {
+            voxel_um: 50.0,
+            truncation_voxels: 4.0,
+            max_weight: 64.0,
+            min_weight: 0.05,
+            max_depth_step_footprints: 12.0,
+            memory_budget_bytes: 2 << 30,
+            island_share: 0.05,
+        }
+    }
+}
+
+/// One view to fuse: its points in the arch frame (each with the rig camera that saw it and
+/// its pixel) and the view's `T_arch_scanner`.
+#[derive(Debug, Clone, Copy)]
+pub struct FusionView<'a> {
+    /// Points, arch frame (mm).
+    pub points: &'a [CloudPoint],
+    /// The view's scanner pose in the arch frame.
+    pub t_arch_scanner: Isometry3<f64>,
+}
+
+/// What [`fuse`] has done, for a progress display.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FuseProgress {
+    /// The volume is allocated: `blocks` blocks, `bytes` bytes.
+    Allocated {
+        /// Blocks.
+        blocks: usize,
+        /// Bytes.
+        bytes: usize,
+    },
+    /// Range images are integrated.
+    Integrated {
+        /// Range images.
+        images: usize,
+    },
+    /// The mesh is extracted.
+    Meshed {
+        /// Triangles.
+        triangles: usize,
+    },
+}
+
+/// The range image of each rig camera in each view: depth along the camera's axis and weight
+/// = decoding quality × cos(incidence), at each point's pixel.
+pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> {
+    let mut out = Vec::new();
+    for view in views {
+        for (ci, cam) in rig.cameras.iter().enumerate() {
+            let m = &cam.model;
+            let (w, h) = (m.width as usize, m.height as usize);
+            let t_cam_arch = (view.t_arch_scanner * cam.t_scanner_device).inverse();
+            let mut depth = vec![0.0f32; w * h];
+            let mut weight = vec![0.0f32; w * h];
+            let mut any = false;
+            for p in view.points.iter().filter(|p| p.camera as usize == ci) {
+                let (u, v) = (p.u as usize, p.v as usize);
+                if u >= w || v >= h {
+                    return Err(Error::Internal(format!(
+                        "a point of camera {} at pixel ({u}, {v}) outside its {w}x{h} image",
+                        cam.name
+                    )));
+                }
+                let pc = t_cam_arch * Point3::new(
+                    f64::from(p.position[0]),
+                    f64::from(p.position[1]),
+                    f64::from(p.position[2]),
+                );
+                if pc.z <= 0.0 {
+                    continue;
+                }
+                let n = t_cam_arch.rotation
+                    * nalgebra::Vector3::new(
+                        f64::from(p.normal[0]),
+                        f64::from(p.normal[1]),
+                        f64::from(p.normal[2]),
+                    );
+                // Towards the camera: n · (0 − p) / |p|; an unknown normal counts as head on.
+                let incidence = if n.norm() > 0.5 {
+                    (-n.dot(&pc.coords) / pc.coords.norm()).max(0.0)
+                } else {
+                    1.0
+                };
+                depth[v * w + u] = pc.z as f32;
+                weight[v * w + u] = (f64::from(p.quality) * incidence) as f32;
+                any = true;
+            }
+            if !any {
+                continue;
+            }
+            let t = t_cam_arch.to_homogeneous();
+            out.push(RangeImage {
+                width: m.width,
+                height: m.height,
+                depth,
+                weight,
+                intrinsics: [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
+                distortion: m.dist.map(|d| d as f32),
+                t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The volume's layout for `options`, its origin the arch frame's.
+pub fn volume_spec(options: &FuseOptions) -> Result<VolumeSpec> {
+    let voxel = (options.voxel_um / 1000.0) as f32;
+    if !(options.voxel_um > 0.0 && options.voxel_um.is_finite()) {
+        return Err(Error::Usage(format!(
+            "voxel size {} µm must be positive",
+            options.voxel_um
+        )));
+    }
+    if !(options.truncation_voxels >= 2.0 && options.truncation_voxels <= 8.0) {
+        return Err(Error::Usage(format!(
+            "truncation {} voxels: between 2 (a cell's diagonal) and 8 (a block)",
+            options.truncation_voxels
+        )));
+    }
+    Ok(VolumeSpec {
+        origin: [0.0; 3],
+        voxel,
+        truncation: voxel * options.truncation_voxels as f32,
+        max_weight: options.max_weight,
+        max_depth_step: options.max_depth_step_footprints as f32,
+    })
+}
+
+/// Fuses `views` (of the cameras of `rig`) into a volume on `compute` and meshes it.
+pub fn fuse(
+    compute: &Compute,
+    rig: &Rig,
+    views: &[FusionView],
+    options: &FuseOptions,
+    (progress, cancel): (&mut dyn FnMut(FuseProgress), &Cancel),
+) -> Result<SurfaceMesh> {
+    let spec = volume_spec(options)?;
+    let mut volume = Volume::allocate(
+        spec,
+        views.iter().flat_map(|v| v.points.iter().map(|p| p.position)),
+        options.memory_budget_bytes,
+    )?;
+    progress(FuseProgress::Allocated {
+        blocks: volume.blocks.len(),
+        bytes: volume.bytes(),
+    });
+    cancel.check()?;
+    let images = range_images(rig, views)?;
+    // One view's images at a time: the device holds one view's depth and weight at once.
+    for chunk in images.chunks(rig.cameras.len().max(1)) {
+        cancel.check()?;
+        tsdf::integrate(compute, &spec, &volume.blocks, chunk, &mut volume.voxels)?;
+    }
+    progress(FuseProgress::Integrated {
+        images: images.len(),
+    });
+    cancel.check()?;
+    let mut surface = extract_surface(&volume, options.min_weight);
+    remove_islands(&mut surface, options.island_share);
+    progress(FuseProgress::Meshed {
+        triangles: surface.mesh.triangles.len(),
+    });
+    Ok(surface)
+}

@@ -1,0 +1,186 @@
+//! TSDF fusion and meshing on analytic geometry: a sphere seen by cameras around it, its range
+//! images ray-cast exactly, fused and meshed; the mesh against the sphere.
+
+use arch3d_engine::camera::PinholeModel;
+use arch3d_engine::fuse::{extract_surface, remove_islands, volume_spec, FuseOptions, Volume};
+use arch3d_engine::kernels::tsdf::{integrate, RangeImage};
+use arch3d_engine::kernels::Compute;
+use arch3d_tests::gpu_or_skip;
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
+
+const RADIUS_MM: f64 = 8.0;
+
+fn camera() -> PinholeModel {
+    PinholeModel {
+        width: 640,
+        height: 480,
+        fx: 1400.0,
+        fy: 1400.0,
+        cx: 319.5,
+        cy: 239.5,
+        dist: [-0.02, 0.01, 0.0, 0.0, 0.0],
+    }
+}
+
+/// `T_cam_world` of a camera 80 mm from the sphere's centre (the world origin), looking at it
+/// from direction `dir`.
+fn look_at(dir: Vector3<f64>) -> Isometry3<f64> {
+    let eye = Point3::from(dir.normalize() * 80.0);
+    let up = if dir.y.abs() > 0.9 { Vector3::x() } else { Vector3::y() };
+    // nalgebra's look_at_rh looks down −z; the camera looks down +z, so flip.
+    let view = Isometry3::look_at_rh(&eye, &Point3::origin(), &up);
+    Isometry3::rotation(Vector3::new(std::f64::consts::PI, 0.0, 0.0)) * view
+}
+
+/// The range image of the sphere seen by `cam` at `t_cam_world`: depth z per pixel.
+fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let centre = t_cam_world * Point3::origin();
+    let mut depth = vec![0.0f32; w * h];
+    let mut weight = vec![0.0f32; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let n = cam.undistort_pixel(Point2::new(u as f64, v as f64));
+            let d = Vector3::new(n.x, n.y, 1.0).normalize();
+            // |s d − c|² = R²: s = d·c − sqrt((d·c)² − |c|² + R²).
+            let dc = d.dot(&centre.coords);
+            let disc = dc * dc - centre.coords.norm_squared() + RADIUS_MM * RADIUS_MM;
+            if disc <= 0.0 {
+                continue;
+            }
+            let s = dc - disc.sqrt();
+            let p = d * s;
+            let normal = (p - centre.coords).normalize();
+            let cos = -normal.dot(&d);
+            if cos < 0.1 {
+                continue;
+            }
+            depth[v * w + u] = p.z as f32;
+            weight[v * w + u] = cos as f32;
+        }
+    }
+    let t = t_cam_world.to_homogeneous();
+    RangeImage {
+        width: cam.width,
+        height: cam.height,
+        depth,
+        weight,
+        intrinsics: [cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32],
+        distortion: cam.dist.map(|d| d as f32),
+        t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
+    }
+}
+
+fn views() -> Vec<(Isometry3<f64>, RangeImage)> {
+    let cam = camera();
+    [
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::new(1.0, 0.0, 0.6),
+        Vector3::new(-1.0, 0.2, 0.6),
+        Vector3::new(0.1, 1.0, 0.5),
+    ]
+    .iter()
+    .map(|d| {
+        let t = look_at(*d);
+        (t, range_image(&cam, &t))
+    })
+    .collect()
+}
+
+/// Points of the sphere's surface seen by the views (for block allocation).
+fn seen_points(views: &[(Isometry3<f64>, RangeImage)]) -> Vec<[f32; 3]> {
+    let cam = camera();
+    let mut out = Vec::new();
+    for (t, im) in views {
+        let inv = t.inverse();
+        for (k, d) in im.depth.iter().enumerate() {
+            if *d > 0.0 {
+                let (u, v) = ((k % 640) as f64, (k / 640) as f64);
+                let n = cam.undistort_pixel(Point2::new(u, v));
+                let p = inv * Point3::new(n.x * f64::from(*d), n.y * f64::from(*d), f64::from(*d));
+                out.push([p.x as f32, p.y as f32, p.z as f32]);
+            }
+        }
+    }
+    out
+}
+
+fn fused(compute: &Compute) -> Volume {
+    let views = views();
+    let options = FuseOptions::default();
+    let spec = volume_spec(&options).unwrap();
+    let mut volume =
+        Volume::allocate(spec, seen_points(&views).into_iter(), options.memory_budget_bytes)
+            .unwrap();
+    let images: Vec<RangeImage> = views.into_iter().map(|(_, im)| im).collect();
+    integrate(compute, &spec, &volume.blocks, &images, &mut volume.voxels).unwrap();
+    volume
+}
+
+#[test]
+fn a_fused_sphere_is_one_surface_on_the_sphere() {
+    let volume = fused(&Compute::cpu());
+    let mut surface = extract_surface(&volume, FuseOptions::default().min_weight);
+    let before = surface.mesh.triangles.len();
+    let removed = remove_islands(&mut surface, 0.05);
+    let errors: Vec<f64> = surface
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| v.coords.norm() - RADIUS_MM)
+        .collect();
+    let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    // The cap the first camera sees head on (within 45°), away from every view's rim.
+    let cap: Vec<f64> = surface
+        .mesh
+        .vertices
+        .iter()
+        .zip(&errors)
+        .filter(|(v, _)| v.coords.normalize().z > 0.7)
+        .map(|(_, e)| *e)
+        .collect();
+    let cap_rms = (cap.iter().map(|e| e * e).sum::<f64>() / cap.len() as f64).sqrt();
+    let cap_mean = cap.iter().sum::<f64>() / cap.len() as f64;
+    eprintln!(
+        "cap: {} vertices, RMS {:.2} µm, mean {:+.2} µm",
+        cap.len(),
+        1000.0 * cap_rms,
+        1000.0 * cap_mean
+    );
+    let worst = errors.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+    eprintln!(
+        "{} blocks, {} triangles ({before} before {removed} islands removed); radius error RMS {:.2} µm, worst {:.2} µm",
+        volume.blocks.len(),
+        surface.mesh.triangles.len(),
+        1000.0 * rms,
+        1000.0 * worst
+    );
+    // The islands are slivers at the grazing rim; the sphere is one piece.
+    assert!(surface.mesh.triangles.len() as f64 > 0.98 * before as f64);
+    let mut one = surface.clone();
+    assert_eq!(remove_islands(&mut one, 1.0), 0, "more than one large component");
+    // Exact range images: what is left is the fusion's own error, which must sit far below a
+    // view's 7 µm noise — under a micrometre, and under 15 µm at the views' grazing rims.
+    assert!(rms < 0.001, "RMS {rms} mm");
+    assert!(cap_rms < 0.001, "cap RMS {cap_rms} mm");
+    assert!(worst < 0.015, "worst {worst} mm");
+}
+
+#[test]
+fn gpu_fusion_matches_the_mirror() {
+    let Some(gpu) = gpu_or_skip("gpu_fusion_matches_the_mirror") else {
+        return;
+    };
+    let (c, g) = (fused(&Compute::cpu()), fused(&gpu));
+    let mut worst = 0.0f32;
+    let mut differ = 0;
+    for (a, b) in c.voxels.iter().zip(&g.voxels) {
+        if (a[1] > 0.0) != (b[1] > 0.0) {
+            differ += 1;
+        }
+        worst = worst.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
+    }
+    eprintln!("{} voxels: {differ} seen by one path only, largest difference {worst:e}", c.voxels.len());
+    assert!(differ <= c.voxels.len() / 100_000, "{differ}");
+    assert!(worst < 1e-3, "{worst}");
+}
