@@ -1,10 +1,12 @@
 // TSDF integration of one camera's range image into sparse blocks of 8×8×8 voxels: each voxel
 // centre is carried into the camera, projected through its OpenCV model, and compared with
-// the depth seen there (bilinear among the four pixels around it, when all four saw the
-// surface and no two differ by more than a continuous surface allows: a hole's or an edge's
-// rim is left to other views, since the nearest pixel there would be off by up to half a
-// footprint times the slope); the
-// truncated projective distance, weighted by the pixel's weight (decoding quality and
+// the depth seen there (bilinear among the four pixels around it when at least three saw the
+// surface, the fourth then filled from the plane of the three, and no two differ by more than
+// a continuous surface allows; where more are missing the voxel is left to other views, since
+// the nearest pixel would be off by up to half a footprint times the slope); the
+// projective distance, turned into a distance along the surface normal by the pixel's
+// incidence cosine (so that the truncation band is as thick on a steep wall as on a face
+// seen head on) and truncated, weighted by the pixel's weight (decoding quality and
 // incidence), is averaged into the voxel. Voxels behind the surface by more than the
 // truncation are left alone (they are hidden, not empty). CPU mirror: kernels/src/tsdf/cpu.rs.
 
@@ -24,6 +26,7 @@ struct TsdfParams {
 @group(0) @binding(2) var<storage, read> depth: array<f32>;
 @group(0) @binding(3) var<storage, read> pixel_weight: array<f32>;
 @group(0) @binding(4) var<storage, read_write> voxels: array<vec2<f32>>;
+@group(0) @binding(5) var<storage, read> pixel_cosine: array<f32>;
 
 // Invocations per workgroup; the host dispatches up to 65,535 groups along x, then along y.
 const WORKGROUP_SIZE: u32 = 64u;
@@ -69,31 +72,55 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     if (!(u >= -0.5 && v >= -0.5 && u < w - 0.5 && v < h - 0.5)) { return; }
     var d = 0.0;
     var wt = 0.0;
+    var cosine = 0.0;
     let u0 = floor(u);
     let v0 = floor(v);
     if (u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h) {
         let k = u32(v0) * tp.sizes.x + u32(u0);
-        let d00 = depth[k];
-        let d10 = depth[k + 1u];
-        let d01 = depth[k + tp.sizes.x];
-        let d11 = depth[k + tp.sizes.x + 1u];
-        let lo = min(min(d00, d10), min(d01, d11));
-        let hi = max(max(d00, d10), max(d01, d11));
+        var dd = array<f32, 4>(depth[k], depth[k + 1u], depth[k + tp.sizes.x], depth[k + tp.sizes.x + 1u]);
+        var ww = array<f32, 4>(
+            pixel_weight[k], pixel_weight[k + 1u],
+            pixel_weight[k + tp.sizes.x], pixel_weight[k + tp.sizes.x + 1u],
+        );
+        var cc = array<f32, 4>(
+            pixel_cosine[k], pixel_cosine[k + 1u],
+            pixel_cosine[k + tp.sizes.x], pixel_cosine[k + tp.sizes.x + 1u],
+        );
+        var missing = 4u;
+        var holes = 0u;
+        var lo = 1e30;
+        var hi = 0.0;
+        for (var j = 0u; j < 4u; j++) {
+            if (dd[j] > 0.0) {
+                lo = min(lo, dd[j]);
+                hi = max(hi, dd[j]);
+            } else {
+                missing = j;
+                holes++;
+            }
+        }
+        // One pixel missing: the plane through the other three (its value is its two
+        // neighbours' sum less the opposite corner's), exact where the surface is flat.
+        if (holes == 1u) {
+            let o = 3u - missing;
+            let a = missing ^ 1u;
+            let b = missing ^ 2u;
+            dd[missing] = dd[a] + dd[b] - dd[o];
+            ww[missing] = max(ww[a] + ww[b] - ww[o], 0.0);
+            cc[missing] = clamp(cc[a] + cc[b] - cc[o], 0.0, 1.0);
+        }
         // A footprint is depth / fx: the step limit scales with the distance.
-        if (lo > 0.0 && hi - lo <= tp.limits.w * lo / tp.intrinsics.x) {
+        if (holes <= 1u && dd[missing % 4u] > 0.0 && hi - lo <= tp.limits.w * lo / tp.intrinsics.x) {
             let fu = u - u0;
             let fv = v - v0;
-            d = mix(mix(d00, d10, fu), mix(d01, d11, fu), fv);
-            wt = mix(
-                mix(pixel_weight[k], pixel_weight[k + 1u], fu),
-                mix(pixel_weight[k + tp.sizes.x], pixel_weight[k + tp.sizes.x + 1u], fu),
-                fv,
-            );
+            d = mix(mix(dd[0], dd[1], fu), mix(dd[2], dd[3], fu), fv);
+            wt = mix(mix(ww[0], ww[1], fu), mix(ww[2], ww[3], fu), fv);
+            cosine = mix(mix(cc[0], cc[1], fu), mix(cc[2], cc[3], fu), fv);
         }
     }
     if (d <= 0.0 || wt <= 0.0) { return; }
     let mu = tp.limits.x;
-    let sdf = d - pc.z;
+    let sdf = (d - pc.z) * cosine;
     if (sdf < -mu) { return; }
     let t = min(sdf / mu, 1.0);
     let old = voxels[i];

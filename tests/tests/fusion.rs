@@ -26,7 +26,11 @@ fn camera() -> PinholeModel {
 /// from direction `dir`.
 fn look_at(dir: Vector3<f64>) -> Isometry3<f64> {
     let eye = Point3::from(dir.normalize() * 80.0);
-    let up = if dir.y.abs() > 0.9 { Vector3::x() } else { Vector3::y() };
+    let up = if dir.y.abs() > 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
     // nalgebra's look_at_rh looks down −z; the camera looks down +z, so flip.
     let view = Isometry3::look_at_rh(&eye, &Point3::origin(), &up);
     Isometry3::rotation(Vector3::new(std::f64::consts::PI, 0.0, 0.0)) * view
@@ -38,6 +42,7 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
     let centre = t_cam_world * Point3::origin();
     let mut depth = vec![0.0f32; w * h];
     let mut weight = vec![0.0f32; w * h];
+    let mut cosine = vec![0.0f32; w * h];
     for v in 0..h {
         for u in 0..w {
             let n = cam.undistort_pixel(Point2::new(u as f64, v as f64));
@@ -57,6 +62,7 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
             }
             depth[v * w + u] = p.z as f32;
             weight[v * w + u] = cos as f32;
+            cosine[v * w + u] = cos as f32;
         }
     }
     let t = t_cam_world.to_homogeneous();
@@ -65,6 +71,7 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
         height: cam.height,
         depth,
         weight,
+        cosine,
         intrinsics: [cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32],
         distortion: cam.dist.map(|d| d as f32),
         t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
@@ -109,9 +116,12 @@ fn fused(compute: &Compute) -> Volume {
     let views = views();
     let options = FuseOptions::default();
     let spec = volume_spec(&options).unwrap();
-    let mut volume =
-        Volume::allocate(spec, seen_points(&views).into_iter(), options.memory_budget_bytes)
-            .unwrap();
+    let mut volume = Volume::allocate(
+        spec,
+        seen_points(&views).into_iter(),
+        options.memory_budget_bytes,
+    )
+    .unwrap();
     let images: Vec<RangeImage> = views.into_iter().map(|(_, im)| im).collect();
     integrate(compute, &spec, &volume.blocks, &images, &mut volume.voxels).unwrap();
     volume
@@ -158,7 +168,11 @@ fn a_fused_sphere_is_one_surface_on_the_sphere() {
     // The islands are slivers at the grazing rim; the sphere is one piece.
     assert!(surface.mesh.triangles.len() as f64 > 0.98 * before as f64);
     let mut one = surface.clone();
-    assert_eq!(remove_islands(&mut one, 1.0), 0, "more than one large component");
+    assert_eq!(
+        remove_islands(&mut one, 1.0),
+        0,
+        "more than one large component"
+    );
     // Exact range images: what is left is the fusion's own error, which must sit far below a
     // view's 7 µm noise — under a micrometre, and under 15 µm at the views' grazing rims.
     assert!(rms < 0.001, "RMS {rms} mm");
@@ -180,7 +194,82 @@ fn gpu_fusion_matches_the_mirror() {
         }
         worst = worst.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
     }
-    eprintln!("{} voxels: {differ} seen by one path only, largest difference {worst:e}", c.voxels.len());
+    eprintln!(
+        "{} voxels: {differ} seen by one path only, largest difference {worst:e}",
+        c.voxels.len()
+    );
     assert!(differ <= c.voxels.len() / 100_000, "{differ}");
     assert!(worst < 1e-3, "{worst}");
+}
+
+/// The fused sphere written as GLB (quality colours and a deviation map), binary PLY with
+/// normals and STL: both GLBs pass the Khronos glTF validator (run by
+/// `scripts/validate_gltf.sh`, which installs it) with no error, and the STL and PLY read back
+/// with the mesh's counts.
+#[test]
+fn the_fused_mesh_files_are_valid() {
+    use arch3d_engine::io::{write_glb, write_surface_ply, ScanMetadata, VertexColours};
+    use arch3d_engine::mesh::TriangleMesh;
+    let volume = fused(&Compute::cpu());
+    let mut surface = extract_surface(&volume, FuseOptions::default().min_weight);
+    remove_islands(&mut surface, 0.05);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let meta = |colours: &str| ScanMetadata {
+        units: "mm".into(),
+        frame: "world".into(),
+        captures: vec!["sphere".into()],
+        trueness_rms_mm: Some(0.0005),
+        voxel_um: 50.0,
+        colours: colours.into(),
+    };
+    let quality = dir.path().join("quality.glb");
+    write_glb(
+        &quality,
+        &surface,
+        &VertexColours::Quality,
+        &meta("quality"),
+    )
+    .expect("glb");
+    let deviation = dir.path().join("deviation.glb");
+    let d: Vec<f32> = surface
+        .mesh
+        .vertices
+        .iter()
+        .map(|v| (v.coords.norm() - RADIUS_MM) as f32)
+        .collect();
+    write_glb(
+        &deviation,
+        &surface,
+        &VertexColours::Deviation {
+            deviation_mm: d,
+            range_mm: 0.005,
+        },
+        &meta("deviation"),
+    )
+    .expect("glb");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/validate_gltf.sh");
+    let out = std::process::Command::new("bash")
+        .arg(script)
+        .arg(&quality)
+        .arg(&deviation)
+        .output()
+        .expect("run the validator");
+    let text = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "validator: {text}");
+    assert_eq!(text.matches(": 0 errors").count(), 2, "{text}");
+    let ply = dir.path().join("sphere.ply");
+    write_surface_ply(&ply, &surface, "sphere").expect("ply");
+    let stl = dir.path().join("sphere.stl");
+    surface.mesh.write_stl(&stl).expect("stl");
+    for path in [&ply, &stl] {
+        let back = TriangleMesh::load(path).expect("read back");
+        assert_eq!(
+            back.triangles.len(),
+            surface.mesh.triangles.len(),
+            "{path:?}"
+        );
+    }
+    let back = TriangleMesh::load(&ply).expect("ply");
+    assert_eq!(back.vertices.len(), surface.mesh.vertices.len());
 }

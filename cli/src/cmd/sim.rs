@@ -347,10 +347,13 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         &placed,
         &scan::ScanRegistrationOptions::default(),
         (
-            &mut |p| {
-                if let arch3d_engine::register::GraphProgress::Pairs { done, of } = p {
+            &mut |p| match p {
+                arch3d_engine::register::GraphProgress::Pairs { done, of } => {
                     bar.set_length(of as u64);
                     bar.set_position(done as u64);
+                }
+                arch3d_engine::register::GraphProgress::Refining => {
+                    bar.set_message("refining every view together")
                 }
             },
             &scan::Cancel::new(),
@@ -384,10 +387,13 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let measures = scan::measure(&merged, &sim.arch.mesh, &seen, &measurable);
     let (placed_t, fitted) = (&measures.placed, &measures.fitted);
     let coverage_measurable = measures.coverage_of_measurable;
+    // Every third vertex: 50 µm apart at most 90 µm, still within the 0.1 mm coverage radius,
+    // and the trueness statistics of a million vertices need no more.
     let mesh_points: Vec<ply::CloudPoint> = surface
         .mesh
         .vertices
         .iter()
+        .step_by(3)
         .map(|v| ply::CloudPoint {
             position: [v.x as f32, v.y as f32, v.z as f32],
             normal: [0.0; 3],
@@ -504,7 +510,10 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         mesh_files[0].display()
     );
     println!("the mesh as it is:\n{}", mesh_measures.placed.summary());
-    println!("the mesh after a best fit:\n{}", mesh_measures.fitted.summary());
+    println!(
+        "the mesh after a best fit:\n{}",
+        mesh_measures.fitted.summary()
+    );
     println!(
         "the mesh covers {:.1} % of the surface lit within 75° of its normal",
         100.0 * mesh_measures.coverage_of_measurable

@@ -40,8 +40,8 @@ pub struct FuseOptions {
 impl Default for FuseOptions {
     /// 50 µm voxels (a tenth of a cusp's fine detail, a quarter of the scanner's point
     /// spacing), a truncation of 4 voxels (0.2 mm, several times the noise), weight up to 64,
-    /// a voxel counted as seen from a weight of 0.05 (one view's poor decode at a steep
-    /// angle), interpolation across depth steps of up to 12 footprints (a surface at 80° to the
+    /// a voxel counted as seen from any weight at all (1e-3: decoding qualities run from 0.04
+    /// to 0.2 on a simulated arch, and the average needs no threshold), interpolation across depth steps of up to 12 footprints (a surface at 80° to the
     /// view steps 5.7 a pixel, 8 across the four pixels' diagonal), a 2 GiB
     /// budget, islands under 5 % of the arch removed.
     fn default() -> Self {
@@ -49,7 +49,7 @@ impl Default for FuseOptions {
             voxel_um: 50.0,
             truncation_voxels: 4.0,
             max_weight: 64.0,
-            min_weight: 0.05,
+            min_weight: 1e-3,
             max_depth_step_footprints: 12.0,
             memory_budget_bytes: 2 << 30,
             island_share: 0.05,
@@ -89,8 +89,8 @@ pub enum FuseProgress {
     },
 }
 
-/// The range image of each rig camera in each view: depth along the camera's axis and weight
-/// = decoding quality × cos(incidence), at each point's pixel.
+/// The range image of each rig camera in each view: depth along the camera's axis, weight
+/// = decoding quality × cos(incidence), and cos(incidence), at each point's pixel.
 pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> {
     let mut out = Vec::new();
     for view in views {
@@ -100,6 +100,7 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
             let t_cam_arch = (view.t_arch_scanner * cam.t_scanner_device).inverse();
             let mut depth = vec![0.0f32; w * h];
             let mut weight = vec![0.0f32; w * h];
+            let mut cosine = vec![0.0f32; w * h];
             let mut any = false;
             for p in view.points.iter().filter(|p| p.camera as usize == ci) {
                 let (u, v) = (p.u as usize, p.v as usize);
@@ -109,11 +110,12 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
                         cam.name
                     )));
                 }
-                let pc = t_cam_arch * Point3::new(
-                    f64::from(p.position[0]),
-                    f64::from(p.position[1]),
-                    f64::from(p.position[2]),
-                );
+                let pc = t_cam_arch
+                    * Point3::new(
+                        f64::from(p.position[0]),
+                        f64::from(p.position[1]),
+                        f64::from(p.position[2]),
+                    );
                 if pc.z <= 0.0 {
                     continue;
                 }
@@ -131,6 +133,7 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
                 };
                 depth[v * w + u] = pc.z as f32;
                 weight[v * w + u] = (f64::from(p.quality) * incidence) as f32;
+                cosine[v * w + u] = incidence as f32;
                 any = true;
             }
             if !any {
@@ -142,6 +145,7 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
                 height: m.height,
                 depth,
                 weight,
+                cosine,
                 intrinsics: [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
                 distortion: m.dist.map(|d| d as f32),
                 t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
@@ -186,7 +190,9 @@ pub fn fuse(
     let spec = volume_spec(options)?;
     let mut volume = Volume::allocate(
         spec,
-        views.iter().flat_map(|v| v.points.iter().map(|p| p.position)),
+        views
+            .iter()
+            .flat_map(|v| v.points.iter().map(|p| p.position)),
         options.memory_budget_bytes,
     )?;
     progress(FuseProgress::Allocated {

@@ -59,7 +59,8 @@ impl Volume {
             for z in lo[2]..=hi[2] {
                 for y in lo[1]..=hi[1] {
                     for x in lo[0]..=hi[0] {
-                        if let std::collections::hash_map::Entry::Vacant(e) = index.entry([x, y, z]) {
+                        if let std::collections::hash_map::Entry::Vacant(e) = index.entry([x, y, z])
+                        {
                             if blocks.len() >= max_blocks {
                                 return Err(Error::Usage(format!(
                                     "the TSDF volume needs more than {max_blocks} blocks of {BLOCK_VOXELS} voxels of {:.0} µm ({} MB budget): use larger voxels or a larger budget",

@@ -186,11 +186,26 @@ pub fn write_glb(
     let mut root = json::Root::default();
     let mut bin = Vec::new();
     let n = positions.len();
-    let pv = view(&mut root, &mut bin, bytemuck::cast_slice(&positions), Target::ArrayBuffer);
+    let pv = view(
+        &mut root,
+        &mut bin,
+        bytemuck::cast_slice(&positions),
+        Target::ArrayBuffer,
+    );
     let pa = accessor(&mut root, pv, n, (T::Vec3, C::F32), Some((lo, hi)));
-    let nv = view(&mut root, &mut bin, bytemuck::cast_slice(&normals), Target::ArrayBuffer);
+    let nv = view(
+        &mut root,
+        &mut bin,
+        bytemuck::cast_slice(&normals),
+        Target::ArrayBuffer,
+    );
     let na = accessor(&mut root, nv, n, (T::Vec3, C::F32), None);
-    let cv = view(&mut root, &mut bin, bytemuck::cast_slice(&colour), Target::ArrayBuffer);
+    let cv = view(
+        &mut root,
+        &mut bin,
+        bytemuck::cast_slice(&colour),
+        Target::ArrayBuffer,
+    );
     let ca = accessor(&mut root, cv, n, (T::Vec3, C::F32), None);
     let iv = view(
         &mut root,

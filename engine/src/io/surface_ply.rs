@@ -17,7 +17,12 @@ pub fn write_surface_ply(path: &Path, surface: &SurfaceMesh, comment: &str) -> R
             m.vertices.len(),
             m.triangles.len()
         )?;
-        for ((v, n), q) in m.vertices.iter().zip(&surface.normals).zip(&surface.quality) {
+        for ((v, n), q) in m
+            .vertices
+            .iter()
+            .zip(&surface.normals)
+            .zip(&surface.quality)
+        {
             for c in [v.x, v.y, v.z, n.x, n.y, n.z] {
                 w.write_all(&(c as f32).to_le_bytes())?;
             }

@@ -161,4 +161,41 @@ mod tests {
         mirrored.rotation[2][2] = -1.0;
         assert!(checked_pose(&mirrored, Path::new("p.json"), "t").is_err());
     }
+
+    #[test]
+    fn view_poses_round_trip_and_must_match_the_views() {
+        let t = Isometry3::new(Vector3::new(-1.0, 0.5, 2.0), Vector3::new(0.0, 0.3, 0.0));
+        let file = ViewPosesFile {
+            format: ViewPosesFile::FORMAT.into(),
+            anchor: 0,
+            views: vec![
+                ViewPose {
+                    file: "a.ply".into(),
+                    t_anchor_view: PoseJson::of(&Isometry3::identity()),
+                },
+                ViewPose {
+                    file: "b.ply".into(),
+                    t_anchor_view: PoseJson::of(&t),
+                },
+            ],
+            pairs: vec![PairRecord {
+                source: 1,
+                target: 0,
+                rms_mm: Some(0.01),
+                overlap: Some(0.5),
+                rejected: None,
+            }],
+            rms_mm: 0.01,
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("v.json");
+        crate::formats::write(&path, &file).expect("written");
+        let poses = read_view_poses(&path, 2).expect("read back");
+        assert!((poses[1].to_homogeneous() - t.to_homogeneous()).abs().max() < 1e-12);
+        let e = read_view_poses(&path, 3).unwrap_err().to_string();
+        assert!(
+            e.contains("views") && e.contains("2 poses for 3 views"),
+            "{e}"
+        );
+    }
 }

@@ -152,7 +152,11 @@ impl LeastSquares for Graph<'_> {
         6 * self.views
     }
     fn residual_count(&self) -> usize {
-        let prior = if self.prior.is_some() { 6 * self.views } else { 0 };
+        let prior = if self.prior.is_some() {
+            6 * self.views
+        } else {
+            0
+        };
         self.edges.iter().map(|e| e.pairs.len()).sum::<usize>() + prior
     }
     fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
@@ -279,6 +283,11 @@ pub fn register_views(
         .zip(initial)
         .map(|(v, t)| bounds(v.points, t, coarsest))
         .collect();
+    // ICP gives up on a pair as soon as it overlaps less than the graph would keep.
+    let icp_options = IcpOptions {
+        min_overlap: options.min_overlap.max(options.icp.min_overlap),
+        ..options.icp.clone()
+    };
     let mut edges = Vec::new();
     let mut graph_edges = Vec::new();
     for (k, &(s, t)) in pairs.iter().enumerate() {
@@ -306,7 +315,7 @@ pub fn register_views(
             compute,
             (src.points, dst.points, dst.normals),
             &init,
-            &options.icp,
+            &icp_options,
             (&mut |_| {}, cancel),
         );
         let mut edge = PairEdge {

@@ -141,6 +141,27 @@ fn reach(source: &[[f32; 4]], t: &Isometry3<f64>, centre: &Vector3<f64>) -> f64 
         .fold(0.0, f64::max)
 }
 
+/// The error of a pair whose `overlap` at `radius` (mm) is under the least.
+fn not_overlapping(
+    overlap: f64,
+    radius: f64,
+    options: &IcpOptions,
+    last: &NormalEquations,
+) -> Error {
+    Error::solve_reached(
+        format!(
+            "the clouds do not overlap: {:.1} % of the source lies within {radius} mm of the target after ICP (at least {:.0} % needed)",
+            100.0 * overlap,
+            100.0 * options.min_overlap
+        ),
+        format!(
+            "{} matches, RMS {:.3} mm",
+            last.matches,
+            (last.sq / last.matches.max(1) as f64).sqrt()
+        ),
+    )
+}
+
 /// The fewest source points a coarse level keeps.
 const MIN_COARSE_POINTS: usize = 2000;
 
@@ -242,20 +263,18 @@ pub fn register_pair(
                 break;
             }
         }
+        // A coarser level matches at least as many points as a finer one: when even this one
+        // leaves less than the least overlap, the finer ones cannot reach it.
+        let level_overlap = (last.matches * stride as usize) as f64 / valid as f64;
+        if !last_level && level_overlap < options.min_overlap {
+            return Err(not_overlapping(level_overlap, radius, options, &last));
+        }
     }
     // The finest level matched every point (stride 1), so the overlap is of the whole source.
     let overlap = last.matches as f64 / valid as f64;
     let rms_mm = (last.sq / last.matches.max(1) as f64).sqrt();
     if !(overlap >= options.min_overlap) {
-        return Err(Error::solve_reached(
-            format!(
-                "the clouds do not overlap: {:.1} % of the source lies within {} mm of the target after ICP (at least {:.0} % needed)",
-                100.0 * overlap,
-                options.schedule_mm.last().copied().unwrap_or(first),
-                100.0 * options.min_overlap
-            ),
-            format!("{} matches, RMS {rms_mm:.3} mm", last.matches),
-        ));
+        return Err(not_overlapping(overlap, finest, options, &last));
     }
     Ok(PairRegistration {
         t_target_source: t,

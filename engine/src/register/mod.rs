@@ -16,8 +16,7 @@ pub use files::{
     ViewPosesFile, ORTHONORMAL_TOLERANCE,
 };
 pub use graph::{
-    register_views, GraphOptions, GraphProgress, PairEdge, PosePrior, ViewCloud,
-    ViewsRegistration,
+    register_views, GraphOptions, GraphProgress, PairEdge, PosePrior, ViewCloud, ViewsRegistration,
 };
 pub use icp::{register_pair, rigid34, IcpOptions, IcpProgress, PairRegistration};
 pub use normals::{estimate_normals, MIN_NORMAL_NEIGHBOURS};

@@ -42,13 +42,15 @@ pub struct ScanRegistrationOptions {
 impl Default for ScanRegistrationOptions {
     /// Views thinned to 0.1 mm; ICP over 1, 0.3 and 0.1 mm (a stage places views within a
     /// tenth of a millimetre, so 1 mm already holds every true match), the rest as
-    /// [`GraphOptions::default`] with pairs kept up to a third of the finest radius, and the
+    /// [`GraphOptions::default`] with pairs kept up to a third of the finest radius and 500
+    /// correspondences a pair (a pair of 0.1 mm views is flat enough that more add nothing), and the
     /// whole held to the stage's placements as known to 0.1 mm and 1 mrad each (a slider
     /// stage's backlash and lost steps), so that the arch keeps the stage's size and place.
     fn default() -> Self {
         let mut graph = GraphOptions::default();
         graph.icp.schedule_mm = vec![1.0, 0.3, 0.1];
         graph.max_pair_rms_mm = 0.1 / 3.0;
+        graph.samples_per_pair = 500;
         graph.prior = Some(PosePrior {
             sigma_mm: 0.1,
             sigma_rad: 1e-3,
@@ -93,7 +95,13 @@ pub fn register_placed(
         })
         .collect();
     let initial = vec![Isometry3::identity(); views.len()];
-    register_views(compute, &views, &initial, &options.graph, (progress, cancel))
+    register_views(
+        compute,
+        &views,
+        &initial,
+        &options.graph,
+        (progress, cancel),
+    )
 }
 
 /// Moves each view's points (and normals) by its correction, and its placement with them.

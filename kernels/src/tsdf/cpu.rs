@@ -17,9 +17,9 @@ fn mix(a: f32, b: f32, t: f32) -> f32 {
     a * (1.0 - t) + b * t
 }
 
-/// The (depth, weight) `image` sees at pixel (u, v), as the shader samples it; `None` outside
-/// or where the four pixels around it do not all hold one continuous surface.
-fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32, f32)> {
+/// The (depth, weight, incidence cosine) `image` sees at pixel (u, v), as the shader samples it; `None` outside
+/// or where fewer than three of the four pixels around it hold one continuous surface.
+fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32, f32, f32)> {
     let (w, h) = (image.width as f32, image.height as f32);
     if !(u >= -0.5 && v >= -0.5 && u < w - 0.5 && v < h - 0.5) {
         return None;
@@ -28,24 +28,36 @@ fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32,
     let width = image.width as usize;
     if u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h {
         let k = v0 as usize * width + u0 as usize;
-        let d = [
-            image.depth[k],
-            image.depth[k + 1],
-            image.depth[k + width],
-            image.depth[k + width + 1],
-        ];
-        let lo = d[0].min(d[1]).min(d[2].min(d[3]));
-        let hi = d[0].max(d[1]).max(d[2].max(d[3]));
-        if lo > 0.0 && hi - lo <= spec.max_depth_step * lo / image.intrinsics[0] {
+        let at = [k, k + 1, k + width, k + width + 1];
+        let mut d = at.map(|i| image.depth[i]);
+        let mut wt = at.map(|i| image.weight[i]);
+        let mut cs = at.map(|i| image.cosine[i]);
+        let (mut missing, mut holes) = (4usize, 0);
+        let (mut lo, mut hi) = (1e30f32, 0.0f32);
+        for (j, dj) in d.iter().enumerate() {
+            if *dj > 0.0 {
+                lo = lo.min(*dj);
+                hi = hi.max(*dj);
+            } else {
+                missing = j;
+                holes += 1;
+            }
+        }
+        if holes == 1 {
+            let (o, a, b) = (3 - missing, missing ^ 1, missing ^ 2);
+            d[missing] = d[a] + d[b] - d[o];
+            wt[missing] = (wt[a] + wt[b] - wt[o]).max(0.0);
+            cs[missing] = (cs[a] + cs[b] - cs[o]).clamp(0.0, 1.0);
+        }
+        if holes <= 1
+            && d[missing % 4] > 0.0
+            && hi - lo <= spec.max_depth_step * lo / image.intrinsics[0]
+        {
             let (fu, fv) = (u - u0, v - v0);
-            let wt = |i: usize| image.weight[i];
             return Some((
                 mix(mix(d[0], d[1], fu), mix(d[2], d[3], fu), fv),
-                mix(
-                    mix(wt(k), wt(k + 1), fu),
-                    mix(wt(k + width), wt(k + width + 1), fu),
-                    fv,
-                ),
+                mix(mix(wt[0], wt[1], fu), mix(wt[2], wt[3], fu), fv),
+                mix(mix(cs[0], cs[1], fu), mix(cs[2], cs[3], fu), fv),
             ));
         }
     }
@@ -85,13 +97,13 @@ pub fn integrate_cpu(
             }
             let xd = distort([pc[0] / pc[2], pc[1] / pc[2]], &image.distortion);
             let (u, v) = (fx * xd[0] + cx, fy * xd[1] + cy);
-            let Some((d, wt)) = sample(image, spec, u, v) else {
+            let Some((d, wt, cosine)) = sample(image, spec, u, v) else {
                 continue;
             };
             if d <= 0.0 || wt <= 0.0 {
                 continue;
             }
-            let sdf = d - pc[2];
+            let sdf = (d - pc[2]) * cosine;
             if sdf < -spec.truncation {
                 continue;
             }

@@ -30,6 +30,9 @@ pub struct RangeImage {
     pub depth: Vec<f32>,
     /// Per pixel, the measurement's weight (0 where none).
     pub weight: Vec<f32>,
+    /// Per pixel, the cosine of the angle between the surface normal and the line of sight
+    /// (turns the depth difference into a distance along the normal).
+    pub cosine: Vec<f32>,
     /// fx, fy, cx, cy (px).
     pub intrinsics: [f32; 4],
     /// k1, k2, p1, p2, k3.
@@ -57,7 +60,11 @@ pub struct VolumeSpec {
 /// Checks one range image against the volume.
 fn check(image: &RangeImage, blocks: &[[i32; 4]], voxels: &[[f32; 2]]) -> Result<(), Error> {
     let pixels = image.width as usize * image.height as usize;
-    if image.depth.len() != pixels || image.weight.len() != pixels || pixels == 0 {
+    if image.depth.len() != pixels
+        || image.weight.len() != pixels
+        || image.cosine.len() != pixels
+        || pixels == 0
+    {
         return Err(Error::Input(format!(
             "range image {}x{} with {} depths and {} weights",
             image.width,
