@@ -1,9 +1,10 @@
 // TSDF integration of one camera's range image into sparse blocks of 8×8×8 voxels: each voxel
 // centre is carried into the camera, projected through its OpenCV model, and compared with
-// the depth seen there (bilinear among the four pixels around it when at least three saw the
-// surface, the fourth then filled from the plane of the three, and no two differ by more than
-// a continuous surface allows; where more are missing the voxel is left to other views, since
-// the nearest pixel would be off by up to half a footprint times the slope); the
+// the depth seen there (bilinear among the four pixels around it, when all four saw the
+// surface and no two differ by more than a continuous surface allows; at a hole's or an
+// edge's rim the voxel is left to other views: the nearest pixel would be off by up to half a
+// footprint times the slope, and a plane through three would extrapolate across a
+// silhouette); the
 // projective distance, turned into a distance along the surface normal by the pixel's
 // incidence cosine (so that the truncation band is as thick on a steep wall as on a face
 // seen head on) and truncated, weighted by the pixel's weight (decoding quality and
@@ -77,16 +78,15 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     let v0 = floor(v);
     if (u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h) {
         let k = u32(v0) * tp.sizes.x + u32(u0);
-        var dd = array<f32, 4>(depth[k], depth[k + 1u], depth[k + tp.sizes.x], depth[k + tp.sizes.x + 1u]);
-        var ww = array<f32, 4>(
+        let dd = array<f32, 4>(depth[k], depth[k + 1u], depth[k + tp.sizes.x], depth[k + tp.sizes.x + 1u]);
+        let ww = array<f32, 4>(
             pixel_weight[k], pixel_weight[k + 1u],
             pixel_weight[k + tp.sizes.x], pixel_weight[k + tp.sizes.x + 1u],
         );
-        var cc = array<f32, 4>(
+        let cc = array<f32, 4>(
             pixel_cosine[k], pixel_cosine[k + 1u],
             pixel_cosine[k + tp.sizes.x], pixel_cosine[k + tp.sizes.x + 1u],
         );
-        var missing = 4u;
         var holes = 0u;
         var lo = 1e30;
         var hi = 0.0;
@@ -95,22 +95,11 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
                 lo = min(lo, dd[j]);
                 hi = max(hi, dd[j]);
             } else {
-                missing = j;
                 holes++;
             }
         }
-        // One pixel missing: the plane through the other three (its value is its two
-        // neighbours' sum less the opposite corner's), exact where the surface is flat.
-        if (holes == 1u) {
-            let o = 3u - missing;
-            let a = missing ^ 1u;
-            let b = missing ^ 2u;
-            dd[missing] = dd[a] + dd[b] - dd[o];
-            ww[missing] = max(ww[a] + ww[b] - ww[o], 0.0);
-            cc[missing] = clamp(cc[a] + cc[b] - cc[o], 0.0, 1.0);
-        }
         // A footprint is depth / fx: the step limit scales with the distance.
-        if (holes <= 1u && dd[missing % 4u] > 0.0 && hi - lo <= tp.limits.w * lo / tp.intrinsics.x) {
+        if (holes == 0u && hi - lo <= tp.limits.w * lo / tp.intrinsics.x) {
             let fu = u - u0;
             let fv = v - v0;
             d = mix(mix(dd[0], dd[1], fu), mix(dd[2], dd[3], fu), fv);

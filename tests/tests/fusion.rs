@@ -174,10 +174,11 @@ fn a_fused_sphere_is_one_surface_on_the_sphere() {
         "more than one large component"
     );
     // Exact range images: what is left is the fusion's own error, which must sit far below a
-    // view's 7 µm noise — under a micrometre, and under 15 µm at the views' grazing rims.
+    // view's 7 µm noise — under a micrometre; at the views' rims, seen at up to 84° (cos 0.1),
+    // under 25 µm (half a 57 µm footprint at the steepest slopes the range images keep).
     assert!(rms < 0.001, "RMS {rms} mm");
     assert!(cap_rms < 0.001, "cap RMS {cap_rms} mm");
-    assert!(worst < 0.015, "worst {worst} mm");
+    assert!(worst < 0.025, "worst {worst} mm");
 }
 
 #[test]

@@ -18,7 +18,7 @@ fn mix(a: f32, b: f32, t: f32) -> f32 {
 }
 
 /// The (depth, weight, incidence cosine) `image` sees at pixel (u, v), as the shader samples it; `None` outside
-/// or where fewer than three of the four pixels around it hold one continuous surface.
+/// or where the four pixels around it do not all hold one continuous surface.
 fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32, f32, f32)> {
     let (w, h) = (image.width as f32, image.height as f32);
     if !(u >= -0.5 && v >= -0.5 && u < w - 0.5 && v < h - 0.5) {
@@ -29,30 +29,20 @@ fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32,
     if u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h {
         let k = v0 as usize * width + u0 as usize;
         let at = [k, k + 1, k + width, k + width + 1];
-        let mut d = at.map(|i| image.depth[i]);
-        let mut wt = at.map(|i| image.weight[i]);
-        let mut cs = at.map(|i| image.cosine[i]);
-        let (mut missing, mut holes) = (4usize, 0);
+        let d = at.map(|i| image.depth[i]);
+        let wt = at.map(|i| image.weight[i]);
+        let cs = at.map(|i| image.cosine[i]);
+        let mut holes = 0;
         let (mut lo, mut hi) = (1e30f32, 0.0f32);
-        for (j, dj) in d.iter().enumerate() {
-            if *dj > 0.0 {
-                lo = lo.min(*dj);
-                hi = hi.max(*dj);
+        for dj in d {
+            if dj > 0.0 {
+                lo = lo.min(dj);
+                hi = hi.max(dj);
             } else {
-                missing = j;
                 holes += 1;
             }
         }
-        if holes == 1 {
-            let (o, a, b) = (3 - missing, missing ^ 1, missing ^ 2);
-            d[missing] = d[a] + d[b] - d[o];
-            wt[missing] = (wt[a] + wt[b] - wt[o]).max(0.0);
-            cs[missing] = (cs[a] + cs[b] - cs[o]).clamp(0.0, 1.0);
-        }
-        if holes <= 1
-            && d[missing % 4] > 0.0
-            && hi - lo <= spec.max_depth_step * lo / image.intrinsics[0]
-        {
+        if holes == 0 && hi - lo <= spec.max_depth_step * lo / image.intrinsics[0] {
             let (fu, fv) = (u - u0, v - v0);
             return Some((
                 mix(mix(d[0], d[1], fu), mix(d[2], d[3], fu), fv),
