@@ -65,7 +65,6 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
             cosine[v * w + u] = cos as f32;
         }
     }
-    let t = t_cam_world.to_homogeneous();
     RangeImage {
         width: cam.width,
         height: cam.height,
@@ -74,7 +73,7 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
         cosine,
         intrinsics: [cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32],
         distortion: cam.dist.map(|d| d as f32),
-        t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
+        t_cam_volume: arch3d_engine::register::rigid34(t_cam_world).0,
     }
 }
 

@@ -42,11 +42,7 @@ const LAYOUTS: [(f32, f32); 6] = [
 fn scans() -> (Vec<[f32; 4]>, Vec<[f32; 4]>, Rigid34) {
     let targets = bunny::points("bun000");
     let queries: Vec<[f32; 4]> = bunny::points("bun045").into_iter().step_by(4).collect();
-    let t = bunny::pose("bun045");
-    let m = t.to_homogeneous();
-    let rigid = Rigid34(std::array::from_fn(|r| {
-        std::array::from_fn(|c| m[(r, c)] as f32)
-    }));
+    let rigid = arch3d_engine::register::rigid34(&bunny::pose("bun045"));
     (targets, queries, rigid)
 }
 

@@ -139,7 +139,6 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
             if !any {
                 continue;
             }
-            let t = t_cam_arch.to_homogeneous();
             out.push(RangeImage {
                 width: m.width,
                 height: m.height,
@@ -148,7 +147,7 @@ pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> 
                 cosine,
                 intrinsics: [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
                 distortion: m.dist.map(|d| d as f32),
-                t_cam_volume: std::array::from_fn(|r| std::array::from_fn(|c| t[(r, c)] as f32)),
+                t_cam_volume: crate::register::rigid34(&t_cam_arch).0,
             });
         }
     }

@@ -67,44 +67,42 @@ pub fn extract_surface(volume: &Volume, min_weight: f32) -> SurfaceMesh {
         if v[1] < min_weight || v[0].abs() >= 1.0 {
             continue;
         }
-        {
-            let mut values = [0.0f32; 8];
-            let mut weights = 0.0f32;
-            let mut complete = true;
-            for (k, d) in CORNERS.iter().enumerate() {
-                match seen(add(origin, *d)) {
-                    Some(s) => {
-                        values[k] = s[0];
-                        weights += s[1];
-                    }
-                    None => {
-                        complete = false;
-                        break;
-                    }
+        let mut values = [0.0f32; 8];
+        let mut weights = 0.0f32;
+        let mut complete = true;
+        for (k, d) in CORNERS.iter().enumerate() {
+            match seen(add(origin, *d)) {
+                Some(s) => {
+                    values[k] = s[0];
+                    weights += s[1];
+                }
+                None => {
+                    complete = false;
+                    break;
                 }
             }
-            if !complete {
-                continue;
-            }
-            let negative = values.iter().filter(|s| **s < 0.0).count();
-            if negative == 0 || negative == 8 {
-                continue;
-            }
-            let corner = |k: usize| Vector3::from(volume.centre(add(origin, CORNERS[k])));
-            let (mut sum, mut n) = (Vector3::zeros(), 0.0);
-            for (i, j) in EDGES {
-                let (a, b) = (values[i], values[j]);
-                if (a < 0.0) != (b < 0.0) {
-                    let t = f64::from(a / (a - b));
-                    sum += corner(i) + (corner(j) - corner(i)) * t;
-                    n += 1.0;
-                }
-            }
-            cell_vertex.insert(origin, out.mesh.vertices.len() as u32);
-            out.mesh.vertices.push(Point3::from(sum / n));
-            out.quality
-                .push((weights / 8.0 / volume.spec.max_weight).clamp(0.0, 1.0));
         }
+        if !complete {
+            continue;
+        }
+        let negative = values.iter().filter(|s| **s < 0.0).count();
+        if negative == 0 || negative == 8 {
+            continue;
+        }
+        let corner = |k: usize| Vector3::from(volume.centre(add(origin, CORNERS[k])));
+        let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+        for (i, j) in EDGES {
+            let (a, b) = (values[i], values[j]);
+            if (a < 0.0) != (b < 0.0) {
+                let t = f64::from(a / (a - b));
+                sum += corner(i) + (corner(j) - corner(i)) * t;
+                n += 1.0;
+            }
+        }
+        cell_vertex.insert(origin, out.mesh.vertices.len() as u32);
+        out.mesh.vertices.push(Point3::from(sum / n));
+        out.quality
+            .push((weights / 8.0 / volume.spec.max_weight).clamp(0.0, 1.0));
     }
     // Quads across every voxel edge where the sign changes.
     for (q, v) in volume.cells() {

@@ -90,10 +90,9 @@ pub fn typical_spacing(points: &[[f32; 4]]) -> Result<f64> {
             hi[k] = hi[k].max(p[k]);
         }
     }
-    let extent: Vec<f32> = (0..3).map(|k| (hi[k] - lo[k]).max(1e-6)).collect();
-    let mut sorted = extent.clone();
-    sorted.sort_by(f32::total_cmp);
-    let area = sorted[1] * sorted[2];
+    let mut extent: Vec<f32> = (0..3).map(|k| (hi[k] - lo[k]).max(1e-6)).collect();
+    extent.sort_by(f32::total_cmp);
+    let area = extent[1] * extent[2];
     let guess = (area / points.len().max(1) as f32).sqrt().max(1e-4);
     let grid = PointGrid::build(points, GridSpec::for_points(points, 10.0 * guess)?);
     let stride = (points.len() / 2000).max(1);

@@ -24,6 +24,24 @@ pub struct ViewCloud<'a> {
     pub normals: &'a [[f32; 4]],
 }
 
+impl<'a> ViewCloud<'a> {
+    /// One view per (points, normals) of `clouds`, named by `names` in the same order.
+    pub fn list(
+        clouds: &'a [(Vec<[f32; 4]>, Vec<[f32; 4]>)],
+        names: &'a [String],
+    ) -> Vec<ViewCloud<'a>> {
+        clouds
+            .iter()
+            .zip(names)
+            .map(|((points, normals), name)| ViewCloud {
+                name,
+                points,
+                normals,
+            })
+            .collect()
+    }
+}
+
 /// How the views are registered.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraphOptions {

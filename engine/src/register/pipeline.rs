@@ -99,15 +99,7 @@ pub fn register_view_files(
         })
         .collect::<Result<Vec<_>>>()?;
     let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
-    let views: Vec<ViewCloud> = clouds
-        .iter()
-        .zip(&names)
-        .map(|((points, normals), name)| ViewCloud {
-            name,
-            points,
-            normals,
-        })
-        .collect();
+    let views = ViewCloud::list(&clouds, &names);
     let reg = register_views(compute, &views, &initial, options, (progress, cancel))?;
     Ok(ViewPosesFile {
         format: ViewPosesFile::FORMAT.into(),

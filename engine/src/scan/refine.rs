@@ -85,15 +85,7 @@ pub fn register_placed(
         .iter()
         .map(|v| v.manifest.display().to_string())
         .collect();
-    let views: Vec<ViewCloud> = clouds
-        .iter()
-        .zip(&names)
-        .map(|((points, normals), name)| ViewCloud {
-            name,
-            points,
-            normals,
-        })
-        .collect();
+    let views = ViewCloud::list(&clouds, &names);
     let initial = vec![Isometry3::identity(); views.len()];
     register_views(
         compute,

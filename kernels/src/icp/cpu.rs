@@ -102,17 +102,8 @@ pub fn normal_equations_cpu(
         ne
     });
     let mut total = NormalEquations::default();
-    for ne in sums {
-        for a in 0..6 {
-            for b in 0..6 {
-                total.jtj[a][b] += ne.jtj[a][b];
-            }
-            total.jtr[a] += ne.jtr[a];
-        }
-        total.weighted_sq += ne.weighted_sq;
-        total.sq += ne.sq;
-        total.weight += ne.weight;
-        total.matches += ne.matches;
+    for ne in &sums {
+        total.add(ne);
     }
     total.symmetrise();
     total

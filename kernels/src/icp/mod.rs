@@ -86,6 +86,20 @@ impl NormalEquations {
         self.matches += s[30] as usize;
     }
 
+    /// Adds another part's sums (the CPU mirror's threads).
+    pub(crate) fn add(&mut self, other: &NormalEquations) {
+        for a in 0..6 {
+            for b in 0..6 {
+                self.jtj[a][b] += other.jtj[a][b];
+            }
+            self.jtr[a] += other.jtr[a];
+        }
+        self.weighted_sq += other.weighted_sq;
+        self.sq += other.sq;
+        self.weight += other.weight;
+        self.matches += other.matches;
+    }
+
     /// Mirrors the upper triangle into the lower one.
     pub(crate) fn symmetrise(&mut self) {
         for a in 0..6 {

@@ -88,16 +88,6 @@ impl GridSpec {
         .with_radius(radius)
     }
 
-    /// The same targets' grid laid out for another `radius` (mm), one shell of cells a little
-    /// over it, as [`Self::for_points`] lays it out (the origin and table do not depend on it).
-    pub fn with_cells_of(self, radius: f32) -> Result<Self, Error> {
-        Self {
-            cell: radius * CELL_OVER_RADIUS,
-            ..self
-        }
-        .with_radius(radius)
-    }
-
     /// The same grid searched within another `radius` (mm): the cells stay, the shells follow.
     pub fn with_radius(self, radius: f32) -> Result<Self, Error> {
         if !(radius > 0.0 && radius.is_finite() && self.cell > 0.0 && self.cell.is_finite()) {
