@@ -92,6 +92,20 @@ impl PoseRowMajor {
             translation,
         }
     }
+
+    /// The transform, or what is wrong with it (not nine numbers, not a rotation).
+    pub fn to_isometry(&self) -> std::result::Result<nalgebra::Isometry3<f64>, String> {
+        if self.rotation_row_major.len() != 9 {
+            return Err(format!(
+                "rotation_row_major has {} numbers, not 9",
+                self.rotation_row_major.len()
+            ));
+        }
+        crate::rig::isometry_from(
+            nalgebra::Matrix3::from_row_slice(&self.rotation_row_major),
+            nalgebra::Vector3::from(self.translation),
+        )
+    }
 }
 
 #[cfg(test)]

@@ -23,8 +23,8 @@ pub const STAGE_FORMAT: &str = "arch3d-stage/1";
 /// A stage calibration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StageCalibration {
-    /// Carriage travel per motor step, mm (the same on both axes).
-    pub mm_per_step: f64,
+    /// Carriage travel per motor step of the x and the y axis, mm.
+    pub mm_per_step: [f64; 2],
     /// Direction of the x axis's travel in the stage frame (unit).
     pub axis_x: Vector3<f64>,
     /// Direction of the y axis's travel in the stage frame (unit).
@@ -49,8 +49,8 @@ impl StageCalibration {
 
     /// `T_stage_head` at `steps` and `tilt_rad` on these axes.
     pub fn t_stage_head(&self, steps: [i64; 2], tilt_rad: f64) -> Isometry3<f64> {
-        let travel = self.axis_x * (steps[0] as f64 * self.mm_per_step)
-            + self.axis_y * (steps[1] as f64 * self.mm_per_step);
+        let travel = self.axis_x * (steps[0] as f64 * self.mm_per_step[0])
+            + self.axis_y * (steps[1] as f64 * self.mm_per_step[1]);
         Isometry3::from_parts(
             Translation3::from(travel),
             UnitQuaternion::from_axis_angle(&Vector3::y_axis(), tilt_rad),
@@ -73,8 +73,8 @@ impl StageCalibration {
             .map(|inv| inv * a.transpose() * p.coords)
             .unwrap_or_default();
         [
-            (xy.x / self.mm_per_step).round() as i64,
-            (xy.y / self.mm_per_step).round() as i64,
+            (xy.x / self.mm_per_step[0]).round() as i64,
+            (xy.y / self.mm_per_step[1]).round() as i64,
         ]
     }
 
@@ -102,8 +102,12 @@ impl StageCalibration {
         let doc = json_fields::parse(path, &text)?;
         let root = Fields::root(path, &doc)?;
         root.expect_format(STAGE_FORMAT)?;
-        let mm_per_step = root.f64("mm_per_step")?;
-        if !(mm_per_step > 0.0) {
+        // One number (both axes alike, as nominal files have it) or one per axis.
+        let mm_per_step = match root.f64("mm_per_step") {
+            Ok(both) => [both, both],
+            Err(_) => root.f64_array::<2>("mm_per_step")?,
+        };
+        if !mm_per_step.iter().all(|v| *v > 0.0 && v.is_finite()) {
             return Err(root.error("mm_per_step", "must be positive"));
         }
         let unit = |key: &str| -> Result<Vector3<f64>> {
@@ -148,7 +152,7 @@ mod tests {
     #[test]
     fn round_trips_and_inverts_its_kinematics() {
         let cal = StageCalibration {
-            mm_per_step: 0.005,
+            mm_per_step: [0.005, 0.005],
             axis_x: Vector3::x(),
             axis_y: Vector3::y(),
             t_arch_stage: Isometry3::new(Vector3::new(0.0, 0.0, 48.0), Vector3::x() * 3.0),

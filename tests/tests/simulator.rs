@@ -30,7 +30,7 @@ const CODEC: Codec = Codec::GrayPhase {
 fn scanner(scene: &Scene, preset: Preset, effects: Effects, focus_z: f64) -> SimScanner<'_> {
     let rig = preset_rig(preset, 2);
     let calibration = StageCalibration {
-        mm_per_step: 0.005,
+        mm_per_step: [0.005, 0.005],
         axis_x: Vector3::x(),
         axis_y: Vector3::y(),
         t_arch_stage: Isometry3::new(
@@ -416,7 +416,7 @@ fn frames_are_deterministic_for_a_seed() {
     let render = |seed: u64| {
         let rig = preset_rig(Preset::Arch3dPaper, 2);
         let calibration = StageCalibration {
-            mm_per_step: 0.005,
+            mm_per_step: [0.005, 0.005],
             axis_x: Vector3::x(),
             axis_y: Vector3::y(),
             t_arch_stage: Isometry3::new(

@@ -1,4 +1,4 @@
-//! `arch3d sim scan|sweep` and `arch3d demo`: the simulated scanner end to end.
+//! `arch3d sim scan|sweep|stage-target` and `arch3d demo`: the simulated scanner end to end.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -14,6 +14,7 @@ use arch3d_plugins::sim::effects::Effects;
 use arch3d_plugins::sim::rig::Preset;
 use arch3d_plugins::sim::scan::{simulate_scan, SimProgress, SimScanConfig, SimScanOutput};
 use arch3d_plugins::sim::sweep::SIM_MIN_SUPPORT;
+use arch3d_plugins::sim::target::{simulate_stage_target, StageTargetConfig, StageTargetOutput};
 use clap::{Args, Subcommand};
 
 use super::{compute_from, threads};
@@ -25,6 +26,9 @@ pub(crate) enum SimCommand {
     Scan(SimScanArgs),
     /// Single-view trueness with each image-formation effect turned up alone (a table).
     Sweep(SimSweepArgs),
+    /// Simulate the stage calibration's captures: the marked chessboard at a grid of stage
+    /// positions (stage_target.json, pos_NNN/camK.png, rig.json, stage.json, truth/).
+    StageTarget(SimStageTargetArgs),
 }
 
 /// Runs one simulator command.
@@ -32,6 +36,7 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
     match command {
         SimCommand::Scan(a) => sim_scan(a, threads()),
         SimCommand::Sweep(a) => sim_sweep(a, threads()),
+        SimCommand::StageTarget(a) => sim_stage_target(a, threads()),
     }
 }
 
@@ -69,6 +74,26 @@ pub struct SimScanArgs {
     /// Lateral tilt of the optical head (the Arch3D cam that shows molar collars), degrees.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     tilt_deg: f64,
+    #[command(flatten)]
+    options: SimOptions,
+    /// Output folder.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// `arch3d sim stage-target`.
+#[derive(Args, Debug)]
+pub struct SimStageTargetArgs {
+    /// The arch whose scan the stage is calibrated for: lower or upper (its crowns set the
+    /// height of the board).
+    #[arg(long, default_value = "lower")]
+    arch: String,
+    /// Stage positions, NXxNY.
+    #[arg(long, default_value = "5x4", value_parser = super::parse_size)]
+    grid: (u32, u32),
+    /// Board square side, mm.
+    #[arg(long, default_value_t = 1.5)]
+    square_mm: f64,
     #[command(flatten)]
     options: SimOptions,
     /// Output folder.
@@ -211,6 +236,7 @@ fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
             let name = e.file_name().to_string_lossy().into_owned();
             let ours = name.starts_with("view_")
                 || name.starts_with(".view_")
+                || name.starts_with("pos_")
                 || matches!(
                     name.as_str(),
                     "truth"
@@ -220,6 +246,9 @@ fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
                         | "merged.ply"
                         | "report.json"
                         | "trueness.json"
+                        | "stage_target.json"
+                        | "stage_target"
+                        | "stage_calibrated.json"
                 );
             if ours {
                 let p = e.path();
@@ -276,6 +305,58 @@ pub fn sim_scan(a: SimScanArgs, threads: usize) -> Result<()> {
         out.arch.mesh.triangles.len(),
         t.elapsed().as_secs_f64(),
         a.output.display()
+    );
+    Ok(())
+}
+
+/// The stage-target settings of `a`'s options (the same rig, effects and faults as a scan's).
+fn stage_target_config(
+    jaw: &str,
+    grid: (u32, u32),
+    square_mm: f64,
+    o: &SimOptions,
+) -> Result<StageTargetConfig> {
+    let scan = config_from(jaw, 1, o)?;
+    let mut config = StageTargetConfig::new(scan.jaw, scan.seed);
+    config.preset = scan.preset;
+    config.effects = scan.effects;
+    config.faults = scan.faults;
+    config.grid = [grid.0 as usize, grid.1 as usize];
+    config.square_mm = square_mm;
+    Ok(config)
+}
+
+fn run_stage_target(
+    config: &StageTargetConfig,
+    dir: &Path,
+    threads: usize,
+) -> Result<StageTargetOutput> {
+    let bar = indicatif::ProgressBar::new((config.grid[0] * config.grid[1]) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "stage target [{bar:30}] {pos}/{len} positions {elapsed}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let out = simulate_stage_target(config, dir, threads, &mut |done, _| {
+        bar.set_position(done as u64)
+    });
+    bar.finish_and_clear();
+    out
+}
+
+/// `arch3d sim stage-target`.
+pub fn sim_stage_target(a: SimStageTargetArgs, threads: usize) -> Result<()> {
+    let config = stage_target_config(&a.arch, a.grid, a.square_mm, &a.options)?;
+    prepare_sim_dir(&a.output, a.options.force)?;
+    let t = Instant::now();
+    let out = run_stage_target(&config, &a.output, threads)?;
+    println!(
+        "simulated the stage target at {}x{} positions in {:.1} s -> {}",
+        a.grid.0,
+        a.grid.1,
+        t.elapsed().as_secs_f64(),
+        out.manifest.display()
     );
     Ok(())
 }

@@ -156,7 +156,7 @@ fn asymmetry(img: &Gray, p: Point2<f64>, r: f64) -> f64 {
 }
 
 /// Bilinear sample with replicated borders (OpenCV's `getRectSubPix`).
-fn sample(img: &Gray, x: f64, y: f64) -> f64 {
+pub(crate) fn sample(img: &Gray, x: f64, y: f64) -> f64 {
     let (w, h) = (img.width as isize, img.height as isize);
     let (x0, y0) = (x.floor(), y.floor());
     let (fx, fy) = (x - x0, y - y0);
@@ -261,8 +261,23 @@ pub fn corner_subpix(
     }
 }
 
+/// Chessboard-corner candidates: the strongest `max_count` saddle points, refined to subpixel,
+/// that look like a corner where four squares meet, at least 3 px apart.
+pub(crate) fn board_corner_candidates(img: &Gray, max_count: usize) -> Vec<Point2<f64>> {
+    let mut pts: Vec<Point2<f64>> = Vec::new();
+    for (p, _) in &saddle_candidates(img, max_count) {
+        let q = corner_subpix(img, *p, 3, 20, 0.01);
+        if pts.iter().all(|o| (o - q).norm() > 3.0)
+            && [3.0, 5.0].iter().all(|&r| is_board_corner(img, q, r, 30.0))
+        {
+            pts.push(q);
+        }
+    }
+    pts
+}
+
 /// Grows a lattice of candidates from `seed`; returns grid index → candidate index.
-fn grow(points: &[Point2<f64>], seed: usize) -> Option<HashMap<(i32, i32), usize>> {
+pub(crate) fn grow(points: &[Point2<f64>], seed: usize) -> Option<HashMap<(i32, i32), usize>> {
     let p0 = points[seed];
     let mut near: Vec<(f64, usize)> = points
         .iter()
@@ -322,16 +337,7 @@ fn grow(points: &[Point2<f64>], seed: usize) -> Option<HashMap<(i32, i32), usize
 /// of `board.cols` × `board.rows` is found.
 pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
     let (cols, rows) = (board.cols as i32, board.rows as i32);
-    let cands = saddle_candidates(img, 8 * board.corner_count() + 50);
-    let mut pts: Vec<Point2<f64>> = Vec::new();
-    for (p, _) in &cands {
-        let q = corner_subpix(img, *p, 3, 20, 0.01);
-        if pts.iter().all(|o| (o - q).norm() > 3.0)
-            && [3.0, 5.0].iter().all(|&r| is_board_corner(img, q, r, 30.0))
-        {
-            pts.push(q);
-        }
-    }
+    let pts = board_corner_candidates(img, 8 * board.corner_count() + 50);
     for seed in 0..pts.len().min(30) {
         let Some(grid) = grow(&pts, seed) else {
             continue;

@@ -6,9 +6,11 @@ pub mod corners;
 pub mod detect;
 pub mod dlt;
 pub mod handeye;
+pub mod marked;
 pub(crate) mod params;
 pub mod procam;
 pub mod projector;
+pub mod stage;
 pub mod stereo;
 pub mod zhang;
 

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use super::{Plate, Scanner};
+use super::{Plate, Scanner, Stage};
 use crate::capture::{manifest_json, Filters, ViewPose};
 use crate::error::{Error, Result};
 use crate::fsutil;
@@ -25,15 +25,26 @@ pub struct ScanPlan {
     pub tilt_rad: f64,
     /// Plate orientation.
     pub plate: Plate,
-    /// Longest wait for the stage to stop after a move.
-    pub settle_timeout: Duration,
-    /// Pause between two stage polls.
-    pub poll_interval: Duration,
+    /// How the stage is driven to each position.
+    pub motion: StageMotion,
     /// The stage's calibration, when known: each manifest then records the view's
     /// `T_arch_scanner` by it (what `arch3d reconstruct --place` applies).
     pub stage_calibration: Option<StageCalibration>,
     /// The reconstruction filters written into each manifest.
     pub filters: Filters,
+}
+
+/// How the stage is driven to a position.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageMotion {
+    /// Each position is reached from below on both axes: the stage first stops this many
+    /// steps short of it, so the lead screws' backlash is taken up the same way at every view
+    /// and at every stage-calibration position (0: straight there).
+    pub approach_steps: i64,
+    /// Longest wait for the stage to stop after a move.
+    pub settle_timeout: Duration,
+    /// Pause between two stage polls.
+    pub poll_interval: Duration,
 }
 
 /// One captured view.
@@ -97,7 +108,7 @@ pub fn capture_views<S: Scanner + ?Sized>(
             view: v,
             views: plan.stage_steps.len(),
         });
-        let steps = move_and_settle(scanner, *target, plan)?;
+        let steps = move_to(scanner, *target, &plan.motion)?;
         let dir_name = format!("view_{v:03}");
         let final_dir = out_dir.join(&dir_name);
         let partial = out_dir.join(format!(".{dir_name}.partial"));
@@ -139,10 +150,24 @@ pub fn capture_views<S: Scanner + ?Sized>(
     Ok(views)
 }
 
-fn move_and_settle<S: Scanner + ?Sized>(
+/// Moves to `target` from below on both axes (see [`StageMotion::approach_steps`]); the
+/// stage's reported position once it has stopped.
+pub fn move_to<S: Stage + ?Sized>(
+    stage: &mut S,
+    target: [i64; 2],
+    motion: &StageMotion,
+) -> Result<[i64; 2]> {
+    if motion.approach_steps > 0 {
+        let short = target.map(|t| t - motion.approach_steps);
+        move_and_settle(stage, short, motion)?;
+    }
+    move_and_settle(stage, target, motion)
+}
+
+fn move_and_settle<S: Stage + ?Sized>(
     scanner: &mut S,
     target: [i64; 2],
-    plan: &ScanPlan,
+    plan: &StageMotion,
 ) -> Result<[i64; 2]> {
     scanner.start_move(target)?;
     let start = Instant::now();
@@ -285,8 +310,11 @@ mod tests {
             stage_steps: vec![[100, -20], [300, 40]],
             tilt_rad: 0.0,
             plate: Plate::Lower,
-            settle_timeout: Duration::from_millis(200),
-            poll_interval: Duration::from_millis(1),
+            motion: StageMotion {
+                approach_steps: 0,
+                settle_timeout: Duration::from_millis(200),
+                poll_interval: Duration::from_millis(1),
+            },
             stage_calibration: None,
             filters: Filters::default(),
         }

@@ -7,7 +7,9 @@
 
 mod capture_loop;
 
-pub use capture_loop::{capture_views, CaptureProgress, ScanPlan, ViewCapture};
+pub use capture_loop::{
+    capture_views, move_to, CaptureProgress, ScanPlan, StageMotion, ViewCapture,
+};
 
 use crate::error::Result;
 use crate::image::GrayImage;

@@ -13,3 +13,4 @@ pub mod scanner;
 pub mod shapes;
 pub mod stage;
 pub mod sweep;
+pub mod target;

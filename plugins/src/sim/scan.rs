@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use arch3d_engine::capture::Filters;
-use arch3d_engine::device::{capture_views, CaptureProgress, Plate, ScanPlan, ViewCapture};
+use arch3d_engine::device::{
+    capture_views, CaptureProgress, Plate, ScanPlan, StageMotion, ViewCapture,
+};
 use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::patterns::{Axes, Codec};
@@ -141,7 +143,7 @@ pub fn stage_calibration(arch: &Arch, jaw: Jaw, rig: &RigGeometry) -> StageCalib
         / arch.teeth.len().max(1) as f64;
     let focus_level = tips - 2.5;
     StageCalibration {
-        mm_per_step: 1.0 / STEPS_PER_MM,
+        mm_per_step: [1.0 / STEPS_PER_MM; 2],
         axis_x: Vector3::x(),
         axis_y: Vector3::y(),
         t_arch_stage: Isometry3::new(
@@ -170,6 +172,16 @@ pub fn sim_scanner<'s>(
         config.seed,
         threads,
     )
+}
+
+/// How the simulated stage is driven: every position approached from 1 mm below on both axes
+/// (the lead screws' backlash is 0.02 mm), so scans and the stage calibration see the same lag.
+pub fn sim_motion() -> StageMotion {
+    StageMotion {
+        approach_steps: STEPS_PER_MM as i64,
+        settle_timeout: Duration::from_secs(10),
+        poll_interval: Duration::from_millis(2),
+    }
 }
 
 /// The plate orientation that scans `jaw`.
@@ -286,8 +298,7 @@ pub fn simulate_scan(
         stage_steps,
         tilt_rad: config.tilt_rad,
         plate,
-        settle_timeout: Duration::from_secs(10),
-        poll_interval: Duration::from_millis(2),
+        motion: sim_motion(),
         stage_calibration: Some(calibration.clone()),
         filters: sim_filters(&rig),
     };

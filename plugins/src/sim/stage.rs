@@ -25,6 +25,12 @@ pub struct StageFaults {
     pub squareness_rad: f64,
     /// Out-of-plane pitch of the y axis, radians.
     pub pitch_rad: f64,
+    /// Relative error of each lead screw's pitch: the carriage travels `(1 + e)` times what
+    /// the calibration's mm per step says.
+    pub scale_error: [f64; 2],
+    /// How the optical head sits on the carriage against the drawing: a rotation vector
+    /// (radians) and a translation (mm) in the head's frame, `T_carriage_head`.
+    pub mount_error: [f64; 6],
 }
 
 impl Default for StageFaults {
@@ -35,6 +41,15 @@ impl Default for StageFaults {
             yaw_rad: 0.15f64.to_radians(),
             squareness_rad: 0.1f64.to_radians(),
             pitch_rad: 0.05f64.to_radians(),
+            scale_error: [3e-4, -2e-4],
+            mount_error: [
+                0.04f64.to_radians(),
+                -0.03f64.to_radians(),
+                0.05f64.to_radians(),
+                0.03,
+                -0.02,
+                0.04,
+            ],
         }
     }
 }
@@ -48,6 +63,8 @@ impl StageFaults {
             yaw_rad: 0.0,
             squareness_rad: 0.0,
             pitch_rad: 0.0,
+            scale_error: [0.0; 2],
+            mount_error: [0.0; 6],
         }
     }
 }
@@ -84,6 +101,17 @@ impl SimStage {
 
     /// The true `T_arch_head`, faults included.
     pub fn true_t_arch_head(&self) -> Isometry3<f64> {
+        let (ax, ay) = self.true_axes();
+        let travel = ax * self.carriage_mm[0] + ay * self.carriage_mm[1];
+        let t_stage_head = Isometry3::from_parts(
+            travel.into(),
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.tilt_rad),
+        );
+        self.calibration.t_arch_plate_stage(self.plate) * t_stage_head * self.mount()
+    }
+
+    /// The true directions of the x and y axes' travel in the stage frame (unit).
+    pub fn true_axes(&self) -> (Vector3<f64>, Vector3<f64>) {
         let c = &self.calibration;
         let yaw =
             nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.faults.yaw_rad);
@@ -93,13 +121,39 @@ impl SimStage {
             self.faults.squareness_rad,
         );
         let pitch = nalgebra::UnitQuaternion::from_axis_angle(&ax_unit(&ax), self.faults.pitch_rad);
-        let ay = pitch * square * yaw * c.axis_y;
-        let travel = ax * self.carriage_mm[0] + ay * self.carriage_mm[1];
-        let t_stage_head = Isometry3::from_parts(
-            travel.into(),
-            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), self.tilt_rad),
-        );
-        c.t_arch_plate_stage(self.plate) * t_stage_head
+        (ax, pitch * square * yaw * c.axis_y)
+    }
+
+    /// The true stage as a calibration would ideally find it for positions reached from below
+    /// on both axes (as [`arch3d_engine::device::StageMotion`] reaches them): the faulted axes,
+    /// the true screw pitches, and the head's true place on the carriage with the backlash lag
+    /// of such an approach (half the dead band along each axis) folded in, at the current tilt.
+    /// Lost steps are not in it (they depend on the moves).
+    pub fn true_calibration(&self) -> StageCalibration {
+        let (axis_x, axis_y) = self.true_axes();
+        let c = &self.calibration;
+        let lag = -(axis_x + axis_y) * (self.faults.backlash_mm / 2.0);
+        let tilt = Isometry3::rotation(Vector3::y() * self.tilt_rad);
+        StageCalibration {
+            mm_per_step: [0, 1].map(|a| c.mm_per_step[a] * (1.0 + self.faults.scale_error[a])),
+            axis_x,
+            axis_y,
+            t_arch_stage: c.t_arch_stage,
+            t_head_scanner: tilt.inverse()
+                * Isometry3::translation(lag.x, lag.y, lag.z)
+                * tilt
+                * self.mount()
+                * c.t_head_scanner,
+        }
+    }
+
+    /// `T_carriage_head`: the head's mounting error.
+    fn mount(&self) -> Isometry3<f64> {
+        let m = &self.faults.mount_error;
+        Isometry3::new(
+            Vector3::new(m[3], m[4], m[5]),
+            Vector3::new(m[0], m[1], m[2]),
+        )
     }
 
     fn move_axis(&mut self, axis: usize, target: i64) {
@@ -114,7 +168,9 @@ impl SimStage {
         self.lost[axis] += lost * delta.signum();
         self.counter[axis] = target;
         // The nut follows the screw outside a dead band of `backlash_mm`.
-        let screw = (self.counter[axis] - self.lost[axis]) as f64 * self.calibration.mm_per_step;
+        let screw = (self.counter[axis] - self.lost[axis]) as f64
+            * self.calibration.mm_per_step[axis]
+            * (1.0 + self.faults.scale_error[axis]);
         let half = self.faults.backlash_mm / 2.0;
         let c = &mut self.carriage_mm[axis];
         if screw > *c + half {
@@ -160,7 +216,7 @@ mod tests {
 
     fn calibration() -> StageCalibration {
         StageCalibration {
-            mm_per_step: 0.005,
+            mm_per_step: [0.005, 0.005],
             axis_x: Vector3::x(),
             axis_y: Vector3::y(),
             t_arch_stage: Isometry3::identity(),

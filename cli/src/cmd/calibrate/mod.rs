@@ -1,6 +1,7 @@
-//! `arch3d calibrate camera|stereo|handeye|projector`.
+//! `arch3d calibrate camera|stereo|handeye|projector|stage`.
 
 mod projector;
+mod stage;
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +23,9 @@ pub(crate) enum CalibrateCommand {
     /// (Moreno–Taubin local homographies).
     #[command(subcommand)]
     Projector(projector::ProjectorCommand),
+    /// The slider stage (axes, mm per step, squareness, pitch, T_head_scanner) from views of
+    /// the chessboard with identification marks at a grid of stage positions.
+    Stage(stage::CalibrateStageArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -350,5 +354,6 @@ pub(crate) fn run(command: CalibrateCommand) -> Result<()> {
         CalibrateCommand::Handeye(a) => calibrate_handeye(a),
         CalibrateCommand::Stereo(a) => calibrate_stereo(a),
         CalibrateCommand::Projector(c) => projector::run(c),
+        CalibrateCommand::Stage(a) => stage::calibrate(a),
     }
 }
