@@ -4,6 +4,7 @@
 
 mod bench;
 mod calibrate;
+mod fuse;
 mod patterns;
 mod reconstruct;
 mod register;
@@ -50,6 +51,10 @@ enum Command {
     /// Register every view together (pairwise ICP, then one joint refinement): writes
     /// arch3d-view-poses/1.
     RegisterViews(register::RegisterViewsArgs),
+    /// Reconstruct, place, register and fuse captured views into one mesh (STL, PLY, GLB).
+    Fuse(fuse::FuseArgs),
+    /// Scan with a plugin scanner from capture to mesh (the simulator: --plugin sim).
+    Scan(fuse::ScanArgs),
     /// Reports on reconstructions.
     #[command(subcommand)]
     Report(report::ReportCommand),
@@ -71,6 +76,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Calibrate(c) => calibrate::run(c),
         Command::Register(a) => register::register(a),
         Command::RegisterViews(a) => register::register_views(a),
+        Command::Fuse(a) => fuse::fuse(a),
+        Command::Scan(a) => fuse::scan_command(a),
         Command::Report(c) => report::run(c),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),

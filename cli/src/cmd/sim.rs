@@ -3,11 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use arch3d_engine::calib::stage::{calibrate_stage, detect_stage_target, StageFit};
 use arch3d_engine::device::CaptureProgress;
 use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::reconstruct::{self, Reconstructor};
 use arch3d_engine::report::{SweepRecord, SweepReport};
+use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{ply, scan, Error, Result};
 use arch3d_plugins::sim::arch::Jaw;
 use arch3d_plugins::sim::effects::Effects;
@@ -42,10 +44,10 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
 
 /// Options shared by `sim scan` and `demo`.
 #[derive(Args, Debug)]
-pub struct SimOptions {
+pub(crate) struct SimOptions {
     /// Seed of the arch, the noise and the stage faults.
     #[arg(long, default_value_t = 1)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Rig preset: modern (1280x800 projector, 1280x1024 cameras) or arch3d-paper (800x600,
     /// 352x288).
     #[arg(long, default_value = "modern")]
@@ -59,7 +61,7 @@ pub struct SimOptions {
     noise: Option<f64>,
     /// Write into a non-empty output folder, replacing an earlier simulation there.
     #[arg(long)]
-    force: bool,
+    pub(crate) force: bool,
 }
 
 /// `arch3d sim scan`.
@@ -184,7 +186,7 @@ pub struct DemoArgs {
     output: PathBuf,
 }
 
-fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig> {
+pub(crate) fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig> {
     let jaw: Jaw = jaw.parse().map_err(Error::Usage)?;
     let preset: Preset = o
         .preset
@@ -220,7 +222,7 @@ fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<SimScanConfig>
 
 /// Makes `dir` ready for a simulation: created when missing; when it holds anything, refused
 /// unless `force`, and then only the simulator's own outputs are removed.
-fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
+pub(crate) fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
     if dir.exists() {
         let entries: Vec<_> = std::fs::read_dir(dir)
             .map_err(|e| Error::io(dir, e))?
@@ -249,6 +251,9 @@ fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
                         | "stage_target.json"
                         | "stage_target"
                         | "stage_calibrated.json"
+                        | "arch.stl"
+                        | "arch.ply"
+                        | "arch.glb"
                 );
             if ours {
                 let p = e.path();
@@ -264,7 +269,11 @@ fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
-fn run_simulation(config: &SimScanConfig, dir: &Path, threads: usize) -> Result<SimScanOutput> {
+pub(crate) fn run_simulation(
+    config: &SimScanConfig,
+    dir: &Path,
+    threads: usize,
+) -> Result<SimScanOutput> {
     let views = config.targets_mm.as_ref().map_or(config.views, |t| t.len());
     let bar = indicatif::ProgressBar::new(views as u64);
     bar.set_style(
@@ -345,6 +354,33 @@ fn run_stage_target(
     out
 }
 
+/// Calibrates the simulated stage as a clinic does at installation: the marked board captured
+/// into `dir/stage_target/`, the stage solved from it into `dir/stage_calibrated.json` (and
+/// its report beside the captures).
+pub(crate) fn calibrate_sim_stage(
+    jaw: &str,
+    options: &SimOptions,
+    dir: &Path,
+    threads: usize,
+) -> Result<(StageCalibration, StageFit, StageTargetOutput)> {
+    let config = stage_target_config(jaw, (5, 4), 1.5, options)?;
+    let target_dir = dir.join("stage_target");
+    let out = run_stage_target(&config, &target_dir, threads)?;
+    let rig = arch3d_engine::rig::Rig::load(&out.rig_path)?;
+    let (target, observations) = detect_stage_target(&out.manifest, &rig, threads)?;
+    let fit = calibrate_stage(&rig, &target, &observations)?;
+    fit.calibration.save(&dir.join("stage_calibrated.json"))?;
+    formats::write(&target_dir.join("calibration_report.json"), &fit.report)?;
+    println!(
+        "stage calibrated from {} images ({} corners, RMS {:.3} px) -> {}",
+        observations.len(),
+        fit.report.corners,
+        fit.report.rms_px,
+        dir.join("stage_calibrated.json").display()
+    );
+    Ok((fit.calibration.clone(), fit, out))
+}
+
 /// `arch3d sim stage-target`.
 pub fn sim_stage_target(a: SimStageTargetArgs, threads: usize) -> Result<()> {
     let config = stage_target_config(&a.arch, a.grid, a.square_mm, &a.options)?;
@@ -372,15 +408,19 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let config = config_from("lower", a.views, &a.options)?;
     prepare_sim_dir(&a.output, a.options.force)?;
     let started = Instant::now();
+    let (calibration, fit, _) = calibrate_sim_stage("lower", &a.options, &a.output, threads)?;
+    let calibrate_s = started.elapsed().as_secs_f64();
+    let t = Instant::now();
     let sim = run_simulation(&config, &a.output, threads)?;
-    let simulate_s = started.elapsed().as_secs_f64();
+    let simulate_s = t.elapsed().as_secs_f64();
 
     let rig = arch3d_engine::rig::Rig::load(&sim.rig_path)?;
     let placer = scan::StagePlacer {
-        calibration: arch3d_engine::stage::StageCalibration::load(&sim.stage_path)?,
+        calibration,
         tilt_rad: sim.tilt_rad,
         plate: sim.plate,
     };
+    let nominal = StageCalibration::load(&sim.stage_path)?;
     let (near, far) = sim.working_depth_mm;
     let rec = Reconstructor::new(compute)?
         .with_min_incidence_cosine(reconstruct::GRAZING_LIMIT_COSINE)
@@ -388,79 +428,99 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         .with_min_support(SIM_MIN_SUPPORT);
     let bar = indicatif::ProgressBar::new(sim.views.len() as u64);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} views {elapsed}")
+        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_message("reconstructing");
-    let t = Instant::now();
     let manifests: Vec<PathBuf> = sim.views.iter().map(|v| v.manifest.clone()).collect();
-    let placed = scan::reconstruct_views(
+    let fuse_options = arch3d_engine::fuse::FuseOptions::default();
+    let result = scan::run_pipeline(
         &rec,
         (&rig, &sim.rig_path),
         &manifests,
         &placer,
-        threads,
+        &scan::PipelineOptions {
+            registration: Some(scan::ScanRegistrationOptions::default()),
+            fuse: fuse_options.clone(),
+            threads,
+        },
         (
-            &mut |scan::Progress::Views { done, .. }| bar.set_position(done as u64),
+            &mut |p| match p {
+                scan::PipelineProgress::Views(scan::Progress::Views { done, .. }) => {
+                    bar.set_position(done as u64)
+                }
+                scan::PipelineProgress::Registration(
+                    arch3d_engine::register::GraphProgress::Pairs { done, of },
+                ) => {
+                    bar.set_message("registering view pairs");
+                    bar.set_length(of as u64);
+                    bar.set_position(done as u64);
+                }
+                scan::PipelineProgress::Registration(_) => {
+                    bar.set_message("refining every view together")
+                }
+                scan::PipelineProgress::Fusion(_) => bar.set_message("fusing"),
+            },
             &scan::Cancel::new(),
         ),
     )?;
     bar.finish_and_clear();
-    let reconstruct_s = t.elapsed().as_secs_f64();
+    let (reconstruct_s, register_s, fuse_s) = (
+        result.seconds.reconstruct,
+        result.seconds.register,
+        result.seconds.fuse,
+    );
+    let registration = result
+        .registration
+        .as_ref()
+        .ok_or_else(|| Error::Internal("the demo registers its views".into()))?;
+    let (placed, surface, volume_bytes) = (&result.placed, &result.surface, result.volume_bytes);
 
-    // One averaged point per 50 µm voxel: overlapping views add no bulk.
-    let raw_points = placed.points.len();
-    let merged = arch3d_engine::cloud::voxel_merge(&placed.points, MERGE_VOXEL_MM);
+    // The stage-placed cloud: every view by the calibrated stage, before registration; one
+    // averaged point per 50 µm voxel (overlapping views add no bulk).
+    let mut stage_placed = scan::PlacedViews {
+        points: placed.points.clone(),
+        views: placed.views.clone(),
+        placements: placed.placements.clone(),
+        ranges: placed.ranges.clone(),
+    };
+    let undo: Vec<nalgebra::Isometry3<f64>> = result
+        .stage_placements
+        .iter()
+        .zip(&placed.placements)
+        .map(|(stage, now)| stage * now.inverse())
+        .collect();
+    scan::apply_corrections(&mut stage_placed, &undo);
+    let truth_poses: Vec<nalgebra::Isometry3<f64>> =
+        sim.truth.iter().map(|t| t.t_arch_scanner).collect();
+    let nominal_poses: Vec<nalgebra::Isometry3<f64>> = sim
+        .views
+        .iter()
+        .map(|v| nominal.t_arch_scanner(v.stage_steps, sim.tilt_rad, sim.plate))
+        .collect();
+    let stage_record = scan::StageRecord {
+        calibration: a.output.join("stage_calibrated.json"),
+        rms_px: fit.report.rms_px,
+        placement_error_nominal_mm: scan::placement_error_mm(
+            &stage_placed,
+            &nominal_poses,
+            &truth_poses,
+        ),
+        placement_error_calibrated_mm: scan::placement_error_mm(
+            &stage_placed,
+            &result.stage_placements,
+            &truth_poses,
+        ),
+    };
+    let raw_points = stage_placed.points.len();
+    let merged = arch3d_engine::cloud::voxel_merge(&stage_placed.points, MERGE_VOXEL_MM);
     let merged_path = a.output.join("merged.ply");
     ply::write_cloud(
         &merged_path,
         &merged,
         true,
-        "arch3d demo: every view placed by its stage position, mm, arch frame",
+        "arch3d demo: every view placed by the calibrated stage, mm, arch frame",
     )?;
-
-    bar.reset();
-    bar.set_message("registering view pairs");
-    let t = Instant::now();
-    let mut placed = placed;
-    let registration = scan::register_placed(
-        rec.compute(),
-        &placed,
-        &scan::ScanRegistrationOptions::default(),
-        (
-            &mut |p| match p {
-                arch3d_engine::register::GraphProgress::Pairs { done, of } => {
-                    bar.set_length(of as u64);
-                    bar.set_position(done as u64);
-                }
-                arch3d_engine::register::GraphProgress::Refining => {
-                    bar.set_message("refining every view together")
-                }
-            },
-            &scan::Cancel::new(),
-        ),
-    )?;
-    scan::apply_corrections(&mut placed, &registration.poses);
-    bar.finish_and_clear();
-    let register_s = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let fuse_options = arch3d_engine::fuse::FuseOptions::default();
-    let mut volume_bytes = 0;
-    let surface = scan::fuse_placed(
-        rec.compute(),
-        &rig,
-        &placed,
-        &fuse_options,
-        (
-            &mut |p| {
-                if let arch3d_engine::fuse::FuseProgress::Allocated { bytes, .. } = p {
-                    volume_bytes = bytes;
-                }
-            },
-            &scan::Cancel::new(),
-        ),
-    )?;
-    let fuse_s = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     let seen = TriangleMesh::load(&a.output.join("truth").join("seen.ply"))?;
@@ -527,6 +587,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     )?;
     let report = scan::DemoReport {
         format: scan::DemoReport::FORMAT.into(),
+        stage: stage_record,
         views: placed.views.clone(),
         points_per_view_total: raw_points,
         points: merged.len(),
@@ -556,6 +617,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         trueness_mesh_best_fit: mesh_measures.fitted.to_file(),
         coverage_mesh_of_measurable: mesh_measures.coverage_of_measurable,
         seconds: scan::DemoSeconds {
+            calibrate_stage: calibrate_s,
             simulate: simulate_s,
             reconstruct: reconstruct_s,
             register: register_s,
@@ -573,9 +635,11 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         merged_path.display()
     );
     println!(
-        "placed by the stage (nominal calibration):\n{}",
-        placed_t.summary()
+        "stage placement error against the true poses: nominal calibration {:.1} µm, calibrated {:.1} µm RMS",
+        1e3 * report.stage.placement_error_nominal_mm,
+        1e3 * report.stage.placement_error_calibrated_mm
     );
+    println!("placed by the calibrated stage:\n{}", placed_t.summary());
     println!("after a best fit:\n{}", fitted.summary());
     println!(
         "coverage of the surface lit within 75° of its normal: {:.1} %",

@@ -3,6 +3,7 @@
 //! `demo`, the viewer and the server call these functions; registration (the full-arch issue)
 //! plugs in as another placer.
 
+mod pipeline;
 mod place;
 mod refine;
 mod report;
@@ -19,7 +20,11 @@ use crate::report::{coverage, trueness_with_coverage, TruenessOptions, TruenessR
 use crate::rig::Rig;
 use crate::Result;
 
-pub use place::{Placement, StagePlacer, ViewPlacer};
+pub use pipeline::{
+    run_pipeline, view_manifests, write_mesh, MeshFormat, PipelineOptions, PipelineProgress,
+    PipelineResult, PipelineSeconds,
+};
+pub use place::{Placement, RecordedPlacer, StagePlacer, ViewPlacer};
 pub use refine::{apply_corrections, fuse_placed, register_placed, ScanRegistrationOptions};
 
 /// A flag another thread (a viewer's button, a server's `$/cancelRequest`) raises to stop a
@@ -51,7 +56,9 @@ impl Cancel {
         Ok(())
     }
 }
-pub use report::{DemoReport, DemoSeconds, MeshRecord, RegistrationRecord, ViewRecord};
+pub use report::{
+    DemoReport, DemoSeconds, MeshRecord, RegistrationRecord, StageRecord, ViewRecord,
+};
 
 /// What the pipeline has done, for a progress display.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -126,6 +133,31 @@ pub fn reconstruct_views(
         });
     }
     Ok(out)
+}
+
+/// RMS distance (mm) between where `poses` and where `truth` put the views' points (every
+/// 16th point of each view, taken back into its scanner frame through `placed.placements`).
+pub fn placement_error_mm(
+    placed: &PlacedViews,
+    poses: &[nalgebra::Isometry3<f64>],
+    truth: &[nalgebra::Isometry3<f64>],
+) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (((range, placement), pose), true_pose) in placed
+        .ranges
+        .iter()
+        .zip(&placed.placements)
+        .zip(poses)
+        .zip(truth)
+    {
+        let to_scanner = placement.inverse();
+        for p in placed.points[range.clone()].iter().step_by(16) {
+            let s = to_scanner * Point3::from(p.position).cast::<f64>();
+            sum += (pose * s - true_pose * s).norm_squared();
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64).sqrt()
 }
 
 /// A cloud against its reference: trueness as placed and after a best fit, both with the

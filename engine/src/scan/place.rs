@@ -55,3 +55,25 @@ impl ViewPlacer for StagePlacer {
         })
     }
 }
+
+/// Places each view where its manifest's `view_pose.T_arch_scanner` says (what the capture loop
+/// recorded through the stage calibration it had).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RecordedPlacer;
+
+impl ViewPlacer for RecordedPlacer {
+    fn place(&self, manifest: &CaptureManifest) -> Result<Placement> {
+        let pose = manifest.view_pose.as_ref();
+        let t_arch_scanner = pose.and_then(|p| p.t_arch_scanner).ok_or_else(|| {
+            Error::invalid(
+                &manifest.path,
+                "view_pose.T_arch_scanner",
+                "missing: give the stage calibration to place the view by its stage position",
+            )
+        })?;
+        Ok(Placement {
+            t_arch_scanner,
+            stage_steps: pose.and_then(|p| p.stage_steps.clone()),
+        })
+    }
+}

@@ -1,4 +1,4 @@
-//! `arch3d-demo-report/2`: what `arch3d demo` measured.
+//! `arch3d-demo-report/3`: what `arch3d demo` measured.
 
 use std::path::PathBuf;
 
@@ -7,12 +7,14 @@ use serde::{Deserialize, Serialize};
 use crate::formats::Versioned;
 use crate::report::TruenessFile;
 
-/// `arch3d-demo-report/2`: a simulated scan reconstructed, placed by the stage, registered,
-/// fused into a mesh, and measured at each step.
+/// `arch3d-demo-report/3`: a simulated stage calibrated, a scan reconstructed, placed by the
+/// calibrated stage, registered, fused into a mesh, and measured at each step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoReport {
-    /// `arch3d-demo-report/2`.
+    /// `arch3d-demo-report/3`.
     pub format: String,
+    /// The stage calibration and how well it places the views.
+    pub stage: StageRecord,
     /// Per view: its manifest, stage position and point count.
     pub views: Vec<ViewRecord>,
     /// Points of all views before the merge.
@@ -48,7 +50,21 @@ pub struct DemoReport {
 }
 
 impl Versioned for DemoReport {
-    const FORMAT: &'static str = "arch3d-demo-report/2";
+    const FORMAT: &'static str = "arch3d-demo-report/3";
+}
+
+/// The demo's stage calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageRecord {
+    /// The calibration file the views were placed by.
+    pub calibration: PathBuf,
+    /// RMS reprojection error of its bundle, pixels.
+    pub rms_px: f64,
+    /// RMS distance of the views' points from where the true stage puts them, placed by the
+    /// nominal calibration, mm.
+    pub placement_error_nominal_mm: f64,
+    /// The same, placed by the calibrated stage, mm.
+    pub placement_error_calibrated_mm: f64,
 }
 
 /// The registration of a scan's views.
@@ -93,6 +109,7 @@ pub struct ViewRecord {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[allow(missing_docs)]
 pub struct DemoSeconds {
+    pub calibrate_stage: f64,
     pub simulate: f64,
     pub reconstruct: f64,
     pub register: f64,
