@@ -1,10 +1,10 @@
 // TSDF integration of one camera's range image into sparse blocks of 8×8×8 voxels: each voxel
 // centre is carried into the camera, projected through its OpenCV model, and compared with
 // the depth seen there (bilinear among the four pixels around it, when all four saw the
-// surface and no two differ by more than a continuous surface allows; at a hole's or an
-// edge's rim the voxel is left to other views: the nearest pixel would be off by up to half a
-// footprint times the slope, and a plane through three would extrapolate across a
-// silhouette); the
+// surface and no two differ by more than a continuous surface allows; beside a hole, the depth
+// of the pixel the voxel falls in, which speaks for its own footprint only: at most half a
+// footprint off along the normal, nothing extrapolated across a silhouette as a plane through
+// three would; across an edge, nothing); the
 // projective distance, turned into a distance along the surface normal by the pixel's
 // incidence cosine (so that the truncation band is as thick on a steep wall as on a face
 // seen head on) and truncated, weighted by the pixel's weight (decoding quality and
@@ -34,6 +34,9 @@ const WORKGROUP_SIZE: u32 = 64u;
 // Voxels along a block's edge, and in a block.
 const BLOCK_EDGE: u32 = 8u;
 const BLOCK_VOXELS: u32 = 512u;
+// Beside a hole, a pixel seen beyond 75.5° does not speak for its footprint alone: at a
+// grazing rim the half footprint beyond the silhouette is empty space.
+const NEAREST_MIN_COSINE: f32 = 0.25;
 
 fn distort(p: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
     let x = p.x;
@@ -74,6 +77,7 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     var d = 0.0;
     var wt = 0.0;
     var cosine = 0.0;
+    var nearest_only = false;
     let u0 = floor(u);
     let v0 = floor(v);
     if (u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h) {
@@ -99,13 +103,28 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
             }
         }
         // A footprint is depth / fx: the step limit scales with the distance.
-        if (holes == 0u && hi - lo <= tp.limits.w * lo / tp.intrinsics.x) {
+        let continuous = hi - lo <= tp.limits.w * lo / tp.intrinsics.x;
+        // Beside a hole (not across an edge), the pixel the voxel falls in speaks for its own
+        // footprint alone: nothing is extrapolated.
+        nearest_only = holes > 0u && holes < 4u && continuous;
+        if (nearest_only) {
+            let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
+            // Not at a grazing rim, where the half footprint beyond the silhouette is empty.
+            nearest_only = pixel_cosine[n] >= NEAREST_MIN_COSINE;
+        }
+        if (holes == 0u && continuous) {
             let fu = u - u0;
             let fv = v - v0;
             d = mix(mix(dd[0], dd[1], fu), mix(dd[2], dd[3], fu), fv);
             wt = mix(mix(ww[0], ww[1], fu), mix(ww[2], ww[3], fu), fv);
             cosine = mix(mix(cc[0], cc[1], fu), mix(cc[2], cc[3], fu), fv);
         }
+    }
+    if (nearest_only) {
+        let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
+        d = depth[n];
+        wt = pixel_weight[n];
+        cosine = pixel_cosine[n];
     }
     if (d <= 0.0 || wt <= 0.0) { return; }
     let mu = tp.limits.x;

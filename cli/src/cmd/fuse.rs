@@ -26,6 +26,9 @@ pub(crate) struct PipelineArgs {
     /// Voxel side of the fusion, µm.
     #[arg(long, default_value_t = FuseOptions::default().voxel_um)]
     voxel_um: f64,
+    /// Mesh components smaller than this share of the largest are removed as islands.
+    #[arg(long, default_value_t = FuseOptions::default().island_share)]
+    island_share: f64,
     /// Fuse the views where the stage put them, without registration.
     #[arg(long)]
     no_register: bool,
@@ -159,6 +162,7 @@ fn pipeline(
         registration: (!a.no_register).then(Default::default),
         fuse: FuseOptions {
             voxel_um: a.voxel_um,
+            island_share: a.island_share,
             ..Default::default()
         },
         threads: threads(),

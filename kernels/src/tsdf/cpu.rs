@@ -1,7 +1,7 @@
 //! CPU mirror of `shaders/tsdf.wgsl`, in f32 as the shader computes (`mix(a, b, t)` is
 //! a·(1 − t) + b·t).
 
-use super::{RangeImage, VolumeSpec, BLOCK_EDGE, BLOCK_VOXELS};
+use super::{RangeImage, VolumeSpec, BLOCK_EDGE, BLOCK_VOXELS, NEAREST_MIN_COSINE};
 
 fn distort(p: [f32; 2], d: &[f32; 5]) -> [f32; 2] {
     let (x, y) = (p[0], p[1]);
@@ -17,8 +17,9 @@ fn mix(a: f32, b: f32, t: f32) -> f32 {
     a * (1.0 - t) + b * t
 }
 
-/// The (depth, weight, incidence cosine) `image` sees at pixel (u, v), as the shader samples it; `None` outside
-/// or where the four pixels around it do not all hold one continuous surface.
+/// The (depth, weight, incidence cosine) `image` sees at pixel (u, v), as the shader samples it:
+/// bilinear among the four pixels around it when they hold one continuous surface, beside a
+/// hole the pixel it falls in; `None` outside, across an edge or where that pixel holds nothing.
 fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32, f32, f32)> {
     let (w, h) = (image.width as f32, image.height as f32);
     if !(u >= -0.5 && v >= -0.5 && u < w - 0.5 && v < h - 0.5) {
@@ -42,7 +43,14 @@ fn sample(image: &RangeImage, spec: &VolumeSpec, u: f32, v: f32) -> Option<(f32,
                 holes += 1;
             }
         }
-        if holes == 0 && hi - lo <= spec.max_depth_step * lo / image.intrinsics[0] {
+        let continuous = hi - lo <= spec.max_depth_step * lo / image.intrinsics[0];
+        if holes > 0 && holes < 4 && continuous {
+            // Beside a hole, the pixel the voxel falls in speaks for its own footprint alone.
+            let n = (v + 0.5).floor() as usize * width + (u + 0.5).floor() as usize;
+            return (image.depth[n] > 0.0 && image.cosine[n] >= NEAREST_MIN_COSINE)
+                .then(|| (image.depth[n], image.weight[n], image.cosine[n]));
+        }
+        if holes == 0 && continuous {
             let (fu, fv) = (u - u0, v - v0);
             return Some((
                 mix(mix(d[0], d[1], fu), mix(d[2], d[3], fu), fv),

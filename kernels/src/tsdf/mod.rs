@@ -18,6 +18,8 @@ pub use gpu::TsdfKernel;
 pub const BLOCK_EDGE: u32 = shader::BLOCK_EDGE;
 /// Voxels in a block.
 pub const BLOCK_VOXELS: usize = shader::BLOCK_VOXELS as usize;
+/// Least incidence cosine of a pixel that speaks for its own footprint beside a hole.
+pub const NEAREST_MIN_COSINE: f32 = shader::NEAREST_MIN_COSINE;
 
 /// One camera's range image and model, as the kernel takes them.
 #[derive(Debug, Clone, PartialEq)]
