@@ -161,6 +161,12 @@ pub(crate) mod tests {
         assert_eq!(round_trip(&trueness), trueness);
         let demo = crate::scan::DemoReport {
             format: crate::scan::DemoReport::FORMAT.into(),
+            stage: crate::scan::StageRecord {
+                calibration: "stage_calibrated.json".into(),
+                rms_px: 0.066,
+                placement_error_nominal_mm: 0.12,
+                placement_error_calibrated_mm: 0.01,
+            },
             views: vec![crate::scan::ViewRecord {
                 manifest: "view_000/capture.json".into(),
                 stage_steps: Some(vec![-5452, 7406]),
@@ -190,6 +196,7 @@ pub(crate) mod tests {
             trueness_mesh_best_fit: trueness.clone(),
             coverage_mesh_of_measurable: 0.5,
             seconds: crate::scan::DemoSeconds {
+                calibrate_stage: 9.0,
                 simulate: 1.5,
                 reconstruct: 2.0,
                 register: 1.0,
