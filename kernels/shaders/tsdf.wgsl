@@ -77,7 +77,6 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     var d = 0.0;
     var wt = 0.0;
     var cosine = 0.0;
-    var nearest_only = false;
     let u0 = floor(u);
     let v0 = floor(v);
     if (u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h) {
@@ -104,27 +103,23 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
         }
         // A footprint is depth / fx: the step limit scales with the distance.
         let continuous = hi - lo <= tp.limits.w * lo / tp.intrinsics.x;
-        // Beside a hole (not across an edge), the pixel the voxel falls in speaks for its own
-        // footprint alone: nothing is extrapolated.
-        nearest_only = holes > 0u && holes < 4u && continuous;
-        if (nearest_only) {
-            let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
-            // Not at a grazing rim, where the half footprint beyond the silhouette is empty.
-            nearest_only = pixel_cosine[n] >= NEAREST_MIN_COSINE;
-        }
         if (holes == 0u && continuous) {
             let fu = u - u0;
             let fv = v - v0;
             d = mix(mix(dd[0], dd[1], fu), mix(dd[2], dd[3], fu), fv);
             wt = mix(mix(ww[0], ww[1], fu), mix(ww[2], ww[3], fu), fv);
             cosine = mix(mix(cc[0], cc[1], fu), mix(cc[2], cc[3], fu), fv);
+        } else if (holes < 4u && continuous) {
+            // Beside a hole (not across an edge), the pixel the voxel falls in speaks for its own
+            // footprint alone: nothing is extrapolated; not at a grazing rim, where the half
+            // footprint beyond the silhouette is empty.
+            let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
+            if (pixel_cosine[n] >= NEAREST_MIN_COSINE) {
+                d = depth[n];
+                wt = pixel_weight[n];
+                cosine = pixel_cosine[n];
+            }
         }
-    }
-    if (nearest_only) {
-        let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
-        d = depth[n];
-        wt = pixel_weight[n];
-        cosine = pixel_cosine[n];
     }
     if (d <= 0.0 || wt <= 0.0) { return; }
     let mu = tp.limits.x;

@@ -434,7 +434,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     bar.set_message("reconstructing");
     let manifests: Vec<PathBuf> = sim.views.iter().map(|v| v.manifest.clone()).collect();
     let fuse_options = arch3d_engine::fuse::FuseOptions::default();
-    let result = scan::run_pipeline(
+    let mut result = scan::run_pipeline(
         &rec,
         (&rig, &sim.rig_path),
         &manifests,
@@ -474,23 +474,16 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         .registration
         .as_ref()
         .ok_or_else(|| Error::Internal("the demo registers its views".into()))?;
-    let (placed, surface, volume_bytes) = (&result.placed, &result.surface, result.volume_bytes);
-
-    // The stage-placed cloud: every view by the calibrated stage, before registration; one
-    // averaged point per 50 µm voxel (overlapping views add no bulk).
-    let mut stage_placed = scan::PlacedViews {
-        points: placed.points.clone(),
-        views: placed.views.clone(),
-        placements: placed.placements.clone(),
-        ranges: placed.ranges.clone(),
-    };
+    // The stage-placed cloud: every view taken back from where registration put it to where
+    // the calibrated stage did (the mesh is fused already, so in place, not a copy).
     let undo: Vec<nalgebra::Isometry3<f64>> = result
         .stage_placements
         .iter()
-        .zip(&placed.placements)
+        .zip(&result.placed.placements)
         .map(|(stage, now)| stage * now.inverse())
         .collect();
-    scan::apply_corrections(&mut stage_placed, &undo);
+    scan::apply_corrections(&mut result.placed, &undo);
+    let (placed, surface, volume_bytes) = (&result.placed, &result.surface, result.volume_bytes);
     let truth_poses: Vec<nalgebra::Isometry3<f64>> =
         sim.truth.iter().map(|t| t.t_arch_scanner).collect();
     let nominal_poses: Vec<nalgebra::Isometry3<f64>> = sim
@@ -501,19 +494,15 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let stage_record = scan::StageRecord {
         calibration: a.output.join("stage_calibrated.json"),
         rms_px: fit.report.rms_px,
-        placement_error_nominal_mm: scan::placement_error_mm(
-            &stage_placed,
-            &nominal_poses,
-            &truth_poses,
-        ),
+        placement_error_nominal_mm: scan::placement_error_mm(placed, &nominal_poses, &truth_poses),
         placement_error_calibrated_mm: scan::placement_error_mm(
-            &stage_placed,
+            placed,
             &result.stage_placements,
             &truth_poses,
         ),
     };
-    let raw_points = stage_placed.points.len();
-    let merged = arch3d_engine::cloud::voxel_merge(&stage_placed.points, MERGE_VOXEL_MM);
+    let raw_points = placed.points.len();
+    let merged = arch3d_engine::cloud::voxel_merge(&placed.points, MERGE_VOXEL_MM);
     let merged_path = a.output.join("merged.ply");
     ply::write_cloud(
         &merged_path,

@@ -443,6 +443,25 @@ pub fn find_chessboard(img: &Gray, board: &Board) -> Option<Vec<Point2<f64>>> {
     None
 }
 
+/// `img` as the detectors take it, or an error naming `path` (calibration images are 8-bit).
+pub fn gray_u8<'a>(
+    img: &'a crate::image::GrayImage,
+    path: &std::path::Path,
+) -> crate::Result<Gray<'a>> {
+    let crate::image::Pixels::U8(pixels) = &img.pixels else {
+        return Err(crate::Error::invalid(
+            path,
+            "bit depth",
+            "calibration images must be 8-bit",
+        ));
+    };
+    Ok(Gray {
+        width: img.width as usize,
+        height: img.height as usize,
+        pixels,
+    })
+}
+
 /// Detects the board in every image file (in parallel over the available cores): the corner
 /// set of the images where it was found, and the images where it was not. Unreadable files and
 /// images of different sizes are errors.
@@ -450,22 +469,10 @@ pub fn detect_in_files(
     files: &[std::path::PathBuf],
     board: &Board,
 ) -> crate::Result<(crate::calib::CornerSet, Vec<std::path::PathBuf>)> {
-    use crate::image::{read_image, Pixels};
     type Found = crate::Result<((u32, u32), Option<Vec<Point2<f64>>>)>;
     let one = |file: &std::path::PathBuf| -> Found {
-        let img = read_image(file)?;
-        let Pixels::U8(px) = &img.pixels else {
-            return Err(crate::Error::invalid(
-                file,
-                "bit depth",
-                "chessboard images must be 8-bit",
-            ));
-        };
-        let gray = Gray {
-            width: img.width as usize,
-            height: img.height as usize,
-            pixels: px,
-        };
+        let img = crate::image::read_image(file)?;
+        let gray = gray_u8(&img, file)?;
         Ok(((img.width, img.height), find_chessboard(&gray, board)))
     };
     let threads = std::thread::available_parallelism()

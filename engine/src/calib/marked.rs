@@ -282,7 +282,7 @@ pub fn find_marked_board(img: &Gray, board: &MarkedBoard) -> Result<MarkedView, 
     // gradient pixels average more noise away, and stay clear of the marks.
     let side_px = median_side(&pts, &lattice);
     let half = ((side_px / 5.0).round() as usize).clamp(5, 15);
-    let corners = lattice
+    let mut corners: Vec<(usize, Point2<f64>)> = lattice
         .iter()
         .filter_map(|(&(i, j), &k)| {
             let q = transform * Vector2::new(i, j) + offset;
@@ -295,8 +295,7 @@ pub fn find_marked_board(img: &Gray, board: &MarkedBoard) -> Result<MarkedView, 
                 )
             })
         })
-        .collect::<Vec<_>>();
-    let mut corners = corners;
+        .collect();
     corners.sort_by_key(|c| c.0);
     Ok(MarkedView {
         corners,

@@ -23,7 +23,7 @@ use nalgebra::{
 use serde::{Deserialize, Serialize};
 
 use crate::calib::camera::{refine_pose, ParameterRecord};
-use crate::calib::detect::Gray;
+use crate::calib::detect::gray_u8;
 use crate::calib::marked::{find_marked_board, MarkedBoard, MarkedBoardRecord};
 use crate::calib::zhang;
 use crate::device::Plate;
@@ -169,18 +169,7 @@ pub fn detect_stage_target(
             ));
         }
         let img = crate::image::read_image(path)?;
-        let crate::image::Pixels::U8(pixels) = &img.pixels else {
-            return Err(Error::invalid(
-                path,
-                "bit depth",
-                "stage-target images must be 8-bit",
-            ));
-        };
-        let gray = Gray {
-            width: img.width as usize,
-            height: img.height as usize,
-            pixels,
-        };
+        let gray = gray_u8(&img, path)?;
         let found = find_marked_board(&gray, &target.board)
             .map_err(|why| Error::invalid(path, "board", why.to_string()))?;
         if found.corners.len() < MIN_VIEW_CORNERS {
