@@ -1,15 +1,16 @@
 // TSDF integration of one camera's range image into sparse blocks of 8×8×8 voxels: each voxel
-// centre is carried into the camera, projected through its OpenCV model, and compared with
-// the depth seen there (bilinear among the four pixels around it, when all four saw the
-// surface and no two differ by more than a continuous surface allows; beside a hole, the depth
-// of the pixel the voxel falls in, which speaks for its own footprint only: at most half a
-// footprint off along the normal, nothing extrapolated across a silhouette as a plane through
-// three would; across an edge, nothing); the
-// projective distance, turned into a distance along the surface normal by the pixel's
-// incidence cosine (so that the truncation band is as thick on a steep wall as on a face
-// seen head on) and truncated, weighted by the pixel's weight (decoding quality and
-// incidence), is averaged into the voxel. Voxels behind the surface by more than the
-// truncation are left alone (they are hidden, not empty). CPU mirror: kernels/src/tsdf/cpu.rs.
+// centre is carried into the camera and projected through its OpenCV model; each of the four
+// pixels around its projection holds the point it saw and that point's surface normal, both
+// in the camera frame, and says how far the voxel lies from its tangent plane (point to plane:
+// exact on a plane however steep, and however far the voxel's ray passes from the pixel's
+// centre). The four distances are averaged with bilinear weights over the pixels that saw
+// something, when their depths differ by no more than a continuous surface allows; across an
+// edge, the pixel the voxel falls in speaks alone. The distance, truncated and weighted by the
+// pixels' weights (decoding quality and incidence), is averaged into the voxel. Voxels behind
+// the surface by more than the truncation are left alone (they are hidden, not empty). The
+// host fills an image's small holes from their nearest neighbours first (engine fuse/range.rs),
+// so that a sparse, speckled range image still reaches every voxel near the surface.
+// CPU mirror: kernels/src/tsdf/cpu.rs.
 
 struct TsdfParams {
     cam_r0: vec4<f32>,      // T_cam_volume: rotation rows, translation in w (mm)
@@ -24,19 +25,21 @@ struct TsdfParams {
 
 @group(0) @binding(0) var<uniform> tp: TsdfParams;
 @group(0) @binding(1) var<storage, read> block_coords: array<vec4<i32>>;
-@group(0) @binding(2) var<storage, read> depth: array<f32>;
-@group(0) @binding(3) var<storage, read> pixel_weight: array<f32>;
+// Per pixel: the point seen, camera frame (mm), and its weight in w (0: nothing seen).
+@group(0) @binding(2) var<storage, read> pixel_point: array<vec4<f32>>;
+// Per pixel: the point's unit surface normal, camera frame, towards the camera, and in w the
+// cosine of its incidence (the angle between the normal and the line of sight).
+@group(0) @binding(3) var<storage, read> pixel_normal: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> voxels: array<vec2<f32>>;
-@group(0) @binding(5) var<storage, read> pixel_cosine: array<f32>;
 
 // Invocations per workgroup; the host dispatches up to 65,535 groups along x, then along y.
 const WORKGROUP_SIZE: u32 = 64u;
 // Voxels along a block's edge, and in a block.
 const BLOCK_EDGE: u32 = 8u;
 const BLOCK_VOXELS: u32 = 512u;
-// Beside a hole, a pixel seen beyond 75.5° does not speak for its footprint alone: at a
-// grazing rim the half footprint beyond the silhouette is empty space.
-const NEAREST_MIN_COSINE: f32 = 0.25;
+// A pixel seen beyond 75.5° speaks for voxels only amid a full four of seen pixels: its tangent
+// plane is not carried into a hole, for beyond a grazing rim the surface curves away behind it.
+const EXTRAPOLATION_MIN_COSINE: f32 = 0.25;
 
 fn distort(p: vec2<f32>, d: vec4<f32>, k3: f32) -> vec2<f32> {
     let x = p.x;
@@ -70,60 +73,63 @@ fn integrate(@builtin(global_invocation_id) id: vec3<u32>, @builtin(num_workgrou
     let xd = distort(pc.xy / pc.z, tp.dist, tp.limits.z);
     let u = tp.intrinsics.x * xd.x + tp.intrinsics.z;
     let v = tp.intrinsics.y * xd.y + tp.intrinsics.w;
-    let w = f32(tp.sizes.x);
-    let h = f32(tp.sizes.y);
+    let w = tp.sizes.x;
+    let h = tp.sizes.y;
     // Pixel centres at integer coordinates: the image spans [-0.5, size - 0.5).
-    if (!(u >= -0.5 && v >= -0.5 && u < w - 0.5 && v < h - 0.5)) { return; }
-    var d = 0.0;
-    var wt = 0.0;
-    var cosine = 0.0;
+    if (!(u >= -0.5 && v >= -0.5 && u < f32(w) - 0.5 && v < f32(h) - 0.5)) { return; }
+    // The four pixels around (u, v), clamped at the border, and their bilinear weights.
     let u0 = floor(u);
     let v0 = floor(v);
-    if (u0 >= 0.0 && v0 >= 0.0 && u0 + 1.0 < w && v0 + 1.0 < h) {
-        let k = u32(v0) * tp.sizes.x + u32(u0);
-        let dd = array<f32, 4>(depth[k], depth[k + 1u], depth[k + tp.sizes.x], depth[k + tp.sizes.x + 1u]);
-        let ww = array<f32, 4>(
-            pixel_weight[k], pixel_weight[k + 1u],
-            pixel_weight[k + tp.sizes.x], pixel_weight[k + tp.sizes.x + 1u],
-        );
-        let cc = array<f32, 4>(
-            pixel_cosine[k], pixel_cosine[k + 1u],
-            pixel_cosine[k + tp.sizes.x], pixel_cosine[k + tp.sizes.x + 1u],
-        );
-        var holes = 0u;
-        var lo = 1e30;
-        var hi = 0.0;
-        for (var j = 0u; j < 4u; j++) {
-            if (dd[j] > 0.0) {
-                lo = min(lo, dd[j]);
-                hi = max(hi, dd[j]);
-            } else {
-                holes++;
-            }
+    let fu = u - u0;
+    let fv = v - v0;
+    let x0 = u32(clamp(u0, 0.0, f32(w - 1u)));
+    let y0 = u32(clamp(v0, 0.0, f32(h - 1u)));
+    let x1 = u32(clamp(u0 + 1.0, 0.0, f32(w - 1u)));
+    let y1 = u32(clamp(v0 + 1.0, 0.0, f32(h - 1u)));
+    let at = array<u32, 4>(y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1);
+    let bilinear = array<f32, 4>((1.0 - fu) * (1.0 - fv), fu * (1.0 - fv), (1.0 - fu) * fv, fu * fv);
+    var lo = 1e30;
+    var hi = 0.0;
+    var seen = 0u;
+    for (var j = 0u; j < 4u; j++) {
+        let q = pixel_point[at[j]];
+        if (q.w > 0.0) {
+            lo = min(lo, q.z);
+            hi = max(hi, q.z);
+            seen++;
         }
-        // A footprint is depth / fx: the step limit scales with the distance.
-        let continuous = hi - lo <= tp.limits.w * lo / tp.intrinsics.x;
-        if (holes == 0u && continuous) {
-            let fu = u - u0;
-            let fv = v - v0;
-            d = mix(mix(dd[0], dd[1], fu), mix(dd[2], dd[3], fu), fv);
-            wt = mix(mix(ww[0], ww[1], fu), mix(ww[2], ww[3], fu), fv);
-            cosine = mix(mix(cc[0], cc[1], fu), mix(cc[2], cc[3], fu), fv);
-        } else if (holes < 4u && continuous) {
-            // Beside a hole (not across an edge), the pixel the voxel falls in speaks for its own
-            // footprint alone: nothing is extrapolated; not at a grazing rim, where the half
-            // footprint beyond the silhouette is empty.
-            let n = u32(floor(v + 0.5)) * tp.sizes.x + u32(floor(u + 0.5));
-            if (pixel_cosine[n] >= NEAREST_MIN_COSINE) {
-                d = depth[n];
-                wt = pixel_weight[n];
-                cosine = pixel_cosine[n];
+    }
+    // A footprint is depth / fx: the step limit scales with the distance.
+    let continuous = hi - lo <= tp.limits.w * lo / tp.intrinsics.x;
+    var sum = 0.0;
+    var sdf = 0.0;
+    var wt = 0.0;
+    if (continuous) {
+        for (var j = 0u; j < 4u; j++) {
+            let q = pixel_point[at[j]];
+            let nc = pixel_normal[at[j]];
+            if (q.w > 0.0 && (seen == 4u || nc.w >= EXTRAPOLATION_MIN_COSINE)) {
+                let b = bilinear[j];
+                sum += b;
+                sdf += b * dot(nc.xyz, pc - q.xyz);
+                wt += b * q.w;
             }
         }
     }
-    if (d <= 0.0 || wt <= 0.0) { return; }
+    if (sum <= 0.0) {
+        // Across an edge (or where the only seen pixels have no bilinear weight), the pixel the
+        // voxel falls in speaks alone.
+        let k = u32(floor(v + 0.5)) * w + u32(floor(u + 0.5));
+        let q = pixel_point[k];
+        let nc = pixel_normal[k];
+        if (q.w <= 0.0 || nc.w < EXTRAPOLATION_MIN_COSINE) { return; }
+        sum = 1.0;
+        sdf = dot(nc.xyz, pc - q.xyz);
+        wt = q.w;
+    }
+    sdf /= sum;
+    wt /= sum;
     let mu = tp.limits.x;
-    let sdf = (d - pc.z) * cosine;
     if (sdf < -mu) { return; }
     let t = min(sdf / mu, 1.0);
     let old = voxels[i];

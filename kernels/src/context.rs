@@ -209,6 +209,14 @@ impl Compute {
         Self::Cpu { threads }
     }
 
+    /// Threads for the host's own share of the work: the mirror's, or one per core beside a GPU.
+    pub fn host_threads(&self) -> usize {
+        match self {
+            Self::Cpu { threads } => *threads,
+            Self::Gpu(_) => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+
     /// A short description for reports: the adapter, or "cpu (N threads)".
     pub fn describe(&self) -> String {
         match self {

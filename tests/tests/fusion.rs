@@ -2,7 +2,9 @@
 //! images ray-cast exactly, fused and meshed; the mesh against the sphere.
 
 use arch3d_engine::camera::PinholeModel;
-use arch3d_engine::fuse::{extract_surface, remove_islands, volume_spec, FuseOptions, Volume};
+use arch3d_engine::fuse::{
+    extract_surface, fill_holes, remove_islands, volume_spec, FuseOptions, Volume,
+};
 use arch3d_engine::kernels::tsdf::{integrate, RangeImage};
 use arch3d_engine::kernels::Compute;
 use arch3d_tests::gpu_or_skip;
@@ -36,13 +38,12 @@ fn look_at(dir: Vector3<f64>) -> Isometry3<f64> {
     Isometry3::rotation(Vector3::new(std::f64::consts::PI, 0.0, 0.0)) * view
 }
 
-/// The range image of the sphere seen by `cam` at `t_cam_world`: depth z per pixel.
+/// The range image of the sphere seen by `cam` at `t_cam_world`: the point and normal per
+/// pixel, weighted by incidence.
 fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
     let (w, h) = (cam.width as usize, cam.height as usize);
     let centre = t_cam_world * Point3::origin();
-    let mut depth = vec![0.0f32; w * h];
-    let mut weight = vec![0.0f32; w * h];
-    let mut cosine = vec![0.0f32; w * h];
+    let mut image = RangeImage::empty(cam.width, cam.height);
     for v in 0..h {
         for u in 0..w {
             let n = cam.undistort_pixel(Point2::new(u as f64, v as f64));
@@ -60,21 +61,19 @@ fn range_image(cam: &PinholeModel, t_cam_world: &Isometry3<f64>) -> RangeImage {
             if cos < 0.1 {
                 continue;
             }
-            depth[v * w + u] = p.z as f32;
-            weight[v * w + u] = cos as f32;
-            cosine[v * w + u] = cos as f32;
+            image.points[v * w + u] = [p.x as f32, p.y as f32, p.z as f32, cos as f32];
+            image.normals[v * w + u] = [
+                normal.x as f32,
+                normal.y as f32,
+                normal.z as f32,
+                cos as f32,
+            ];
         }
     }
-    RangeImage {
-        width: cam.width,
-        height: cam.height,
-        depth,
-        weight,
-        cosine,
-        intrinsics: [cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32],
-        distortion: cam.dist.map(|d| d as f32),
-        t_cam_volume: arch3d_engine::register::rigid34(t_cam_world).0,
-    }
+    image.intrinsics = [cam.fx as f32, cam.fy as f32, cam.cx as f32, cam.cy as f32];
+    image.distortion = cam.dist.map(|d| d as f32);
+    image.t_cam_volume = arch3d_engine::register::rigid34(t_cam_world).0;
+    image
 }
 
 fn views() -> Vec<(Isometry3<f64>, RangeImage)> {
@@ -95,24 +94,22 @@ fn views() -> Vec<(Isometry3<f64>, RangeImage)> {
 
 /// Points of the sphere's surface seen by the views (for block allocation).
 fn seen_points(views: &[(Isometry3<f64>, RangeImage)]) -> Vec<[f32; 3]> {
-    let cam = camera();
     let mut out = Vec::new();
     for (t, im) in views {
         let inv = t.inverse();
-        for (k, d) in im.depth.iter().enumerate() {
-            if *d > 0.0 {
-                let (u, v) = ((k % 640) as f64, (k / 640) as f64);
-                let n = cam.undistort_pixel(Point2::new(u, v));
-                let p = inv * Point3::new(n.x * f64::from(*d), n.y * f64::from(*d), f64::from(*d));
-                out.push([p.x as f32, p.y as f32, p.z as f32]);
-            }
+        for q in im.points.iter().filter(|q| q[3] > 0.0) {
+            let p = inv * Point3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));
+            out.push([p.x as f32, p.y as f32, p.z as f32]);
         }
     }
     out
 }
 
 fn fused(compute: &Compute) -> Volume {
-    let views = views();
+    fused_views(compute, views())
+}
+
+fn fused_views(compute: &Compute, views: Vec<(Isometry3<f64>, RangeImage)>) -> Volume {
     let options = FuseOptions::default();
     let spec = volume_spec(&options).unwrap();
     let mut volume = Volume::allocate(
@@ -178,6 +175,77 @@ fn a_fused_sphere_is_one_surface_on_the_sphere() {
     assert!(rms < 0.001, "RMS {rms} mm");
     assert!(cap_rms < 0.001, "cap RMS {cap_rms} mm");
     assert!(worst < 0.025, "worst {worst} mm");
+}
+
+/// The range images of a dark, steep surface are speckled: the decoder refuses a third of
+/// the pixels or more. With 40 % of every image's pixels dropped at random and the holes
+/// filled, the sphere is meshed as wholly and as truly as from the full images.
+#[test]
+fn a_sphere_seen_through_speckled_images_is_as_whole_and_as_true() {
+    let full = views();
+    let speckle = |fill_px: u32| -> Vec<(Isometry3<f64>, RangeImage)> {
+        full.iter()
+            .enumerate()
+            .map(|(i, (t, im))| {
+                let mut im = im.clone();
+                for k in 0..im.points.len() {
+                    // SplitMix64's finaliser of (image, pixel): a fair, repeatable coin.
+                    let mut z = ((i as u64) << 32 | k as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+                    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                    if (z ^ (z >> 31)) % 100 < 40 {
+                        im.points[k] = [0.0; 4];
+                        im.normals[k] = [0.0; 4];
+                    }
+                }
+                fill_holes(&mut im, fill_px, 2);
+                (*t, im)
+            })
+            .collect()
+    };
+    let (speckled, unfilled) = (speckle(FuseOptions::default().fill_radius_px), speckle(0));
+    let mesh = |views| {
+        let mut s = extract_surface(&fused_views(&Compute::cpu(), views), 1e-3);
+        remove_islands(&mut s, 0.05);
+        s
+    };
+    let shreds = mesh(unfilled).mesh.triangles.len();
+    let (whole, holed) = (mesh(full), mesh(speckled));
+    let rms = |s: &arch3d_engine::fuse::SurfaceMesh| {
+        let e2: f64 = s
+            .mesh
+            .vertices
+            .iter()
+            .map(|v| (v.coords.norm() - RADIUS_MM).powi(2))
+            .sum();
+        (e2 / s.mesh.vertices.len() as f64).sqrt()
+    };
+    eprintln!(
+        "full images: {} triangles, RMS {:.2} µm; 40 % of pixels dropped: {shreds} triangles unfilled, {} filled, RMS {:.2} µm",
+        whole.mesh.triangles.len(),
+        1e3 * rms(&whole),
+        holed.mesh.triangles.len(),
+        1e3 * rms(&holed)
+    );
+    // Without the filling, a voxel whose four pixels are all holes (one in 40 here) sees
+    // nothing from that view, and a cell needs its eight corners seen: an eighth of the
+    // sphere is lost (12.5 % here). With it, all but the rims, where holes open to one side
+    // stay empty, is meshed (3.8 % lost here).
+    assert!(
+        (shreds as f64) < 0.9 * whole.mesh.triangles.len() as f64,
+        "unfilled: {shreds} triangles"
+    );
+    assert!(
+        holed.mesh.triangles.len() as f64 > 0.95 * whole.mesh.triangles.len() as f64,
+        "{} of {} triangles",
+        holed.mesh.triangles.len(),
+        whole.mesh.triangles.len()
+    );
+    let mut one = holed.clone();
+    assert_eq!(remove_islands(&mut one, 1.0), 0, "one piece");
+    // Exact images: tangent planes carried a pixel or two are exact on the sphere to
+    // (footprint)² / 2R = (0.06 mm)² / 16 mm, a fifth of a micrometre.
+    assert!(rms(&holed) < 0.001, "RMS {} mm", rms(&holed));
 }
 
 #[test]

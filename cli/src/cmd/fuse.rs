@@ -29,6 +29,10 @@ pub(crate) struct PipelineArgs {
     /// Mesh components smaller than this share of the largest are removed as islands.
     #[arg(long, default_value_t = FuseOptions::default().island_share)]
     island_share: f64,
+    /// Range-image holes up to this many pixels from a seen pixel are filled from it before
+    /// fusion (0: none).
+    #[arg(long, default_value_t = FuseOptions::default().fill_radius_px)]
+    fill_px: u32,
     /// Fuse the views where the stage put them, without registration.
     #[arg(long)]
     no_register: bool,
@@ -163,6 +167,7 @@ fn pipeline(
         fuse: FuseOptions {
             voxel_um: a.voxel_um,
             island_share: a.island_share,
+            fill_radius_px: a.fill_px,
             ..Default::default()
         },
         threads: threads(),

@@ -45,9 +45,13 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
 /// Options shared by `sim scan` and `demo`.
 #[derive(Args, Debug)]
 pub(crate) struct SimOptions {
-    /// Seed of the arch, the noise and the stage faults.
+    /// Seed of the arch (and of the capture, unless --capture-seed).
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
+    /// Seed of the capture: the image noise and the stage's random faults (default: --seed);
+    /// two scans of one arch with two capture seeds measure the precision.
+    #[arg(long)]
+    pub(crate) capture_seed: Option<u64>,
     /// Rig preset: modern (1280x800 projector, 1280x1024 cameras) or arch3d-paper (800x600,
     /// 352x288).
     #[arg(long, default_value = "modern")]
@@ -193,6 +197,7 @@ pub(crate) fn config_from(jaw: &str, views: usize, o: &SimOptions) -> Result<Sim
         .parse()
         .map_err(|m| Error::Usage(format!("--preset: {m}")))?;
     let mut config = SimScanConfig::new(jaw, views, o.seed);
+    config.capture_seed = o.capture_seed.unwrap_or(o.seed);
     config.preset = preset;
     if let Some(path) = &o.effects {
         let text = arch3d_engine::fsutil::read_to_string_limited(
@@ -327,6 +332,7 @@ fn stage_target_config(
 ) -> Result<StageTargetConfig> {
     let scan = config_from(jaw, 1, o)?;
     let mut config = StageTargetConfig::new(scan.jaw, scan.seed);
+    config.capture_seed = scan.capture_seed;
     config.preset = scan.preset;
     config.effects = scan.effects;
     config.faults = scan.faults;
@@ -517,23 +523,8 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let measures = scan::measure(&merged, &sim.arch.mesh, &seen, &measurable);
     let (placed_t, fitted) = (&measures.placed, &measures.fitted);
     let coverage_measurable = measures.coverage_of_measurable;
-    // Every third vertex: 50 µm apart at most 90 µm, still within the 0.1 mm coverage radius,
-    // and the trueness statistics of a million vertices need no more.
-    let mesh_points: Vec<ply::CloudPoint> = surface
-        .mesh
-        .vertices
-        .iter()
-        .step_by(3)
-        .map(|v| ply::CloudPoint {
-            position: [v.x as f32, v.y as f32, v.z as f32],
-            normal: [0.0; 3],
-            quality: 1.0,
-            u: 0,
-            v: 0,
-            camera: 0,
-        })
-        .collect();
-    let mesh_measures = scan::measure(&mesh_points, &sim.arch.mesh, &seen, &measurable);
+    let mesh_measures =
+        scan::measure_mesh(&surface.mesh.vertices, &sim.arch.mesh, &seen, &measurable);
     let report_s = t.elapsed().as_secs_f64();
     let mesh_files = vec![
         a.output.join("arch.stl"),
@@ -547,12 +538,10 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         "arch3d demo: fused mesh, mm, arch frame; quality per vertex",
     )?;
     let truth_index = arch3d_engine::report::trueness::Reference::new(&sim.arch.mesh);
-    let deviation: Vec<f32> = surface
-        .mesh
-        .vertices
-        .iter()
-        .map(|v| truth_index.closest(v).map_or(0.0, |(d, _, _)| d as f32))
-        .collect();
+    let deviation: Vec<f32> =
+        arch3d_engine::kernels::par::map(&surface.mesh.vertices, threads, |v| {
+            truth_index.closest(v).map_or(0.0, |(d, _, _)| d as f32)
+        });
     arch3d_engine::io::write_glb(
         &mesh_files[2],
         &surface,

@@ -2,18 +2,20 @@
 //! kernel, on the GPU or its mirror), weighted by decoding quality and incidence, and its zero
 //! level meshed (surface nets), islands removed.
 
+mod range;
 mod surface;
 mod volume;
 
-use arch3d_kernels::tsdf::{self, RangeImage, VolumeSpec};
+use arch3d_kernels::tsdf::{self, VolumeSpec};
 use arch3d_kernels::Compute;
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 use crate::ply::CloudPoint;
 use crate::rig::Rig;
 use crate::scan::Cancel;
 use crate::{Error, Result};
 
+pub use range::{fill_holes, range_images, refine_normals};
 pub use surface::{extract_surface, remove_islands, SurfaceMesh};
 pub use volume::{Volume, VOXEL_BYTES};
 
@@ -28,6 +30,9 @@ pub struct FuseOptions {
     pub max_weight: f32,
     /// The least weight a voxel needs to count as seen when meshing.
     pub min_weight: f32,
+    /// A range image's pixels that saw nothing take the nearest seen pixel's point within
+    /// this many pixels ([`fill_holes`]).
+    pub fill_radius_px: u32,
     /// Four pixels are interpolated only when their depths differ by at most this many pixel
     /// footprints (depth / focal length).
     pub max_depth_step_footprints: f64,
@@ -41,15 +46,18 @@ impl Default for FuseOptions {
     /// 50 µm voxels (a tenth of a cusp's fine detail, a quarter of the scanner's point
     /// spacing), a truncation of 4 voxels (0.2 mm, several times the noise), weight up to 64,
     /// a voxel counted as seen from any weight at all (1e-3: decoding qualities run from 0.04
-    /// to 0.2 on a simulated arch, and the average needs no threshold), interpolation across depth steps of up to 12 footprints (a surface at 80° to the
-    /// view steps 5.7 a pixel, 8 across the four pixels' diagonal), a 2 GiB
-    /// budget, islands under 5 % of the arch removed.
+    /// to 0.2 on a simulated arch, and the average needs no threshold), holes filled 2 pixels
+    /// out (a speckled image keeps few holes wider: at a third of the pixels refused, one
+    /// pixel in 2·10⁵ has no seen pixel within 2), interpolation across depth steps of up to
+    /// 12 footprints (a surface at 80° to the view steps 5.7 a pixel, 8 across the four
+    /// pixels' diagonal), a 2 GiB budget, islands under 5 % of the arch removed.
     fn default() -> Self {
         Self {
             voxel_um: 50.0,
             truncation_voxels: 4.0,
             max_weight: 64.0,
             min_weight: 1e-3,
+            fill_radius_px: 2,
             max_depth_step_footprints: 12.0,
             memory_budget_bytes: 2 << 30,
             island_share: 0.05,
@@ -87,71 +95,6 @@ pub enum FuseProgress {
         /// Triangles.
         triangles: usize,
     },
-}
-
-/// The range image of each rig camera in each view: depth along the camera's axis, weight
-/// = decoding quality × cos(incidence), and cos(incidence), at each point's pixel.
-pub fn range_images(rig: &Rig, views: &[FusionView]) -> Result<Vec<RangeImage>> {
-    let mut out = Vec::new();
-    for view in views {
-        for (ci, cam) in rig.cameras.iter().enumerate() {
-            let m = &cam.model;
-            let (w, h) = (m.width as usize, m.height as usize);
-            let t_cam_arch = (view.t_arch_scanner * cam.t_scanner_device).inverse();
-            let mut depth = vec![0.0f32; w * h];
-            let mut weight = vec![0.0f32; w * h];
-            let mut cosine = vec![0.0f32; w * h];
-            let mut any = false;
-            for p in view.points.iter().filter(|p| p.camera as usize == ci) {
-                let (u, v) = (p.u as usize, p.v as usize);
-                if u >= w || v >= h {
-                    return Err(Error::Internal(format!(
-                        "a point of camera {} at pixel ({u}, {v}) outside its {w}x{h} image",
-                        cam.name
-                    )));
-                }
-                let pc = t_cam_arch
-                    * Point3::new(
-                        f64::from(p.position[0]),
-                        f64::from(p.position[1]),
-                        f64::from(p.position[2]),
-                    );
-                if pc.z <= 0.0 {
-                    continue;
-                }
-                let n = t_cam_arch.rotation
-                    * nalgebra::Vector3::new(
-                        f64::from(p.normal[0]),
-                        f64::from(p.normal[1]),
-                        f64::from(p.normal[2]),
-                    );
-                // Towards the camera: n · (0 − p) / |p|; an unknown normal counts as head on.
-                let incidence = if n.norm() > 0.5 {
-                    (-n.dot(&pc.coords) / pc.coords.norm()).max(0.0)
-                } else {
-                    1.0
-                };
-                depth[v * w + u] = pc.z as f32;
-                weight[v * w + u] = (f64::from(p.quality) * incidence) as f32;
-                cosine[v * w + u] = incidence as f32;
-                any = true;
-            }
-            if !any {
-                continue;
-            }
-            out.push(RangeImage {
-                width: m.width,
-                height: m.height,
-                depth,
-                weight,
-                cosine,
-                intrinsics: [m.fx as f32, m.fy as f32, m.cx as f32, m.cy as f32],
-                distortion: m.dist.map(|d| d as f32),
-                t_cam_volume: crate::register::rigid34(&t_cam_arch).0,
-            });
-        }
-    }
-    Ok(out)
 }
 
 /// The volume's layout for `options`, its origin the arch frame's.
@@ -199,7 +142,7 @@ pub fn fuse(
         bytes: volume.bytes(),
     });
     cancel.check()?;
-    let images = range_images(rig, views)?;
+    let images = range_images(rig, views, options.fill_radius_px, compute.host_threads())?;
     // One view's images at a time: the device holds one view's depth and weight at once.
     for chunk in images.chunks(rig.cameras.len().max(1)) {
         cancel.check()?;

@@ -520,14 +520,18 @@ pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &Truenes
     // Coverage: area-weighted samples of the reference, each covered when a point is near.
     let boxes: Vec<_> = aligned.iter().map(|p| (*p, *p)).collect();
     let cloud = Grid::new(&boxes, options.coverage_radius_mm.max(1e-6));
-    let (mut covered, mut total) = (0.0, 0.0);
-    for t in 0..target.triangles.len() {
+    let triangles: Vec<usize> = (0..target.triangles.len()).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // (covered, total) area of each triangle's samples.
+    let areas = arch3d_kernels::par::map(&triangles, threads, |&t| {
         let [a, b, c] = target.corners(t);
         let area = target.area(t);
         // At most MAX_LATTICE² / 2 samples a triangle, so that the cost grows with the
         // triangles and not with their area (a reference of a few huge triangles).
         let k = ((area * options.coverage_density_per_mm2).sqrt().ceil() as usize)
             .clamp(1, MAX_LATTICE);
+        let w = area / (k * (k + 1) / 2) as f64;
+        let mut covered = 0.0;
         // A k×k barycentric lattice of sample points, each standing for area / k².
         for i in 0..k {
             for j in 0..k - i {
@@ -545,14 +549,16 @@ pub fn coverage(points: &[Point3<f64>], target: &TriangleMesh, options: &Truenes
                         hit |= (aligned[i as usize] - s).norm() <= options.coverage_radius_mm
                     });
                 }
-                let w = area / (k * (k + 1) / 2) as f64;
-                total += w;
                 if hit {
                     covered += w;
                 }
             }
         }
-    }
+        (covered, w * (k * (k + 1) / 2) as f64)
+    });
+    let (covered, total) = areas
+        .iter()
+        .fold((0.0, 0.0), |(c, t), (dc, dt)| (c + dc, t + dt));
     if total > 0.0 {
         covered / total
     } else {

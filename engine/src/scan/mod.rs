@@ -184,10 +184,38 @@ pub fn measure(
         .iter()
         .map(|p| Point3::new(p.position[0], p.position[1], p.position[2]).cast())
         .collect();
-    let placed = trueness_with_coverage(&points, truth, Some(seen), &TruenessOptions::default());
-    let coverage_of_measurable = coverage(&points, measurable, &TruenessOptions::default());
-    let fitted = trueness_with_coverage(
-        &points,
+    measure_points(&points, &points, truth, (seen, measurable))
+}
+
+/// Vertices of a mesh whose trueness statistics are taken (an even stride of a larger mesh):
+/// 300,000 distances fix an RMS to a fraction of a percent.
+pub const MESH_TRUENESS_VERTICES: usize = 300_000;
+
+/// [`measure`] for a mesh's vertices: the distances of an even stride of at most
+/// [`MESH_TRUENESS_VERTICES`], the coverage of every vertex (a stride would leave gaps wider
+/// than the coverage radius between the vertices it keeps).
+pub fn measure_mesh(
+    vertices: &[Point3<f64>],
+    truth: &TriangleMesh,
+    seen: &TriangleMesh,
+    measurable: &TriangleMesh,
+) -> Measures {
+    let stride = vertices.len().div_ceil(MESH_TRUENESS_VERTICES).max(1);
+    let sample: Vec<Point3<f64>> = vertices.iter().step_by(stride).copied().collect();
+    measure_points(&sample, vertices, truth, (seen, measurable))
+}
+
+/// Trueness of `sample`, coverage of `all` (placed, and as the best fit aligns `sample`).
+fn measure_points(
+    sample: &[Point3<f64>],
+    all: &[Point3<f64>],
+    truth: &TriangleMesh,
+    (seen, measurable): (&TriangleMesh, &TriangleMesh),
+) -> Measures {
+    let options = TruenessOptions::default();
+    let mut placed = trueness_with_coverage(sample, truth, Some(seen), &options);
+    let mut fitted = trueness_with_coverage(
+        sample,
         truth,
         Some(seen),
         &TruenessOptions {
@@ -195,10 +223,15 @@ pub fn measure(
             ..Default::default()
         },
     );
+    if sample.len() != all.len() {
+        placed.coverage = coverage(all, seen, &options);
+        let aligned: Vec<Point3<f64>> = all.iter().map(|p| fitted.alignment * p).collect();
+        fitted.coverage = coverage(&aligned, seen, &options);
+    }
     Measures {
         placed,
         fitted,
-        coverage_of_measurable,
+        coverage_of_measurable: coverage(all, measurable, &options),
     }
 }
 

@@ -7,12 +7,11 @@ use crate::contract::{self, host_fields, tsdf as shader, BindingKind as K};
 use crate::{gpu, Error};
 
 /// The buffers the host binds, by the shader's names, in the order [`TsdfKernel`] passes them.
-pub(crate) const BINDS: [(&str, K); 6] = [
+pub(crate) const BINDS: [(&str, K); 5] = [
     ("tp", K::Uniform),
     ("block_coords", K::StorageRead),
-    ("depth", K::StorageRead),
-    ("pixel_weight", K::StorageRead),
-    ("pixel_cosine", K::StorageRead),
+    ("pixel_point", K::StorageRead),
+    ("pixel_normal", K::StorageRead),
     ("voxels", K::StorageReadWrite),
 ];
 const _: () = contract::assert_bindings(shader::BINDINGS, &BINDS);
@@ -75,7 +74,11 @@ impl TsdfKernel {
         voxels: &mut [[f32; 2]],
     ) -> Result<(), Error> {
         let limit = ctx.max_binding_bytes() as usize;
-        let largest_image = images.iter().map(|i| 4 * i.depth.len()).max().unwrap_or(0);
+        let largest_image = images
+            .iter()
+            .map(|i| 16 * i.points.len())
+            .max()
+            .unwrap_or(0);
         if largest_image > limit {
             return Err(Error::TooLarge(format!(
                 "a range image of {largest_image} bytes, over the device's {limit}-byte binding"
@@ -83,13 +86,12 @@ impl TsdfKernel {
         }
         let chunk_blocks = (limit / (8 * BLOCK_VOXELS)).max(1);
         ctx.checked("TSDF integration on the GPU", || {
-            let uploaded: Vec<[wgpu::Buffer; 3]> = images
+            let uploaded: Vec<[wgpu::Buffer; 2]> = images
                 .iter()
                 .map(|im| {
                     [
-                        gpu::storage_init(ctx, bytemuck::cast_slice(&im.depth), "depth"),
-                        gpu::storage_init(ctx, bytemuck::cast_slice(&im.weight), "pixel weight"),
-                        gpu::storage_init(ctx, bytemuck::cast_slice(&im.cosine), "pixel cosine"),
+                        gpu::storage_init(ctx, bytemuck::cast_slice(&im.points), "pixel points"),
+                        gpu::storage_init(ctx, bytemuck::cast_slice(&im.normals), "pixel normals"),
                     ]
                 })
                 .collect();
@@ -102,7 +104,7 @@ impl TsdfKernel {
                 let mut encoder = ctx.device.create_command_encoder(&Default::default());
                 // One uniform per image, all dispatches in one submission.
                 let mut uniforms = Vec::with_capacity(images.len());
-                for (im, [depth, weight, cosine]) in images.iter().zip(&uploaded) {
+                for (im, [points, normals]) in images.iter().zip(&uploaded) {
                     let t = im.t_cam_volume;
                     let d = im.distortion;
                     let params = TsdfParams {
@@ -123,7 +125,7 @@ impl TsdfKernel {
                         &self.layout,
                         shader::BINDINGS,
                         &BINDS,
-                        [u, &coords, depth, weight, cosine, &vox],
+                        [u, &coords, points, normals, &vox],
                     );
                     gpu::dispatch(ctx, &mut encoder, &self.pipeline, &bind, count as u32);
                 }

@@ -18,8 +18,9 @@ pub use gpu::TsdfKernel;
 pub const BLOCK_EDGE: u32 = shader::BLOCK_EDGE;
 /// Voxels in a block.
 pub const BLOCK_VOXELS: usize = shader::BLOCK_VOXELS as usize;
-/// Least incidence cosine of a pixel that speaks for its own footprint beside a hole.
-pub const NEAREST_MIN_COSINE: f32 = shader::NEAREST_MIN_COSINE;
+/// Least incidence cosine of a pixel whose tangent plane is carried beyond a full four of seen
+/// pixels (into a hole, or filled into one by the host).
+pub const EXTRAPOLATION_MIN_COSINE: f32 = shader::EXTRAPOLATION_MIN_COSINE;
 
 /// One camera's range image and model, as the kernel takes them.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,19 +29,43 @@ pub struct RangeImage {
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
-    /// Per pixel, the depth (z in the camera frame, mm) seen there; 0 where none.
-    pub depth: Vec<f32>,
-    /// Per pixel, the measurement's weight (0 where none).
-    pub weight: Vec<f32>,
-    /// Per pixel, the cosine of the angle between the surface normal and the line of sight
-    /// (turns the depth difference into a distance along the normal).
-    pub cosine: Vec<f32>,
+    /// Per pixel, row by row: the point seen there, camera frame (mm), and the measurement's
+    /// weight in the fourth place (0 where nothing was seen).
+    pub points: Vec<[f32; 4]>,
+    /// Per pixel: the point's unit surface normal, camera frame, towards the camera, and the
+    /// cosine of its incidence (normal against the line of sight) in the fourth place.
+    pub normals: Vec<[f32; 4]>,
     /// fx, fy, cx, cy (px).
     pub intrinsics: [f32; 4],
     /// k1, k2, p1, p2, k3.
     pub distortion: [f32; 5],
     /// `T_cam_volume`: volume coordinates into the camera frame, rows [r0 r1 r2 t] (mm).
     pub t_cam_volume: [[f32; 4]; 3],
+}
+
+impl RangeImage {
+    /// An image of `width` × `height` pixels that saw nothing yet.
+    pub fn empty(width: u32, height: u32) -> Self {
+        let pixels = width as usize * height as usize;
+        Self {
+            width,
+            height,
+            points: vec![[0.0; 4]; pixels],
+            normals: vec![[0.0; 4]; pixels],
+            intrinsics: [0.0; 4],
+            distortion: [0.0; 5],
+            t_cam_volume: [
+                [1.0, 0.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ],
+        }
+    }
+
+    /// Whether pixel `k` saw something.
+    pub fn seen(&self, k: usize) -> bool {
+        self.points[k][3] > 0.0
+    }
 }
 
 /// The volume's layout and the fusion's limits.
@@ -62,17 +87,13 @@ pub struct VolumeSpec {
 /// Checks one range image against the volume.
 fn check(image: &RangeImage, blocks: &[[i32; 4]], voxels: &[[f32; 2]]) -> Result<(), Error> {
     let pixels = image.width as usize * image.height as usize;
-    if image.depth.len() != pixels
-        || image.weight.len() != pixels
-        || image.cosine.len() != pixels
-        || pixels == 0
-    {
+    if image.points.len() != pixels || image.normals.len() != pixels || pixels == 0 {
         return Err(Error::Input(format!(
-            "range image {}x{} with {} depths and {} weights",
+            "range image {}x{} with {} points and {} normals",
             image.width,
             image.height,
-            image.depth.len(),
-            image.weight.len()
+            image.points.len(),
+            image.normals.len()
         )));
     }
     if voxels.len() != blocks.len() * BLOCK_VOXELS {

@@ -18,8 +18,11 @@ pub struct SimRecord {
     pub format: String,
     /// The jaw.
     pub jaw: Jaw,
-    /// The seed of the arch, the noise and the stage faults.
+    /// The seed of the arch.
     pub seed: u64,
+    /// The seed of the image noise and the stage's random faults (absent: `seed`'s).
+    #[serde(default)]
+    pub capture_seed: Option<u64>,
     /// The rig preset's name.
     pub preset: Option<String>,
     /// Cameras of the rig.

@@ -35,8 +35,11 @@ pub struct SimScanConfig {
     pub jaw: Jaw,
     /// Views spread evenly along the arch (ignored when `targets_mm` is set).
     pub views: usize,
-    /// Seed of the arch, the noise and the stage's faults.
+    /// Seed of the arch.
     pub seed: u64,
+    /// Seed of the capture: the image noise and the stage's random faults (lost steps); a
+    /// second scan of the same arch on the same scanner takes another.
+    pub capture_seed: u64,
     /// Rig preset.
     pub preset: Preset,
     /// Number of cameras.
@@ -56,13 +59,14 @@ pub struct SimScanConfig {
 }
 
 impl SimScanConfig {
-    /// Defaults: Arch3D's Gray code + 8-step phase shift, the modern rig with two cameras,
+    /// Defaults (the capture seeded as the arch): Arch3D's Gray code + 8-step phase shift, the modern rig with two cameras,
     /// every effect at its default strength, a stage with its default faults.
     pub fn new(jaw: Jaw, views: usize, seed: u64) -> Self {
         Self {
             jaw,
             views,
             seed,
+            capture_seed: seed,
             preset: Preset::Modern,
             cameras: 2,
             effects: Effects::default(),
@@ -163,13 +167,13 @@ pub fn sim_scanner<'s>(
     faults: StageFaults,
     threads: usize,
 ) -> Result<SimScanner<'s>> {
-    let stage = SimStage::new(calibration, faults, config.seed);
+    let stage = SimStage::new(calibration, faults, config.capture_seed);
     SimScanner::new(
         scene,
         rig.clone(),
         config.effects.clone(),
         stage,
-        config.seed,
+        config.capture_seed,
         threads,
     )
 }
@@ -317,6 +321,7 @@ pub fn simulate_scan(
             format: SimRecord::FORMAT.into(),
             jaw: config.jaw,
             seed: config.seed,
+            capture_seed: Some(config.capture_seed),
             preset: Preset::ALL
                 .iter()
                 .find(|(_, p)| *p == config.preset)

@@ -38,8 +38,10 @@ const PLATE: f32 = 0.35;
 pub struct StageTargetConfig {
     /// The arch the stage is calibrated for (its crowns set the plane in focus).
     pub jaw: Jaw,
-    /// Seed of the arch (as `sim scan`'s) and of the noise.
+    /// Seed of the arch (as `sim scan`'s) and of the board's marks.
     pub seed: u64,
+    /// Seed of the image noise and the stage's random faults (as `sim scan`'s).
+    pub capture_seed: u64,
     /// Rig preset.
     pub preset: Preset,
     /// Number of cameras.
@@ -62,6 +64,7 @@ impl StageTargetConfig {
         Self {
             jaw,
             seed,
+            capture_seed: seed,
             preset: scan.preset,
             cameras: scan.cameras,
             effects: scan.effects,
@@ -121,7 +124,7 @@ pub fn simulate_stage_target(
         lost_step_rate: 0.0,
         ..config.faults.clone()
     };
-    let mut stage = SimStage::new(nominal.clone(), faults, config.seed);
+    let mut stage = SimStage::new(nominal.clone(), faults, config.capture_seed);
     stage.set_plate(Plate::Lower)?;
     stage.set_tilt(0.0)?;
 
@@ -172,7 +175,7 @@ pub fn simulate_stage_target(
                 &t_board_cam,
                 (&device.model, &rays[c]),
                 &config.effects,
-                (config.seed, &[k as u64, c as u64]),
+                (config.capture_seed, &[k as u64, c as u64]),
                 threads,
             );
             let name = format!("pos_{k:03}/{}.png", device.name);
