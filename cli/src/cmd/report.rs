@@ -29,6 +29,10 @@ pub(crate) struct TruenessArgs {
     /// A reference point counts as covered within this distance, mm.
     #[arg(long, default_value_t = 0.1)]
     coverage_radius: f64,
+    /// Leave out the points whose nearest reference point lies within this distance of the
+    /// reference's open edge, mm (scan against scan: where one reached farther than the other).
+    #[arg(long)]
+    exclude_boundary: Option<f64>,
     /// Output JSON report.
     #[arg(short, long)]
     output: PathBuf,
@@ -101,7 +105,28 @@ fn report_trueness(a: TruenessArgs) -> Result<()> {
         )));
     }
     let reference = load_reference(&a.reference)?;
-    let points = load_points(&a.input)?;
+    let mut points = load_points(&a.input)?;
+    if let Some(margin) = a.exclude_boundary {
+        if !(margin >= 0.0 && margin.is_finite()) {
+            return Err(Error::Usage(format!(
+                "--exclude-boundary must be a distance in mm, found {margin}"
+            )));
+        }
+        let (kept, left_out) =
+            arch3d_engine::report::away_from_boundary(&points, &reference, margin);
+        println!(
+            "{left_out} of {} points left out: their nearest reference point lies within {margin} mm of its boundary",
+            points.len()
+        );
+        if kept.is_empty() {
+            return Err(Error::invalid(
+                &a.input,
+                "vertex",
+                "no point away from the reference's boundary",
+            ));
+        }
+        points = kept;
+    }
     let options = TruenessOptions {
         best_fit: a.best_fit,
         coverage_radius_mm: a.coverage_radius,

@@ -9,6 +9,7 @@ use std::collections::HashMap;
 
 use nalgebra::{Point3, Vector3};
 
+use super::cellhash::CellMap;
 use super::volume::Volume;
 use crate::mesh::TriangleMesh;
 
@@ -58,7 +59,7 @@ fn add(c: [i32; 3], d: [i32; 3]) -> [i32; 3] {
 /// The surface of `volume` where every voxel involved has at least `min_weight`.
 pub fn extract_surface(volume: &Volume, min_weight: f32) -> SurfaceMesh {
     let seen = |c: [i32; 3]| volume.voxel(c).filter(|v| v[1] >= min_weight);
-    let mut cell_vertex: HashMap<[i32; 3], u32> = HashMap::new();
+    let mut cell_vertex: CellMap<u32> = CellMap::default();
     let mut out = SurfaceMesh::default();
     // Each cell once, by its lowest corner. A corner truncated at ±1 lies a truncation or
     // more from the surface, farther than a cell's diagonal (the truncation is several

@@ -1,10 +1,9 @@
 //! The sparse TSDF volume: 8×8×8-voxel blocks allocated only where some point's truncation
 //! band reaches, found by block coordinates, held to a memory budget.
 
-use std::collections::HashMap;
-
 use arch3d_kernels::tsdf::{VolumeSpec, BLOCK_EDGE, BLOCK_VOXELS};
 
+use super::cellhash::CellMap;
 use crate::{Error, Result};
 
 /// Bytes one voxel takes (tsdf and weight, f32 each).
@@ -19,7 +18,7 @@ pub struct Volume {
     pub blocks: Vec<[i32; 4]>,
     /// (tsdf, weight) per voxel, block after block, x fastest within a block.
     pub voxels: Vec<[f32; 2]>,
-    index: HashMap<[i32; 3], u32>,
+    index: CellMap<u32>,
 }
 
 /// The block holding voxel cell `c`, and the voxel's index within it.
@@ -46,7 +45,7 @@ impl Volume {
         }
         let block_mm = spec.voxel * BLOCK_EDGE as f32;
         let max_blocks = budget_bytes / (BLOCK_VOXELS * VOXEL_BYTES);
-        let mut index: HashMap<[i32; 3], u32> = HashMap::new();
+        let mut index: CellMap<u32> = CellMap::default();
         let mut blocks = Vec::new();
         for p in points {
             // The band around p spans at most two blocks per axis (truncation < block side).
