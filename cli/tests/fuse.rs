@@ -35,3 +35,57 @@ fn fuse_refuses_an_unknown_format_and_a_folder_without_views() {
     assert!(err.contains(d) && err.contains("capture.json"), "{err}");
     assert!(!std::path::Path::new(&stl).exists());
 }
+
+/// `arch3d report drift` with teeth on one side of the arch only: refused naming the teeth
+/// file and its `teeth` field, with the exit code of bad input, and no report written.
+#[test]
+fn drift_refuses_teeth_of_one_side_only() {
+    use arch3d_engine::mesh::TriangleMesh;
+    use nalgebra::Point3;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut sheet = TriangleMesh::default();
+    sheet.vertices = vec![
+        Point3::new(-30.0, -10.0, 0.0),
+        Point3::new(30.0, -10.0, 0.0),
+        Point3::new(30.0, 10.0, 0.0),
+        Point3::new(-30.0, 10.0, 0.0),
+    ];
+    sheet.triangles = vec![[0, 1, 2], [0, 2, 3]];
+    let stl = dir.path().join("sheet.stl");
+    sheet.write_stl(&stl).expect("stl");
+    let teeth = dir.path().join("teeth.json");
+    let tooth = |fdi: u32, x: f64| {
+        format!(
+            r#"{{"fdi": {fdi}, "kind": "molar", "centre_mm": [{x}, 0.0, 0.0], "size_mm": [10.0, 10.0, 7.0]}}"#
+        )
+    };
+    std::fs::write(
+        &teeth,
+        format!(
+            r#"{{"format": "arch3d-teeth/1", "teeth": [{}, {}, {}]}}"#,
+            tooth(34, -15.0),
+            tooth(35, -20.0),
+            tooth(36, -25.0)
+        ),
+    )
+    .expect("teeth");
+    let out = dir.path().join("drift.json");
+    let s = |p: &std::path::Path| p.to_str().expect("utf-8").to_string();
+    let (code, err) = run(&[
+        "report",
+        "drift",
+        &s(&stl),
+        "--reference",
+        &s(&stl),
+        "--teeth",
+        &s(&teeth),
+        "-o",
+        &s(&out),
+    ]);
+    assert_eq!(code, 3, "{err}");
+    assert!(
+        err.contains("teeth.json") && err.contains("teeth") && err.contains("quadrants"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}

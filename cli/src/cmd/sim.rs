@@ -520,11 +520,15 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let t = Instant::now();
     let seen = TriangleMesh::load(&a.output.join("truth").join("seen.ply"))?;
     let measurable = TriangleMesh::load(&a.output.join("truth").join("measurable.ply"))?;
-    let measures = scan::measure(&merged, &sim.arch.mesh, &seen, &measurable);
+    let measures = scan::measure(
+        &scan::positions(&merged),
+        &sim.arch.mesh,
+        &seen,
+        &measurable,
+    );
     let (placed_t, fitted) = (&measures.placed, &measures.fitted);
     let coverage_measurable = measures.coverage_of_measurable;
-    let mesh_measures =
-        scan::measure_mesh(&surface.mesh.vertices, &sim.arch.mesh, &seen, &measurable);
+    let mesh_measures = scan::measure(&surface.mesh.vertices, &sim.arch.mesh, &seen, &measurable);
     let report_s = t.elapsed().as_secs_f64();
     let mesh_files = vec![
         a.output.join("arch.stl"),

@@ -174,35 +174,29 @@ pub struct Measures {
 
 /// Measures `points` (arch frame, mm) against the reference mesh `truth`; coverage is of
 /// `seen` (the surface the views saw) and of `measurable` (the surface a scan can measure).
+/// The distances are those of an even stride of at most [`TRUENESS_POINTS`] points, the
+/// coverage that of every point (a stride would leave gaps wider than the coverage radius).
 pub fn measure(
-    points: &[CloudPoint],
+    points: &[Point3<f64>],
     truth: &TriangleMesh,
     seen: &TriangleMesh,
     measurable: &TriangleMesh,
 ) -> Measures {
-    let points: Vec<Point3<f64>> = points
-        .iter()
-        .map(|p| Point3::new(p.position[0], p.position[1], p.position[2]).cast())
-        .collect();
-    measure_points(&points, &points, truth, (seen, measurable))
+    let stride = points.len().div_ceil(TRUENESS_POINTS).max(1);
+    let sample: Vec<Point3<f64>> = points.iter().step_by(stride).copied().collect();
+    measure_points(&sample, points, truth, (seen, measurable))
 }
 
-/// Vertices of a mesh whose trueness statistics are taken (an even stride of a larger mesh):
+/// Points whose trueness statistics are taken (an even stride of a larger cloud or mesh):
 /// 300,000 distances fix an RMS to a fraction of a percent.
-pub const MESH_TRUENESS_VERTICES: usize = 300_000;
+pub const TRUENESS_POINTS: usize = 300_000;
 
-/// [`measure`] for a mesh's vertices: the distances of an even stride of at most
-/// [`MESH_TRUENESS_VERTICES`], the coverage of every vertex (a stride would leave gaps wider
-/// than the coverage radius between the vertices it keeps).
-pub fn measure_mesh(
-    vertices: &[Point3<f64>],
-    truth: &TriangleMesh,
-    seen: &TriangleMesh,
-    measurable: &TriangleMesh,
-) -> Measures {
-    let stride = vertices.len().div_ceil(MESH_TRUENESS_VERTICES).max(1);
-    let sample: Vec<Point3<f64>> = vertices.iter().step_by(stride).copied().collect();
-    measure_points(&sample, vertices, truth, (seen, measurable))
+/// The positions of `points`, for [`measure`].
+pub fn positions(points: &[CloudPoint]) -> Vec<Point3<f64>> {
+    points
+        .iter()
+        .map(|p| Point3::new(p.position[0], p.position[1], p.position[2]).cast())
+        .collect()
 }
 
 /// Trueness of `sample`, coverage of `all` (placed, and as the best fit aligns `sample`).
