@@ -18,6 +18,34 @@ pub struct TriangleMesh {
 }
 
 impl TriangleMesh {
+    /// A height field over an `nx` × `ny` vertex grid `step_mm` apart from `origin` (x, y),
+    /// each square split in two, counter-clockwise seen from +z: a test surface.
+    pub fn height_field(
+        (nx, ny): (usize, usize),
+        step_mm: f64,
+        origin: [f64; 2],
+        height: impl Fn(f64, f64) -> f64,
+    ) -> Self {
+        let mut m = Self::default();
+        for j in 0..ny {
+            for i in 0..nx {
+                let (x, y) = (
+                    origin[0] + step_mm * i as f64,
+                    origin[1] + step_mm * j as f64,
+                );
+                m.vertices.push(Point3::new(x, y, height(x, y)));
+            }
+        }
+        for j in 0..ny.saturating_sub(1) {
+            for i in 0..nx.saturating_sub(1) {
+                let (k, n) = ((j * nx + i) as u32, nx as u32);
+                m.triangles.push([k, k + 1, k + n + 1]);
+                m.triangles.push([k, k + n + 1, k + n]);
+            }
+        }
+        m
+    }
+
     /// The corners of triangle `t`.
     pub fn corners(&self, t: usize) -> [Point3<f64>; 3] {
         let [a, b, c] = self.triangles[t];

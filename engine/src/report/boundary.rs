@@ -105,21 +105,7 @@ mod tests {
     /// are kept, points past the edge left out.
     #[test]
     fn the_rim_of_a_sheet_is_near_its_boundary() {
-        let mut m = TriangleMesh::default();
-        let n = 11;
-        for j in 0..n {
-            for i in 0..n {
-                m.vertices.push(Point3::new(i as f64, j as f64, 0.0));
-            }
-        }
-        for j in 0..n - 1 {
-            for i in 0..n - 1 {
-                let k = (j * n + i) as u32;
-                let n = n as u32;
-                m.triangles.push([k, k + 1, k + n + 1]);
-                m.triangles.push([k, k + n + 1, k + n]);
-            }
-        }
+        let m = TriangleMesh::height_field((11, 11), 1.0, [0.0, 0.0], |_, _| 0.0);
         let flags = near_boundary(&m, 1.5);
         let inner = flags.iter().filter(|f| !**f).count();
         // Squares 2..8 on each axis have no corner within 1.5 of the rim (corners 2..8).

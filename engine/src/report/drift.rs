@@ -174,25 +174,9 @@ mod tests {
     use super::*;
     use nalgebra::{Isometry3, Vector3};
 
-    /// A flat 60 × 20 mm sheet of 2 × 2 mm squares, z = 0.01·x² (curved, so a fit is fixed).
+    /// A 60 × 20 mm sheet of 2 × 2 mm squares, z = 0.01·(x² + y²) (curved, so a fit is fixed).
     fn sheet() -> TriangleMesh {
-        let mut m = TriangleMesh::default();
-        let (nx, ny) = (31, 11);
-        for j in 0..ny {
-            for i in 0..nx {
-                let (x, y) = (-30.0 + 2.0 * i as f64, -10.0 + 2.0 * j as f64);
-                m.vertices.push(Point3::new(x, y, 0.01 * (x * x + y * y)));
-            }
-        }
-        for j in 0..ny - 1 {
-            for i in 0..nx - 1 {
-                let k = (j * nx + i) as u32;
-                let n = nx as u32;
-                m.triangles.push([k, k + 1, k + n + 1]);
-                m.triangles.push([k, k + n + 1, k + n]);
-            }
-        }
-        m
+        TriangleMesh::height_field((31, 11), 2.0, [-30.0, -10.0], |x, y| 0.01 * (x * x + y * y))
     }
 
     /// A scan bent about the midline by a known angle: fitted on one side, the other side's

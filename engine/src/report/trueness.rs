@@ -572,24 +572,9 @@ mod tests {
 
     /// A bumpy 20 × 20 mm sheet of 800 triangles.
     fn sheet() -> TriangleMesh {
-        let mut m = TriangleMesh::default();
-        let n = 21;
-        for j in 0..n {
-            for i in 0..n {
-                let (x, y) = (i as f64, j as f64);
-                m.vertices
-                    .push(Point3::new(x, y, 0.3 * (x / 3.0).sin() * (y / 4.0).cos()));
-            }
-        }
-        for j in 0..n - 1 {
-            for i in 0..n - 1 {
-                let k = (j * n + i) as u32;
-                let n = n as u32;
-                m.triangles.push([k, k + 1, k + n + 1]);
-                m.triangles.push([k, k + n + 1, k + n]);
-            }
-        }
-        m
+        TriangleMesh::height_field((21, 21), 1.0, [0.0, 0.0], |x, y| {
+            0.3 * (x / 3.0).sin() * (y / 4.0).cos()
+        })
     }
 
     /// The nearest point by visiting every triangle.
