@@ -25,6 +25,7 @@ pub mod reconstruct;
 pub mod register;
 pub mod report;
 pub mod rig;
+pub mod robot;
 pub mod scan;
 pub mod solve;
 pub mod stage;

@@ -221,7 +221,9 @@ mod tests {
             "{} µm",
             1e3 * fitted_left.at.rms_mm
         );
-        assert_eq!(drift_file(&sides).sides.len(), 2);
+        let file = drift_file(&sides);
+        assert_eq!(file.sides.len(), 2);
+        assert_eq!(crate::formats::tests::round_trip(&file), file);
         let missing = cross_arch_drift(&grid, &reference, &teeth[..5]);
         assert!(missing.is_err());
     }

@@ -1,0 +1,12 @@
+//! The 2+1 DOF implant-guidance robot (Arch3D §5): its four-bar linkage (`fourbar.rs`,
+//! Freudenstein's equation, both assembly branches, dead centres) and its kinematics on the
+//! slider stage (`kinematics.rs`: joints to drill axis and back); its description file
+//! (`file.rs`, `arch3d-robot/1`).
+
+pub mod file;
+pub mod fourbar;
+pub mod kinematics;
+
+pub use file::{LimitsJson, RobotFile, ToolJson};
+pub use fourbar::{FourBar, FourBarFault};
+pub use kinematics::{Axis, Joints, Limits, Robot, Tool, Unreachable};
