@@ -1,6 +1,7 @@
-//! `arch3d fuse` through the binary on bad input: an unknown mesh
-//! format and a folder without views are refused before any work, naming the path and what is
-//! wrong, with the exit code of their class, and nothing is written.
+//! `arch3d fuse`, `report drift` and `plan check` through the binary on bad input: an unknown
+//! mesh format and a folder without views, teeth of one side, a plan that breaks a margin or
+//! has its apex above the entry are refused naming the path and what is wrong, with the exit
+//! code of their class, and nothing is written.
 
 use std::process::Command;
 
@@ -88,4 +89,40 @@ fn drift_refuses_teeth_of_one_side_only() {
         "{err}"
     );
     assert!(!out.exists());
+}
+
+/// `arch3d plan check`: a plan that keeps its margins passes and prints its clearances; one
+/// whose implant comes too near the canal is refused naming the plan, the implant, the
+/// distance and the canal; a plan with its apex above the entry is refused naming the field.
+#[test]
+fn plan_check_enforces_the_margins() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let write = |name: &str, apex_z: f64, length: f64| {
+        let path = dir.path().join(name);
+        std::fs::write(
+            &path,
+            format!(
+                r#"{{"format": "arch3d-plan/1", "jaw": "lower",
+                "implants": [{{"fdi": 36, "entry_mm": [0, 0, 0], "apex_mm": [0, 0, {apex_z}],
+                               "diameter_mm": 4, "length_mm": {length}}}],
+                "anatomy": {{"canal_mm": [[-20, 0, -16], [20, 0, -16]], "canal_radius_mm": 1.5}}}}"#
+            ),
+        )
+        .expect("plan");
+        path.to_str().expect("utf-8").to_string()
+    };
+    let (code, err) = run(&["plan", "check", &write("ok.json", -10.0, 10.0)]);
+    assert_eq!(code, 0, "{err}");
+    let (code, err) = run(&["plan", "check", &write("deep.json", -12.0, 12.0)]);
+    assert_eq!(code, 3, "{err}");
+    assert!(
+        err.contains("deep.json")
+            && err.contains("implants[0]")
+            && err.contains("0.50 mm")
+            && err.contains("mandibular canal"),
+        "{err}"
+    );
+    let (code, err) = run(&["plan", "check", &write("up.json", 10.0, 10.0)]);
+    assert_eq!(code, 3, "{err}");
+    assert!(err.contains("implants[0].apex_mm"), "{err}");
 }

@@ -20,6 +20,7 @@ pub mod json_fields;
 pub mod mesh;
 pub mod opencv;
 pub mod patterns;
+pub mod plan;
 pub mod ply;
 pub mod reconstruct;
 pub mod register;

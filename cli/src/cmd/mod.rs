@@ -6,6 +6,7 @@ mod bench;
 mod calibrate;
 mod fuse;
 mod patterns;
+mod plan;
 mod reconstruct;
 mod register;
 mod report;
@@ -58,6 +59,9 @@ enum Command {
     /// Reports on reconstructions.
     #[command(subcommand)]
     Report(report::ReportCommand),
+    /// Implant plans.
+    #[command(subcommand)]
+    Plan(plan::PlanCommand),
     /// The simulated scanner.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -79,6 +83,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Fuse(a) => fuse::fuse(a),
         Command::Scan(a) => fuse::scan_command(a),
         Command::Report(c) => report::run(c),
+        Command::Plan(c) => plan::run(c),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),
     }
