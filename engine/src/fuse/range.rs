@@ -273,4 +273,32 @@ mod tests {
         fill_holes(&mut grazing, 2, 1);
         assert!(!grazing.seen(1));
     }
+
+    /// On a tilted plane seen through a speckle of holes, the refined normal is the plane's,
+    /// turned towards the camera, with its incidence cosine.
+    #[test]
+    fn refined_normals_are_the_planes() {
+        let (w, h) = (20u32, 20u32);
+        let mut image = RangeImage::empty(w, h);
+        image.intrinsics = [2500.0, 2500.0, 10.0, 10.0];
+        for v in 0..h as usize {
+            for u in 0..w as usize {
+                if (u * 7 + v * 3) % 5 == 0 {
+                    continue;
+                }
+                let (x, y) = (0.02 * u as f32, 0.02 * v as f32);
+                image.points[v * w as usize + u] = [x, y, 50.0 + 0.5 * x + 0.2 * y, 1.0];
+            }
+        }
+        refine_normals(&mut image, 2);
+        let n = Vector3::new(0.5f32, 0.2, -1.0).normalize();
+        let k = 10 * w as usize + 11;
+        let got = image.normals[k];
+        assert!(
+            (Vector3::new(got[0], got[1], got[2]) - n).norm() < 1e-4,
+            "{got:?}"
+        );
+        let p = Vector3::new(image.points[k][0], image.points[k][1], image.points[k][2]);
+        assert!((got[3] - (-n.dot(&p) / p.norm())).abs() < 1e-4);
+    }
 }
