@@ -5,6 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use super::drive::Drive;
 use super::fourbar::{wrap, FourBar};
 use super::kinematics::{Limits, Robot, Tool};
 use crate::formats::{self, PoseRowMajor, Versioned};
@@ -36,6 +37,21 @@ pub struct LimitsJson {
     pub min_transmission_deg: f64,
 }
 
+/// The drive, as the file gives it (see [`Drive`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DriveJson {
+    /// Rod travel per motor step (mm).
+    pub mm_per_step: f64,
+    /// The rods' lever on the crank (mm).
+    pub lever_mm: f64,
+    /// Distance between the rods across the roll axis (mm).
+    pub spacing_mm: f64,
+    /// Crank angle with both rods at zero (degrees).
+    pub crank_home_deg: f64,
+    /// Encoder counts per turn.
+    pub encoder_counts_per_turn: u32,
+}
+
 /// `arch3d-robot/1`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotFile {
@@ -49,6 +65,8 @@ pub struct RobotFile {
     pub t_arch_robot_home: PoseRowMajor,
     /// Joint ranges and margins.
     pub limits: LimitsJson,
+    /// The motors, rods and encoders.
+    pub drive: DriveJson,
 }
 
 impl Versioned for RobotFile {
@@ -105,6 +123,29 @@ impl RobotFile {
                 format!("{}: between 0 and 90", l.min_transmission_deg),
             ));
         }
+        let dj = &self.drive;
+        for (name, v) in [
+            ("drive.mm_per_step", dj.mm_per_step),
+            ("drive.lever_mm", dj.lever_mm),
+            ("drive.spacing_mm", dj.spacing_mm),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(bad(name, format!("{v}: must be positive")));
+            }
+        }
+        if dj.encoder_counts_per_turn == 0 {
+            return Err(bad(
+                "drive.encoder_counts_per_turn",
+                "0: must be positive".into(),
+            ));
+        }
+        let drive = Drive {
+            mm_per_step: dj.mm_per_step,
+            lever_mm: dj.lever_mm,
+            spacing_mm: dj.spacing_mm,
+            crank_home_rad: dj.crank_home_deg.to_radians(),
+            encoder_counts_per_turn: dj.encoder_counts_per_turn,
+        };
         let t_arch_robot_home = self
             .t_arch_robot_home
             .to_isometry()
@@ -137,6 +178,21 @@ impl RobotFile {
             }
             psi_before = Some(psi);
         }
+        // The rods must reach every crank and roll in range (both ends of each suffice: the
+        // travel is monotonic in each within a quarter turn of home).
+        for crank in l.crank_deg {
+            for roll in l.roll_deg {
+                let (c, r) = (crank.to_radians(), roll.to_radians());
+                let reach = (c - drive.crank_home_rad).abs() < std::f64::consts::FRAC_PI_2
+                    && r.abs() < std::f64::consts::FRAC_PI_2;
+                if !reach {
+                    return Err(bad(
+                        "drive.crank_home_deg",
+                        format!("the rods cannot reach crank {crank}° and roll {roll}° (a quarter turn from home at most)"),
+                    ));
+                }
+            }
+        }
         Ok(Robot {
             four_bar: *f,
             tool: Tool {
@@ -145,6 +201,7 @@ impl RobotFile {
                 angle_rad: self.tool.angle_deg.to_radians(),
             },
             t_arch_robot_home,
+            drive,
             limits: Limits {
                 crank_rad: [lo, hi],
                 roll_rad: l.roll_deg.map(f64::to_radians),
@@ -185,6 +242,13 @@ mod tests {
                 slide_mm: [0.0, 120.0],
                 min_transmission_deg: 25.0,
             },
+            drive: DriveJson {
+                mm_per_step: 0.00025,
+                lever_mm: 15.0,
+                spacing_mm: 24.0,
+                crank_home_deg: 90.0,
+                encoder_counts_per_turn: 16384,
+            },
         }
     }
 
@@ -218,6 +282,9 @@ mod tests {
         let mut zero = file();
         zero.four_bar.crank_mm = 0.0;
         assert!(refused(zero).contains("four_bar.crank_mm"));
+        let mut far = file();
+        far.drive.crank_home_deg = -10.0;
+        assert!(refused(far).contains("drive.crank_home_deg"));
         let mut tight = file();
         tight.limits.crank_deg = [5.0, 150.0];
         let e = refused(tight);

@@ -10,6 +10,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::drive::Drive;
 use super::fourbar::{wrap, FourBar, FourBarFault};
 
 /// Where the drill's axis sits on the rocker.
@@ -98,6 +99,8 @@ pub struct Robot {
     pub tool: Tool,
     /// The robot's base in the arch frame with the stage at (0, 0).
     pub t_arch_robot_home: Isometry3<f64>,
+    /// The motors, rods and encoders.
+    pub drive: Drive,
     /// Joint ranges and margins.
     pub limits: Limits,
 }
@@ -237,6 +240,7 @@ pub(crate) mod tests {
                 angle_rad: 0.2,
             },
             t_arch_robot_home: Isometry3::translation(-20.0, 10.0, 60.0),
+            drive: crate::robot::drive::tests::drive(),
             limits: Limits {
                 // The rocker turns back near 20° and 225° of crank: 34° to 149° is one way.
                 crank_rad: [0.6, 2.6],
