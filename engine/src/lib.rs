@@ -8,6 +8,7 @@ pub mod bench;
 pub mod calib;
 pub mod camera;
 pub mod capture;
+pub(crate) mod cellhash;
 pub mod cloud;
 pub mod device;
 pub mod error;

@@ -2,7 +2,6 @@
 //! kernel, on the GPU or its mirror), weighted by decoding quality and incidence, and its zero
 //! level meshed (surface nets), islands removed.
 
-mod cellhash;
 mod range;
 mod surface;
 mod volume;

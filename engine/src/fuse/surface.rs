@@ -9,8 +9,8 @@ use std::collections::HashMap;
 
 use nalgebra::{Point3, Vector3};
 
-use super::cellhash::CellMap;
 use super::volume::Volume;
+use crate::cellhash::CellMap;
 use crate::mesh::TriangleMesh;
 
 /// A mesh with a normal and a quality (0..1: the cell's mean weight over the largest) per vertex.

@@ -3,7 +3,7 @@
 
 use arch3d_kernels::tsdf::{VolumeSpec, BLOCK_EDGE, BLOCK_VOXELS};
 
-use super::cellhash::CellMap;
+use crate::cellhash::CellMap;
 use crate::{Error, Result};
 
 /// Bytes one voxel takes (tsdf and weight, f32 each).

@@ -55,7 +55,7 @@ struct Grid {
     origin: Point3<f64>,
     cell: f64,
     dims: [usize; 3],
-    cells: std::collections::HashMap<usize, Vec<u32>>,
+    cells: crate::cellhash::FastMap<usize, Vec<u32>>,
 }
 
 impl Grid {
@@ -73,7 +73,7 @@ impl Grid {
             origin: lo,
             cell,
             dims,
-            cells: std::collections::HashMap::new(),
+            cells: Default::default(),
         };
         for (i, (a, b)) in boxes.iter().enumerate() {
             let (ia, ib) = (g.index(a), g.index(b));

@@ -1,6 +1,6 @@
-//! A fast hash for integer grid coordinates (blocks, cells). The standard SipHash resists
-//! crafted keys, which grid coordinates are not, and costs several times more: the volume's
-//! allocation and meshing look up tens of millions of coordinates.
+//! A fast hash for integer grid keys (fusion's blocks and cells, the trueness grids' cells). The
+//! standard SipHash resists crafted keys, which grid coordinates are not, and costs several
+//! times more: fusion and the reports look up tens of millions of them.
 
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
@@ -29,13 +29,25 @@ impl Hasher for CellHasher {
         self.write_u32(word as u32);
     }
 
+    fn write_u64(&mut self, word: u64) {
+        self.write_u32(word as u32);
+        self.write_u32((word >> 32) as u32);
+    }
+
+    fn write_usize(&mut self, word: usize) {
+        self.write_u64(word as u64);
+    }
+
     fn finish(&self) -> u64 {
         self.0
     }
 }
 
+/// A map with integer keys, hashed by [`CellHasher`].
+pub type FastMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
+
 /// A map keyed by grid coordinates.
-pub type CellMap<V> = HashMap<[i32; 3], V, BuildHasherDefault<CellHasher>>;
+pub type CellMap<V> = FastMap<[i32; 3], V>;
 
 #[cfg(test)]
 mod tests {
