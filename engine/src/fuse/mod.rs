@@ -142,15 +142,21 @@ pub fn fuse(
         bytes: volume.bytes(),
     });
     cancel.check()?;
-    let images = range_images(rig, views, options.fill_radius_px, compute.host_threads())?;
-    // One view's images at a time: the device holds one view's depth and weight at once.
-    for chunk in images.chunks(rig.cameras.len().max(1)) {
+    // One view's range images at a time (32 bytes a pixel: 84 MB for the modern rig's two
+    // cameras), built, integrated and dropped before the next view's.
+    let mut integrated = 0;
+    for view in views {
         cancel.check()?;
-        tsdf::integrate(compute, &spec, &volume.blocks, chunk, &mut volume.voxels)?;
+        let images = range_images(
+            rig,
+            std::slice::from_ref(view),
+            options.fill_radius_px,
+            compute.host_threads(),
+        )?;
+        tsdf::integrate(compute, &spec, &volume.blocks, &images, &mut volume.voxels)?;
+        integrated += images.len();
     }
-    progress(FuseProgress::Integrated {
-        images: images.len(),
-    });
+    progress(FuseProgress::Integrated { images: integrated });
     cancel.check()?;
     let mut surface = extract_surface(&volume, options.min_weight);
     remove_islands(&mut surface, options.island_share);
