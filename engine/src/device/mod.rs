@@ -6,10 +6,13 @@
 //! move command at once and reports its progress when asked.
 
 mod capture_loop;
+mod robot;
 
 pub use capture_loop::{
     capture_views, move_to, CaptureProgress, ScanPlan, StageMotion, ViewCapture,
 };
+
+pub use robot::{DepthCue, ImplantRobot, RobotStatus, RobotTarget};
 
 use crate::error::Result;
 use crate::image::GrayImage;

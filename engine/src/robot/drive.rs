@@ -20,6 +20,11 @@ pub struct Drive {
     pub crank_home_rad: f64,
     /// Encoder counts per turn, both encoders.
     pub encoder_counts_per_turn: u32,
+    /// The slider stage's travel per motor step, x and y (mm).
+    pub stage_mm_per_step: [f64; 2],
+    /// The crank and roll angles at encoder count zero (rad; the robot calibration finds the
+    /// crank's, the roll's is the mounting's roll and stays at zero).
+    pub encoder_zero_rad: [f64; 2],
 }
 
 /// Why joint angles have no motor steps.
@@ -58,14 +63,31 @@ impl Drive {
         self.joint_angles(steps.map(|n| n as f64 * self.mm_per_step))
     }
 
-    /// An encoder's count for angle `rad` (nearest).
-    pub fn encoder_count(&self, rad: f64) -> i64 {
-        (rad / std::f64::consts::TAU * f64::from(self.encoder_counts_per_turn)).round() as i64
+    /// The crank and roll encoders' nearest counts at crank θ and roll φ.
+    pub fn encoder_counts(&self, crank_rad: f64, roll_rad: f64) -> [i64; 2] {
+        let per_rad = f64::from(self.encoder_counts_per_turn) / std::f64::consts::TAU;
+        let angles = [crank_rad, roll_rad];
+        [0, 1].map(|k| ((angles[k] - self.encoder_zero_rad[k]) * per_rad).round() as i64)
     }
 
-    /// The angle an encoder count stands for (rad).
-    pub fn encoder_angle(&self, count: i64) -> f64 {
-        count as f64 * std::f64::consts::TAU / f64::from(self.encoder_counts_per_turn)
+    /// The crank and roll angles the encoders' counts stand for (rad).
+    pub fn encoder_angles(&self, counts: [i64; 2]) -> [f64; 2] {
+        [0, 1].map(|k| self.encoder_zero_rad[k] + counts[k] as f64 * self.encoder_rad_per_count())
+    }
+
+    /// The nearest stage steps to a stage position (mm, x and y).
+    pub fn stage_steps(&self, stage_mm: [f64; 2]) -> [i64; 2] {
+        [0, 1].map(|k| (stage_mm[k] / self.stage_mm_per_step[k]).round() as i64)
+    }
+
+    /// The stage position (mm) at step counts `steps`.
+    pub fn stage_mm(&self, steps: [i64; 2]) -> [f64; 2] {
+        [0, 1].map(|k| steps[k] as f64 * self.stage_mm_per_step[k])
+    }
+
+    /// One encoder count (rad).
+    pub fn encoder_rad_per_count(&self) -> f64 {
+        std::f64::consts::TAU / f64::from(self.encoder_counts_per_turn)
     }
 }
 
@@ -81,6 +103,8 @@ pub(crate) mod tests {
             spacing_mm: 24.0,
             crank_home_rad: 1.4,
             encoder_counts_per_turn: 4 * 4096,
+            stage_mm_per_step: [0.0025, 0.0025],
+            encoder_zero_rad: [0.01, 0.0],
         }
     }
 
@@ -100,7 +124,9 @@ pub(crate) mod tests {
             assert_eq!(d.steps(c, r), steps);
         }
         assert_eq!(d.joint_angles([20.0, 20.0]), Err(DriveFault::BeyondRods));
-        let count = d.encoder_count(0.5);
-        assert!((d.encoder_angle(count) - 0.5).abs() <= std::f64::consts::PI / 16384.0);
+        let counts = d.encoder_counts(0.5, -0.2);
+        let back = d.encoder_angles(counts);
+        let half_count = std::f64::consts::PI / 16384.0;
+        assert!((back[0] - 0.5).abs() <= half_count && (back[1] + 0.2).abs() <= half_count);
     }
 }

@@ -50,6 +50,11 @@ pub struct DriveJson {
     pub crank_home_deg: f64,
     /// Encoder counts per turn.
     pub encoder_counts_per_turn: u32,
+    /// The slider stage's travel per motor step, x and y (mm).
+    pub stage_mm_per_step: [f64; 2],
+    /// Crank and roll angles at encoder count zero (degrees; 0 when absent).
+    #[serde(default)]
+    pub encoder_zero_deg: [f64; 2],
 }
 
 /// `arch3d-robot/1`.
@@ -82,6 +87,37 @@ impl RobotFile {
         let file: Self = formats::read(path)?;
         file.robot(path)?;
         Ok(file)
+    }
+
+    /// The file that describes `robot` (angles in degrees).
+    pub fn of(robot: &Robot) -> Self {
+        let (d, l) = (&robot.drive, &robot.limits);
+        Self {
+            format: Self::FORMAT.into(),
+            four_bar: robot.four_bar,
+            tool: ToolJson {
+                along_mm: robot.tool.along_mm,
+                offset_mm: robot.tool.offset_mm,
+                angle_deg: robot.tool.angle_rad.to_degrees(),
+            },
+            t_arch_robot_home: PoseRowMajor::of(&robot.t_arch_robot_home),
+            limits: LimitsJson {
+                crank_deg: l.crank_rad.map(f64::to_degrees),
+                roll_deg: l.roll_rad.map(f64::to_degrees),
+                stage_mm: l.stage_mm,
+                slide_mm: l.slide_mm,
+                min_transmission_deg: l.min_transmission_rad.to_degrees(),
+            },
+            drive: DriveJson {
+                mm_per_step: d.mm_per_step,
+                lever_mm: d.lever_mm,
+                spacing_mm: d.spacing_mm,
+                crank_home_deg: d.crank_home_rad.to_degrees(),
+                encoder_counts_per_turn: d.encoder_counts_per_turn,
+                stage_mm_per_step: d.stage_mm_per_step,
+                encoder_zero_deg: d.encoder_zero_rad.map(f64::to_degrees),
+            },
+        }
     }
 
     /// The robot this file describes; errors name `path` and the field at fault: bars that
@@ -128,6 +164,8 @@ impl RobotFile {
             ("drive.mm_per_step", dj.mm_per_step),
             ("drive.lever_mm", dj.lever_mm),
             ("drive.spacing_mm", dj.spacing_mm),
+            ("drive.stage_mm_per_step[0]", dj.stage_mm_per_step[0]),
+            ("drive.stage_mm_per_step[1]", dj.stage_mm_per_step[1]),
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(bad(name, format!("{v}: must be positive")));
@@ -145,6 +183,8 @@ impl RobotFile {
             spacing_mm: dj.spacing_mm,
             crank_home_rad: dj.crank_home_deg.to_radians(),
             encoder_counts_per_turn: dj.encoder_counts_per_turn,
+            stage_mm_per_step: dj.stage_mm_per_step,
+            encoder_zero_rad: dj.encoder_zero_deg.map(f64::to_radians),
         };
         let t_arch_robot_home = self
             .t_arch_robot_home
@@ -248,6 +288,8 @@ mod tests {
                 spacing_mm: 24.0,
                 crank_home_deg: 90.0,
                 encoder_counts_per_turn: 16384,
+                stage_mm_per_step: [0.0025, 0.0025],
+                encoder_zero_deg: [0.0, 0.0],
             },
         }
     }
@@ -261,6 +303,10 @@ mod tests {
         formats::write(&path, &file()).expect("write");
         let back = RobotFile::load(&path).expect("load");
         assert_eq!(back, file());
+        let robot = back.robot(&path).expect("robot");
+        let again = RobotFile::of(&robot).robot(&path).expect("robot again");
+        assert!((again.tool.angle_rad - robot.tool.angle_rad).abs() < 1e-15);
+        assert_eq!(again.four_bar, robot.four_bar);
         let refused = |f: RobotFile| {
             let e = f.robot(&path).expect_err("refused");
             e.to_string()

@@ -149,6 +149,25 @@ impl Robot {
         })
     }
 
+    /// The joints the robot's counters and encoders stand for: the stage from its step
+    /// counters, crank and roll from the encoders.
+    pub fn joints_at(&self, stage_steps: [i64; 2], encoder_counts: [i64; 2]) -> Joints {
+        let [crank_rad, roll_rad] = self.drive.encoder_angles(encoder_counts);
+        Joints {
+            stage_mm: self.drive.stage_mm(stage_steps),
+            crank_rad,
+            roll_rad,
+        }
+    }
+
+    /// Whether `joints` are within every range (stage, crank, roll), naming the first not.
+    pub fn check_limits(&self, joints: &Joints) -> Result<(), Unreachable> {
+        within("stage x", joints.stage_mm[0], self.limits.stage_mm[0])?;
+        within("stage y", joints.stage_mm[1], self.limits.stage_mm[1])?;
+        within("crank", joints.crank_rad, self.limits.crank_rad)?;
+        within("roll", joints.roll_rad, self.limits.roll_rad)
+    }
+
     /// The joints that put the drill axis through `entry` along `direction` (arch frame),
     /// within every limit, and the slide's travel from its point on the rocker to the entry
     /// (mm). Of the two rolls that give a direction (φ and φ + π with the mirrored angle),

@@ -31,6 +31,29 @@ pub trait LeastSquares {
     }
 }
 
+/// Fills `jac` with the central-difference Jacobian of `residuals` at `x`, step `h` per
+/// parameter (for models too tangled to differentiate by hand, such as a closed linkage).
+pub fn numeric_jacobian(
+    residuals: &dyn Fn(&[f64], &mut [f64]),
+    x: &[f64],
+    h: f64,
+    jac: &mut DMatrix<f64>,
+) {
+    let m = jac.nrows();
+    let (mut plus, mut minus) = (vec![0.0; m], vec![0.0; m]);
+    let mut xs = x.to_vec();
+    for j in 0..x.len() {
+        xs[j] = x[j] + h;
+        residuals(&xs, &mut plus);
+        xs[j] = x[j] - h;
+        residuals(&xs, &mut minus);
+        xs[j] = x[j];
+        for i in 0..m {
+            jac[(i, j)] = (plus[i] - minus[i]) / (2.0 * h);
+        }
+    }
+}
+
 /// The loss applied to each observation's residual norm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Loss {
