@@ -17,8 +17,11 @@ pub struct ControlOptions {
     /// Most corrective moves after the first before a move is given up.
     pub max_corrections: usize,
     /// Largest difference between the encoders and where the steps sent should have put the
-    /// joints, beyond the backlash (rad): more is a following error.
+    /// joints, beyond the backlash (rad) …
     pub following_error_rad: f64,
+    /// … and beyond this share of the move (the drive's lever and pitch are known to a few
+    /// per cent until the loop closes): more is a following error.
+    pub following_error_share: f64,
     /// Most polls one move may take.
     pub max_polls: usize,
     /// The stage's last stretch is always travelled upwards by at least this many steps.
@@ -35,8 +38,9 @@ pub struct ControlOptions {
 }
 
 impl Default for ControlOptions {
-    /// Eight corrections; a following error at 0.5° (the backlash alone is 0.08°, a lost step
-    /// 1e-5 rad: half a degree is a jam or a slipped coupling, not the drive's own errors);
+    /// Eight corrections; a following error at 0.5° and 5 % of the move (the backlash alone is
+    /// 0.08°, a lost step 1e-5 rad, a drive 1 % off 0.4° over a 40° move: beyond that it is a
+    /// jam or a slipped coupling, not the drive's own errors);
     /// 20 000 polls; a 1 mm stage approach (five times its backlash); 80 steps of rod backlash
     /// (the simulated worm's 0.02 mm); Near at 1 mm; the pose held to 2 counts; 5 polls to
     /// settle.
@@ -44,6 +48,7 @@ impl Default for ControlOptions {
         Self {
             max_corrections: 8,
             following_error_rad: 0.5f64.to_radians(),
+            following_error_share: 0.05,
             max_polls: 20_000,
             stage_approach_steps: 400,
             backlash_steps: [80, 80],
@@ -197,8 +202,10 @@ impl<'a> Controller<'a> {
             let encoder = self.robot.drive.encoder_angles(s.encoder_counts);
             for (k, name) in [(0, "crank"), (1, "roll")] {
                 let expected = start_encoder[k] + model[k] - start_model[k];
-                let limit = self.options.following_error_rad + slack[k];
                 let moved = (model[k] - start_model[k]).abs();
+                let limit = self.options.following_error_rad
+                    + slack[k]
+                    + self.options.following_error_share * moved;
                 if s.encoder_counts[k] == start.encoder_counts[k] && moved > limit {
                     return Err(self.halt(format!(
                         "the {name} encoder stopped counting: the steps sent turn it {:.3}° and it reads no change",

@@ -8,6 +8,7 @@ pub mod files;
 pub mod optics;
 pub mod rig;
 pub mod rng;
+pub mod robot;
 pub mod scan;
 pub mod scanner;
 pub mod shapes;
