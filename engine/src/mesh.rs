@@ -46,6 +46,21 @@ impl TriangleMesh {
         m
     }
 
+    /// Area-weighted vertex normals (unit; zero for a vertex no triangle uses).
+    pub fn vertex_normals(&self) -> Vec<Vector3<f64>> {
+        let mut n = vec![Vector3::zeros(); self.vertices.len()];
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| self.vertices[i as usize]);
+            let face = (b - a).cross(&(c - a));
+            for i in t {
+                n[*i as usize] += face;
+            }
+        }
+        n.into_iter()
+            .map(|v| v.try_normalize(1e-300).unwrap_or_else(Vector3::zeros))
+            .collect()
+    }
+
     /// The corners of triangle `t`.
     pub fn corners(&self, t: usize) -> [Point3<f64>; 3] {
         let [a, b, c] = self.triangles[t];

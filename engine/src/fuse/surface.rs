@@ -148,23 +148,8 @@ pub fn extract_surface(volume: &Volume, min_weight: f32) -> SurfaceMesh {
             }
         }
     }
-    out.normals = vertex_normals(&out.mesh);
+    out.normals = out.mesh.vertex_normals();
     out
-}
-
-/// Area-weighted vertex normals.
-fn vertex_normals(mesh: &TriangleMesh) -> Vec<Vector3<f64>> {
-    let mut n = vec![Vector3::zeros(); mesh.vertices.len()];
-    for t in &mesh.triangles {
-        let [a, b, c] = t.map(|i| mesh.vertices[i as usize]);
-        let face = (b - a).cross(&(c - a));
-        for i in t {
-            n[*i as usize] += face;
-        }
-    }
-    n.into_iter()
-        .map(|v| v.try_normalize(1e-300).unwrap_or_else(Vector3::zeros))
-        .collect()
 }
 
 /// Keeps the connected components with at least `share` of the largest one's triangles (and

@@ -1,9 +1,10 @@
 //! Registration: views brought into one frame. Pairwise ICP (point to plane or point to point,
 //! robust, coarse to fine) on the `nn` and `icp` kernels, every view refined together over
 //! the pairs that overlap (a pose graph), normals for clouds that carry none, and the error of
-//! a pose against a reference.
+//! a pose against a reference; and the CT's tooth surface onto the scanned arch (`ct.rs`).
 
 mod cloud;
+mod ct;
 mod files;
 mod graph;
 mod icp;
@@ -11,6 +12,9 @@ mod normals;
 mod pipeline;
 
 pub use cloud::{load_cloud, typical_spacing, Cloud, Units};
+pub use ct::{
+    register_ct_surface, rigid_fit, CoarseStart, CtRegistration, LandmarkPair, LandmarksFile,
+};
 pub use files::{
     checked_pose, read_pair_pose, read_view_poses, PairPoseFile, PairRecord, ViewPose,
     ViewPosesFile, ORTHONORMAL_TOLERANCE,

@@ -3,6 +3,7 @@
 pub mod arch;
 pub mod blur;
 pub mod bvh;
+pub mod ct;
 pub mod effects;
 pub mod files;
 pub mod optics;
