@@ -15,6 +15,7 @@ pub mod error;
 pub mod formats;
 pub mod fsutil;
 pub mod fuse;
+pub mod guide;
 pub mod image;
 pub mod io;
 pub mod json_fields;

@@ -38,7 +38,7 @@ pub struct ControlOptions {
 }
 
 impl Default for ControlOptions {
-    /// Eight corrections; a following error at 0.5° and 5 % of the move (the backlash alone is
+    /// Sixteen corrections; a following error at 0.5° and 5 % of the move (the backlash alone is
     /// 0.08°, a lost step 1e-5 rad, a drive 1 % off 0.4° over a 40° move: beyond that it is a
     /// jam or a slipped coupling, not the drive's own errors);
     /// 20 000 polls; a 1 mm stage approach (five times its backlash); 80 steps of rod backlash
@@ -46,7 +46,7 @@ impl Default for ControlOptions {
     /// settle.
     fn default() -> Self {
         Self {
-            max_corrections: 8,
+            max_corrections: 16,
             following_error_rad: 0.5f64.to_radians(),
             following_error_share: 0.05,
             max_polls: 20_000,
@@ -241,6 +241,7 @@ impl<'a> Controller<'a> {
             .map_err(|e| Error::Usage(format!("move refused: {e}")))?;
         let drive = self.robot.drive;
         let goal_counts = drive.encoder_counts(target.crank_rad, target.roll_rad);
+        let goal_angles = drive.encoder_angles(goal_counts);
         let goal_stage = drive.stage_steps(target.stage_mm);
         let mut s = self.poll()?;
         let approach = [0, 1].map(|k| {
@@ -251,13 +252,31 @@ impl<'a> Controller<'a> {
             }
         });
         let mut stage = approach;
+        // Per joint, the share of the remaining error a correction asks for, halved at each
+        // overshoot: whole-count moves from near a count's edge can hop across the goal's
+        // count for ever; halving the step brackets it.
+        let mut gain = [1.0f64; 2];
+        let mut last_error = [0i64; 2];
         for _ in 0..=self.options.max_corrections {
             let at = self.joints(&s);
             if s.encoder_counts == goal_counts && s.stage_steps == goal_stage {
                 return Ok(at);
             }
             let from = drive.rod_travel(at.crank_rad, at.roll_rad);
-            let to = drive.rod_travel(target.crank_rad, target.roll_rad);
+            let now = [at.crank_rad, at.roll_rad];
+            let mut aim = [0.0; 2];
+            for k in 0..2 {
+                let error = goal_counts[k] - s.encoder_counts[k];
+                if error * last_error[k] < 0 {
+                    gain[k] = (gain[k] * 0.5).max(1.0 / 16.0);
+                }
+                if error != 0 {
+                    last_error[k] = error;
+                }
+                // From the centre of the count read towards the centre of the goal's.
+                aim[k] = now[k] + gain[k] * (goal_angles[k] - now[k]);
+            }
+            let to = drive.rod_travel(aim[0], aim[1]);
             let mut rods = s.rod_steps;
             for k in 0..2 {
                 let delta = ((to[k] - from[k]) / drive.mm_per_step).round() as i64;

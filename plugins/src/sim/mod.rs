@@ -6,6 +6,7 @@ pub mod bvh;
 pub mod ct;
 pub mod effects;
 pub mod files;
+pub mod guide;
 pub mod optics;
 pub mod rig;
 pub mod rng;

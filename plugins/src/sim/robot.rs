@@ -314,6 +314,11 @@ impl SimRobot {
             .map(|a| a.point + a.direction.into_inner() * self.slide_mm)
     }
 
+    /// Where the slide truly is (mm).
+    pub fn slide_mm(&self) -> f64 {
+        self.slide_mm
+    }
+
     /// Sets the slide by hand (mm), as the dentist does for a calibration measurement.
     pub fn set_slide(&mut self, slide_mm: f64) {
         self.slide_mm = slide_mm;
