@@ -5,11 +5,13 @@
 mod bench;
 mod calibrate;
 mod fuse;
+mod guide;
 mod patterns;
 mod plan;
 mod reconstruct;
 mod register;
 mod report;
+mod robot;
 mod sim;
 
 use std::path::Path;
@@ -62,6 +64,12 @@ enum Command {
     /// Implant plans.
     #[command(subcommand)]
     Plan(plan::PlanCommand),
+    /// The implant robot: its description and calibration.
+    #[command(subcommand)]
+    Robot(robot::RobotCommand),
+    /// Guide an implant drill on the robot to a planned implant, or run trials of random
+    /// plans on simulated arches (--trials).
+    Guide(guide::GuideArgs),
     /// The simulated scanner.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -84,6 +92,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Scan(a) => fuse::scan_command(a),
         Command::Report(c) => report::run(c),
         Command::Plan(c) => plan::run(c),
+        Command::Robot(c) => robot::run(c),
+        Command::Guide(a) => guide::guide_command(a),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),
     }

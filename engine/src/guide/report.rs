@@ -112,6 +112,9 @@ pub struct GuidedImplant {
     pub slide_mm: f64,
     /// The placed implant against the plan, as the robot's model sees it.
     pub model_deviations: Deviations,
+    /// Against the simulator's ground truth (a simulated robot only).
+    #[serde(default)]
+    pub truth_deviations: Option<Deviations>,
     /// The registration's residual (mm).
     pub ct_residual_mm: f64,
     /// Every command and reading.

@@ -244,9 +244,12 @@ impl<'a> Controller<'a> {
         let goal_angles = drive.encoder_angles(goal_counts);
         let goal_stage = drive.stage_steps(target.stage_mm);
         let mut s = self.poll()?;
+        // From below, but never from below the stage's travel (a goal near its lower end is
+        // approached from the end).
         let approach = [0, 1].map(|k| {
+            let lowest = (self.robot.limits.stage_mm[k][0] / drive.stage_mm_per_step[k]).ceil() as i64;
             if goal_stage[k] < s.stage_steps[k] + self.options.stage_approach_steps {
-                goal_stage[k] - self.options.stage_approach_steps
+                (goal_stage[k] - self.options.stage_approach_steps).max(lowest)
             } else {
                 goal_stage[k]
             }

@@ -8,7 +8,7 @@
 //! normals (a full simulated scan takes minutes; `arch3d demo` guides on a real one).
 
 use arch3d_engine::guide::{
-    guide, placed, Deviations, GuideRequest, SourceRow, Summary, TrialRecord,
+    guide, placed, Deviations, GuideOutcome, GuideRequest, SourceRow, Summary, TrialRecord,
 };
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::mesh::TriangleMesh;
@@ -22,7 +22,7 @@ use arch3d_engine::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::arch::{generate, Arch, ArchParams, Jaw};
-use super::ct::{ct_surface, CtSurfaceConfig};
+use super::ct::{ct_surface, CtSurface, CtSurfaceConfig};
 use super::rng::Rng;
 use super::robot::{nominal_robot_file, RobotErrors, SimRobot};
 
@@ -143,7 +143,7 @@ pub fn nominal_robot(jaw: Jaw) -> Result<Robot> {
 }
 
 /// The arch's surface with `noise_mm` of noise along its vertex normals.
-fn scanned(arch: &Arch, noise_mm: f64, rng: &mut Rng) -> TriangleMesh {
+pub fn scanned(arch: &Arch, noise_mm: f64, rng: &mut Rng) -> TriangleMesh {
     let mut mesh = arch.mesh.clone();
     let normals = mesh.vertex_normals();
     for (v, n) in mesh.vertices.iter_mut().zip(normals) {
@@ -199,7 +199,7 @@ fn random_implant(arch: &Arch, jaw: Jaw, robot: &Robot, rng: &mut Rng) -> Result
 /// Calibration settings: 5 × 5 crank and roll over most of their ranges, the stage spread
 /// with them, the tip measured with the slide at 0 and at 40 mm. The robot is driven by its
 /// nominal model (it is not calibrated yet) and read by its encoders.
-fn measure_tips(
+pub fn measure_tips(
     sim: &mut SimRobot,
     nominal: &Robot,
     tip_noise_mm: f64,
@@ -266,27 +266,35 @@ fn landmarks(
         .collect()
 }
 
-/// One trial with `errors`, seeded by `seed`.
-pub fn run_trial(
-    trial: usize,
-    seed: u64,
+/// A guidance case: a scanned arch, its CT surface, a plan on the CT and the landmarks a
+/// clinician would pick.
+#[derive(Debug, Clone)]
+pub struct GuideCase {
+    /// The jaw.
+    pub jaw: Jaw,
+    /// The scanned arch (arch frame).
+    pub scan: TriangleMesh,
+    /// The CT's tooth surface and its true pose.
+    pub ct: CtSurface,
+    /// The plan, CT frame, one implant.
+    pub plan: PlanFile,
+    /// The same implant in the arch frame (the truth it is held against).
+    pub implant_arch: Implant,
+    /// Landmark pairs picked on the CT and the scan.
+    pub landmarks: Vec<LandmarkPair>,
+}
+
+/// A case on `arch` (a `jaw`) with `scan` as its scan: the CT surface, a random plan the
+/// nominal robot reaches, the landmarks; `trial` and `seed` pick the draws.
+pub fn draw_case(
+    (trial, seed): (usize, u64),
+    (arch, jaw, scan): (&Arch, Jaw, TriangleMesh),
     errors: &TrialErrors,
-    compute: &Compute,
-) -> Result<TrialRecord> {
-    let jaw = if trial % 2 == 0 {
-        Jaw::Lower
-    } else {
-        Jaw::Upper
-    };
-    let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64]);
-    let arch = generate(&ArchParams {
-        grid_mm: 0.2,
-        ..ArchParams::new(jaw, seed.wrapping_add(trial as u64))
-    });
-    let scan = scanned(&arch, errors.scan_noise_mm, &mut rng);
-    let ct = ct_surface(&arch, jaw == Jaw::Lower, &errors.ct, rng.next_u64());
+) -> Result<GuideCase> {
+    let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64, 1]);
+    let ct = ct_surface(arch, jaw == Jaw::Lower, &errors.ct, rng.next_u64());
     let nominal = nominal_robot(jaw)?;
-    let implant_arch = random_implant(&arch, jaw, &nominal, &mut rng)?;
+    let implant_arch = random_implant(arch, jaw, &nominal, &mut rng)?;
     // The plan as the planning software gives it: in the CT's frame.
     let to_ct = |p: [f64; 3]| -> [f64; 3] { (ct.t_ct_arch * Point3::from(p)).coords.into() };
     let plan = PlanFile {
@@ -303,15 +311,45 @@ pub fn run_trial(
         anatomy: Default::default(),
         margins: Default::default(),
     };
+    let landmarks = landmarks(arch, &ct.t_ct_arch, errors.landmark_mm, &mut rng);
+    Ok(GuideCase {
+        jaw,
+        scan,
+        ct,
+        plan,
+        implant_arch,
+        landmarks,
+    })
+}
+
+/// A guided trial: its record and what the guidance did.
+#[derive(Debug, Clone)]
+pub struct GuidedTrial {
+    /// Deviations against the truth, registration and calibration figures.
+    pub record: TrialRecord,
+    /// The guidance's outcome (pose, joints, slide, the log).
+    pub outcome: GuideOutcome,
+}
+
+/// `case` guided on a simulated robot with `errors`, after the robot's calibration and the
+/// CT's registration onto the case's scan; `trial` and `seed` pick the robot's draws.
+pub fn guided_trial(
+    (trial, seed): (usize, u64),
+    case: &GuideCase,
+    errors: &TrialErrors,
+    compute: &Compute,
+) -> Result<GuidedTrial> {
+    let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64, 2]);
+    let (ct, plan, implant_arch, jaw) = (&case.ct, &case.plan, &case.implant_arch, case.jaw);
+    let nominal = nominal_robot(jaw)?;
     let mut sim = SimRobot::new(&nominal, errors.robot.clone(), rng.next_u64());
     let tips = measure_tips(&mut sim, &nominal, errors.tip_noise_mm)?;
     let calibration = calibrate(&nominal, &tips)?;
-    let pairs = landmarks(&arch, &ct.t_ct_arch, errors.landmark_mm, &mut rng);
     let registration = register_ct_surface(
         compute,
         &ct.mesh,
-        &scan,
-        CoarseStart::Landmarks(&pairs),
+        &case.scan,
+        CoarseStart::Landmarks(&case.landmarks),
         (&mut |_| {}, &Cancel::new()),
     )?;
     let truth_arch_ct = ct.t_ct_arch.inverse();
@@ -326,7 +364,7 @@ pub fn run_trial(
     let outcome = guide(
         &mut sim,
         &GuideRequest {
-            plan: &plan,
+            plan,
             implant: 0,
             t_arch_ct: registration.t_arch_ct,
             robot: calibration.robot,
@@ -347,7 +385,7 @@ pub fn run_trial(
         (&implant_arch.entry(), &implant_arch.apex()),
         (&placed_entry, &placed_apex),
     );
-    Ok(TrialRecord {
+    let record = TrialRecord {
         trial,
         seed,
         jaw: match jaw {
@@ -360,7 +398,27 @@ pub fn run_trial(
         ct_registration_mm: ct_error,
         ct_residual_mm: registration.rms_mm,
         calibration_rms_mm: [calibration.rms_before_mm, calibration.rms_after_mm],
-    })
+    };
+    Ok(GuidedTrial { record, outcome })
+}
+
+/// One trial with `errors`, seeded by `seed`: a new arch (lower for even trials, upper for
+/// odd), its scan, and [`guided_trial`] on them.
+pub fn run_trial(
+    trial: usize,
+    seed: u64,
+    errors: &TrialErrors,
+    compute: &Compute,
+) -> Result<TrialRecord> {
+    let jaw = if trial % 2 == 0 { Jaw::Lower } else { Jaw::Upper };
+    let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64]);
+    let arch = generate(&ArchParams {
+        grid_mm: 0.2,
+        ..ArchParams::new(jaw, seed.wrapping_add(trial as u64))
+    });
+    let scan = scanned(&arch, errors.scan_noise_mm, &mut rng);
+    let case = draw_case((trial, seed), (&arch, jaw, scan), errors)?;
+    Ok(guided_trial((trial, seed), &case, errors, compute)?.record)
 }
 
 /// `trials` trials with `errors` from `seed`, `progress` told after each.

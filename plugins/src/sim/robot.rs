@@ -533,6 +533,22 @@ mod tests {
         );
     }
 
+    /// A goal at the stage's lower end, reached from above, is approached from the end of the
+    /// travel rather than from beyond it.
+    #[test]
+    fn a_goal_at_the_end_of_the_stage_is_approached_from_the_end() {
+        let model = nominal();
+        let mut sim = SimRobot::new(&model, RobotErrors::default(), 5);
+        let mut c = Controller::new(&mut sim, model, ControlOptions::default());
+        let at = c
+            .move_to(&Joints {
+                stage_mm: [-39.9, 29.95],
+                ..target()
+            })
+            .expect("moved");
+        assert!((at.stage_mm[0] + 39.9).abs() < 1e-9, "{at:?}");
+    }
+
     /// A target outside the ranges is refused before any command is sent.
     #[test]
     fn targets_outside_the_ranges_send_nothing() {
