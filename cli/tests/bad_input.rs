@@ -2,25 +2,16 @@
 //! field, exits with the input-error code, and leaves no output file behind.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::{json, Value};
 
-const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
+mod common;
 /// Exit code for bad input data (see main.rs).
 const INPUT_ERROR: i32 = 3;
 
 fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .env("ARCH3D_COMPUTE", "cpu")
-        .output()
-        .expect("run arch3d");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let r = common::arch3d(args);
+    (r.code, r.stdout, r.stderr)
 }
 
 /// A small valid capture: the projector's own Gray-code frames used as camera frames of the

@@ -3,20 +3,11 @@
 //! has its apex above the entry are refused naming the path and what is wrong, with the exit
 //! code of their class, and nothing is written.
 
-use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
+mod common;
 
 fn run(args: &[&str]) -> (i32, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .env("ARCH3D_COMPUTE", "cpu")
-        .output()
-        .expect("run arch3d");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let r = common::arch3d(args);
+    (r.code, r.stderr)
 }
 
 #[test]

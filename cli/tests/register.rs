@@ -4,9 +4,8 @@
 //! their class, and nothing written.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
+mod common;
 
 fn shared() -> PathBuf {
     std::env::var_os("ARCH3D_SHARED")
@@ -19,16 +18,8 @@ fn bunny(scan: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(BIN)
-        .args(args)
-        .env("ARCH3D_COMPUTE", "cpu")
-        .output()
-        .expect("run arch3d");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let r = common::arch3d(args);
+    (r.code, r.stdout, r.stderr)
 }
 
 fn s(p: &Path) -> &str {

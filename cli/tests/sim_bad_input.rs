@@ -1,16 +1,11 @@
 //! Bad simulator settings through the real binary: each is refused before anything is written,
 //! with a message that names the setting.
 
-use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_arch3d");
+mod common;
 
 fn run(args: &[&str]) -> (i32, String) {
-    let out = Command::new(BIN).args(args).output().expect("run arch3d");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    let r = common::arch3d(args);
+    (r.code, r.stderr)
 }
 
 fn refused(args: &[&str], needle: &str) {

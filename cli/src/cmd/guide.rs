@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::guide::{
     guide, placed, Deviations, GuideProgress, GuideReport, GuideRequest, GuidedImplant, Summary,
     TrialRecord,
@@ -12,11 +13,12 @@ use arch3d_engine::plan::PlanFile;
 use arch3d_engine::register::{register_ct_surface, CoarseStart, CtRegistration, LandmarksFile};
 use arch3d_engine::robot::{calibrate, ControlOptions, Robot, RobotFile};
 use arch3d_engine::scan::Cancel;
-use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::{Error, Result};
 use arch3d_plugins::serial::SerialRobot;
 use arch3d_plugins::sim::arch::Jaw;
-use arch3d_plugins::sim::guide::{measure_tips, nominal_robot, run_sources, run_trials, TrialErrors};
+use arch3d_plugins::sim::guide::{
+    measure_tips, nominal_robot, run_sources, run_trials, TrialErrors,
+};
 use arch3d_plugins::sim::robot::{RobotErrors, SimRobot};
 use clap::Args;
 
@@ -94,12 +96,23 @@ fn trials(a: &GuideArgs, n: usize) -> Result<()> {
     }
     let compute = compute_from(a.compute.as_deref())?;
     let started = std::time::Instant::now();
-    let records = run_trials(n, a.seed, &TrialErrors::default(), &compute, &mut |r: &TrialRecord| {
-        eprintln!(
-            "trial {:3} ({} {}): entry {:.3} mm, apex {:.3} mm, angle {:.3}°",
-            r.trial, r.jaw, r.fdi, r.deviations.entry_mm, r.deviations.apex_mm, r.deviations.angle_deg
-        )
-    })?;
+    let records = run_trials(
+        n,
+        a.seed,
+        &TrialErrors::default(),
+        &compute,
+        &mut |r: &TrialRecord| {
+            eprintln!(
+                "trial {:3} ({} {}): entry {:.3} mm, apex {:.3} mm, angle {:.3}°",
+                r.trial,
+                r.jaw,
+                r.fdi,
+                r.deviations.entry_mm,
+                r.deviations.apex_mm,
+                r.deviations.angle_deg
+            )
+        },
+    )?;
     let summary = Summary::of(&records);
     print_summary("every error on", &summary);
     let sources = if a.source_trials > 0 {
@@ -207,7 +220,12 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
             .true_axis()
             .ok_or_else(|| Error::Internal("the simulated linkage does not close".into()))?;
         let implant = &plan.implants[a.implant];
-        let (entry, apex) = placed(&axis.point, &axis.direction, sim.slide_mm(), implant.length_mm);
+        let (entry, apex) = placed(
+            &axis.point,
+            &axis.direction,
+            sim.slide_mm(),
+            implant.length_mm,
+        );
         let truth = Deviations::between((&outcome.entry_arch, &outcome.apex_arch), (&entry, &apex));
         (outcome, Some(truth))
     } else if let Some(port) = a.robot.strip_prefix("serial:") {

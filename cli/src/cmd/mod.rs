@@ -13,6 +13,7 @@ mod register;
 mod report;
 mod robot;
 mod sim;
+mod sim_robot;
 
 use std::path::Path;
 

@@ -45,7 +45,11 @@ pub(crate) fn run(c: RobotCommand) -> Result<()> {
         RobotCommand::Nominal(a) => {
             let robot = nominal_robot(a.jaw)?;
             formats::write(&a.output, &RobotFile::of(&robot))?;
-            println!("nominal robot for the {:?} arch -> {}", a.jaw, a.output.display());
+            println!(
+                "nominal robot for the {:?} arch -> {}",
+                a.jaw,
+                a.output.display()
+            );
             Ok(())
         }
         RobotCommand::Calibrate(a) => {

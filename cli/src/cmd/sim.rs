@@ -31,6 +31,13 @@ pub(crate) enum SimCommand {
     /// Simulate the stage calibration's captures: the marked chessboard at a grid of stage
     /// positions (stage_target.json, pos_NNN/camK.png, rig.json, stage.json, truth/).
     StageTarget(SimStageTargetArgs),
+    /// A guidance case: a scanned arch (scan.stl), its CT tooth surface (ct.stl), a plan the
+    /// robot reaches (plan.json, CT frame) and landmark pairs (landmarks.json).
+    GuideCase(super::sim_robot::GuideCaseArgs),
+    /// Drill tips a calibration measures on a simulated robot (arch3d-tip-observations/1).
+    RobotTips(super::sim_robot::RobotTipsArgs),
+    /// A simulated robot controller on a pseudo-terminal, for `guide --robot serial:PORT`.
+    RobotFirmware(super::sim_robot::RobotFirmwareArgs),
 }
 
 /// Runs one simulator command.
@@ -39,6 +46,9 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
         SimCommand::Scan(a) => sim_scan(a, threads()),
         SimCommand::Sweep(a) => sim_sweep(a, threads()),
         SimCommand::StageTarget(a) => sim_stage_target(a, threads()),
+        SimCommand::GuideCase(a) => super::sim_robot::guide_case(a),
+        SimCommand::RobotTips(a) => super::sim_robot::robot_tips(a),
+        SimCommand::RobotFirmware(a) => super::sim_robot::robot_firmware(a),
     }
 }
 

@@ -1,6 +1,7 @@
 //! Control of the implant robot: joint targets to step commands, a closed loop on the encoders
-//! with backlash compensation, the stage approached always from below (it has no encoder, so
-//! its backlash is taken up the same way every time), depth guidance for the manual slide, and
+//! and backlash compensation (each rod's dead band taken up on a reversal, its size learnt
+//! from what the encoders saw the reversals do), the stage approached always from below (it
+//! has no encoder, so its backlash is taken up the same way every time), depth guidance for the manual slide, and
 //! the safety rules — no command outside the joints' ranges, a stop on a following error, on an
 //! encoder that stops counting, on a lost connection and on a robot pushed off its pose while
 //! the dentist drills. Every command and reading goes into the log.
@@ -26,8 +27,11 @@ pub struct ControlOptions {
     pub max_polls: usize,
     /// The stage's last stretch is always travelled upwards by at least this many steps.
     pub stage_approach_steps: i64,
-    /// Worm-gear backlash of each rod motor, steps: added on a reversal.
-    pub backlash_steps: [i64; 2],
+    /// The largest worm-gear backlash tolerated, steps: the following-error check allows it,
+    /// and the learnt estimate stays under it.
+    pub max_backlash_steps: i64,
+    /// The rods' backlash assumed before a reversal has measured it, steps.
+    pub backlash_guess_steps: i64,
     /// The depth cue turns to Near this far from the planned depth (mm).
     pub near_depth_mm: f64,
     /// While the dentist drills, an encoder moving by more than this many counts from the
@@ -41,8 +45,8 @@ impl Default for ControlOptions {
     /// Sixteen corrections; a following error at 0.5° and 5 % of the move (the backlash alone is
     /// 0.08°, a lost step 1e-5 rad, a drive 1 % off 0.4° over a 40° move: beyond that it is a
     /// jam or a slipped coupling, not the drive's own errors);
-    /// 20 000 polls; a 1 mm stage approach (five times its backlash); 80 steps of rod backlash
-    /// (the simulated worm's 0.02 mm); Near at 1 mm; the pose held to 2 counts; 5 polls to
+    /// 20 000 polls; a 1 mm stage approach (five times its backlash); 0.05 mm of rod backlash
+    /// tolerated, 0.02 mm assumed until measured (the drawing's worm); Near at 1 mm; the pose held to 2 counts; 5 polls to
     /// settle.
     fn default() -> Self {
         Self {
@@ -51,7 +55,8 @@ impl Default for ControlOptions {
             following_error_share: 0.05,
             max_polls: 20_000,
             stage_approach_steps: 400,
-            backlash_steps: [80, 80],
+            max_backlash_steps: 200,
+            backlash_guess_steps: 80,
             near_depth_mm: 1.0,
             pose_hold_counts: 2,
             settle_polls: 5,
@@ -115,7 +120,10 @@ pub struct Controller<'a> {
     options: ControlOptions,
     /// Every command, reading, cue and stop, in order.
     pub log: Vec<LogEntry>,
+    /// Each rod's last direction of travel (−1, 0 before any, +1).
     rod_direction: [i64; 2],
+    /// Each rod's backlash as learnt so far (steps).
+    backlash_steps: [f64; 2],
 }
 
 impl<'a> Controller<'a> {
@@ -127,6 +135,7 @@ impl<'a> Controller<'a> {
             options,
             log: Vec::new(),
             rod_direction: [0, 0],
+            backlash_steps: [options.backlash_guess_steps as f64; 2],
         }
     }
 
@@ -186,15 +195,12 @@ impl<'a> Controller<'a> {
         }
         let start_model = self.model_angles(start.rod_steps)?;
         let start_encoder = self.robot.drive.encoder_angles(start.encoder_counts);
-        let backlash = self
-            .options
-            .backlash_steps
-            .map(|b| b as f64 * self.robot.drive.mm_per_step);
+        let backlash = self.options.max_backlash_steps as f64 * self.robot.drive.mm_per_step;
         // The rods' dead band seen at the joints: the crank through the lever, the roll
         // through the spacing (both rods' share).
         let slack = [
-            backlash[0].max(backlash[1]) / self.robot.drive.lever_mm,
-            2.0 * backlash[0].max(backlash[1]) / self.robot.drive.spacing_mm,
+            backlash / self.robot.drive.lever_mm,
+            2.0 * backlash / self.robot.drive.spacing_mm,
         ];
         for _ in 0..self.options.max_polls {
             let s = self.poll()?;
@@ -230,6 +236,52 @@ impl<'a> Controller<'a> {
         )))
     }
 
+    /// After a move from `before` to `after`, the dead band of each `reversed` rod as the
+    /// encoders saw it (steps sent beyond the rod travel the encoders' angles imply),
+    /// averaged into the estimate and held under the tolerated most.
+    fn learn_backlash(&mut self, before: &RobotStatus, after: &RobotStatus, reversed: [bool; 2]) {
+        let drive = self.robot.drive;
+        let travel = |s: &RobotStatus| {
+            let [c, r] = drive.encoder_angles(s.encoder_counts);
+            drive.rod_travel(c, r)
+        };
+        let (t0, t1) = (travel(before), travel(after));
+        for k in (0..2).filter(|&k| reversed[k]) {
+            let sent = (after.rod_steps[k] - before.rod_steps[k]) as f64;
+            let moved = (t1[k] - t0[k]) / drive.mm_per_step;
+            let lost = (sent - moved) * sent.signum();
+            let estimate = 0.5 * (self.backlash_steps[k] + lost);
+            self.backlash_steps[k] = estimate.clamp(0.0, self.options.max_backlash_steps as f64);
+        }
+    }
+
+    /// Whether rod counters `rods` and stage counters `stage`, sent from status `s` with the
+    /// joints `at`, keep the joints in range as the model predicts them from where the
+    /// encoders are (backlash apart), give or take two counts of the encoders' rounding.
+    fn predicted_in_range(
+        &self,
+        s: &RobotStatus,
+        at: &Joints,
+        rods: [i64; 2],
+        stage: [i64; 2],
+    ) -> Result<()> {
+        let (now, next) = (self.model_angles(s.rod_steps)?, self.model_angles(rods)?);
+        let drive = &self.robot.drive;
+        let predicted = Joints {
+            stage_mm: drive.stage_mm(stage),
+            crank_rad: at.crank_rad + next[0] - now[0],
+            roll_rad: at.roll_rad + next[1] - now[1],
+        };
+        let margin = 2.0 * drive.encoder_rad_per_count();
+        let mut widened = self.robot;
+        for range in [&mut widened.limits.crank_rad, &mut widened.limits.roll_rad] {
+            *range = [range[0] - margin, range[1] + margin];
+        }
+        widened
+            .check_limits(&predicted)
+            .map_err(|e| Error::Usage(e.to_string()))
+    }
+
     /// Moves to `target` (crank and roll closed on the encoders, the stage approached from
     /// below) and returns the joints the encoders and counters read at the end. Refuses,
     /// without sending anything, a target outside the ranges or where the linkage is near a
@@ -247,7 +299,8 @@ impl<'a> Controller<'a> {
         // From below, but never from below the stage's travel (a goal near its lower end is
         // approached from the end).
         let approach = [0, 1].map(|k| {
-            let lowest = (self.robot.limits.stage_mm[k][0] / drive.stage_mm_per_step[k]).ceil() as i64;
+            let lowest =
+                (self.robot.limits.stage_mm[k][0] / drive.stage_mm_per_step[k]).ceil() as i64;
             if goal_stage[k] < s.stage_steps[k] + self.options.stage_approach_steps {
                 (goal_stage[k] - self.options.stage_approach_steps).max(lowest)
             } else {
@@ -260,6 +313,7 @@ impl<'a> Controller<'a> {
         // count for ever; halving the step brackets it.
         let mut gain = [1.0f64; 2];
         let mut last_error = [0i64; 2];
+
         for _ in 0..=self.options.max_corrections {
             let at = self.joints(&s);
             if s.encoder_counts == goal_counts && s.stage_steps == goal_stage {
@@ -280,40 +334,25 @@ impl<'a> Controller<'a> {
                 aim[k] = now[k] + gain[k] * (goal_angles[k] - now[k]);
             }
             let to = drive.rod_travel(aim[0], aim[1]);
-            let mut rods = s.rod_steps;
-            for k in 0..2 {
-                let delta = ((to[k] - from[k]) / drive.mm_per_step).round() as i64;
-                let direction = delta.signum();
-                let takeup = if direction != 0
-                    && direction != self.rod_direction[k]
+            let delta = [0, 1].map(|k| ((to[k] - from[k]) / drive.mm_per_step).round() as i64);
+            // A rod that turns back first takes up its dead band.
+            let reversed = [0, 1].map(|k| {
+                delta[k] != 0
                     && self.rod_direction[k] != 0
-                {
-                    direction * self.options.backlash_steps[k]
+                    && delta[k].signum() != self.rod_direction[k]
+            });
+            let rods = [0, 1].map(|k| {
+                let takeup = if reversed[k] {
+                    delta[k].signum() * self.backlash_steps[k].round() as i64
                 } else {
                     0
                 };
-                if direction != 0 {
-                    self.rod_direction[k] = direction;
-                }
-                rods[k] += delta + takeup;
-            }
-            // What the model says these steps will do, from where the encoders are now
-            // (backlash apart): it must stay in range, give or take two counts of the
-            // encoders' rounding.
-            let (now, next) = (self.model_angles(s.rod_steps)?, self.model_angles(rods)?);
-            let predicted = Joints {
-                stage_mm: drive.stage_mm(stage),
-                crank_rad: at.crank_rad + next[0] - now[0],
-                roll_rad: at.roll_rad + next[1] - now[1],
-            };
-            let margin = 2.0 * drive.encoder_rad_per_count();
-            let mut widened = self.robot;
-            for range in [&mut widened.limits.crank_rad, &mut widened.limits.roll_rad] {
-                *range = [range[0] - margin, range[1] + margin];
-            }
-            if let Err(e) = widened.check_limits(&predicted) {
+                s.rod_steps[k] + delta[k] + takeup
+            });
+            if let Err(e) = self.predicted_in_range(&s, &at, rods, stage) {
                 return Err(self.halt(format!("a correction would leave the ranges: {e}")));
             }
+            let before = s;
             s = self.execute(
                 RobotTarget {
                     rod_steps: rods,
@@ -321,6 +360,12 @@ impl<'a> Controller<'a> {
                 },
                 &s,
             )?;
+            self.learn_backlash(&before, &s, reversed);
+            for k in 0..2 {
+                if delta[k] != 0 {
+                    self.rod_direction[k] = delta[k].signum();
+                }
+            }
             stage = goal_stage;
         }
         Err(self.halt(format!(

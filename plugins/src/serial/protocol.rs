@@ -214,9 +214,10 @@ mod tests {
             Command::Cue(DepthCue::Near),
         ];
         for (i, c) in commands.iter().enumerate() {
-            let line = c.line(i as u16 + 998);
-            let (seq, back) = Command::parse(unframe(&line).unwrap_or("")).expect("parses");
-            assert_eq!((seq, back), (i as u16 + 998, *c));
+            let seq = (i as u16 + 997) % 1000;
+            let line = c.line(seq);
+            let (back_seq, back) = Command::parse(unframe(&line).unwrap_or("")).expect("parses");
+            assert_eq!((back_seq, back), (seq, *c));
         }
         let status = Reply::Status(RobotStatus {
             rod_steps: [1, -2],

@@ -99,7 +99,13 @@ pub fn ct_surface(arch: &Arch, crowns_up: bool, config: &CtSurfaceConfig, seed: 
                         continue;
                     }
                     if let Some(h) = heights[b as usize * nx + a as usize] {
-                        let w = (-((di * di + dj * dj) as f64) / (2.0 * sigma * sigma)).exp();
+                        // No spread (σ = 0): the voxel alone.
+                        let r2 = (di * di + dj * dj) as f64;
+                        let w = if sigma > 0.0 {
+                            (-r2 / (2.0 * sigma * sigma)).exp()
+                        } else {
+                            f64::from(u8::from(r2 == 0.0))
+                        };
                         sum += w * h;
                         weight += w;
                     }

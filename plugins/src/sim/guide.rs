@@ -410,7 +410,11 @@ pub fn run_trial(
     errors: &TrialErrors,
     compute: &Compute,
 ) -> Result<TrialRecord> {
-    let jaw = if trial % 2 == 0 { Jaw::Lower } else { Jaw::Upper };
+    let jaw = if trial % 2 == 0 {
+        Jaw::Lower
+    } else {
+        Jaw::Upper
+    };
     let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64]);
     let arch = generate(&ArchParams {
         grid_mm: 0.2,

@@ -533,6 +533,31 @@ mod tests {
         );
     }
 
+    /// Whatever the worm gears' backlash (none, the drawing's 0.02 mm, 0.045 mm), the loop
+    /// settles on 30 random goals in a row: the compensation learns the dead band.
+    #[test]
+    fn the_loop_settles_whatever_the_backlash() {
+        let model = nominal();
+        let l = model.limits;
+        let mut rng = Rng::new(9);
+        for backlash_mm in [0.0, 0.02, 0.045] {
+            let errors = RobotErrors {
+                backlash_mm,
+                ..RobotErrors::default()
+            };
+            let mut sim = SimRobot::new(&model, errors, 8);
+            let mut c = Controller::new(&mut sim, model, ControlOptions::default());
+            for _ in 0..30 {
+                let goal = Joints {
+                    stage_mm: [rng.range(l.stage_mm[0][0], l.stage_mm[0][1]), rng.range(l.stage_mm[1][0], l.stage_mm[1][1])],
+                    crank_rad: rng.range(l.crank_rad[0], l.crank_rad[1]),
+                    roll_rad: rng.range(l.roll_rad[0], l.roll_rad[1]),
+                };
+                c.move_to(&goal).unwrap_or_else(|e| panic!("{backlash_mm} mm: {e}"));
+            }
+        }
+    }
+
     /// A goal at the stage's lower end, reached from above, is approached from the end of the
     /// travel rather than from beyond it.
     #[test]

@@ -1,0 +1,173 @@
+//! `arch3d sim guide-case`, `sim robot-tips` and `sim robot-firmware`: what the guidance needs
+//! from the simulator — a scanned arch with its CT surface, a plan and landmarks; the drill tips
+//! a calibration measures; and a robot controller on a pseudo-terminal for the serial driver.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use arch3d_engine::formats::{self, Versioned};
+use arch3d_engine::register::LandmarksFile;
+use arch3d_engine::robot::{Robot, RobotFile, TipObservationsFile};
+use arch3d_engine::{Error, Result};
+use arch3d_plugins::serial::{pty_pair, Firmware, FirmwareConfig};
+use arch3d_plugins::sim::arch::{generate, ArchParams, Jaw};
+use arch3d_plugins::sim::guide::{draw_case, measure_tips, nominal_robot, scanned, TrialErrors};
+use arch3d_plugins::sim::rng::Rng;
+use arch3d_plugins::sim::robot::{RobotErrors, SimRobot};
+use clap::Args;
+
+use crate::cmd::prepare_output_dir;
+
+/// `arch3d sim guide-case`.
+#[derive(Args, Debug)]
+pub(crate) struct GuideCaseArgs {
+    /// `lower` or `upper`.
+    #[arg(long, default_value = "lower")]
+    jaw: Jaw,
+    /// Seed of the arch, the CT, the plan and the landmarks.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output directory: scan.stl, ct.stl, plan.json, landmarks.json.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Write into a non-empty directory.
+    #[arg(long)]
+    force: bool,
+}
+
+/// `arch3d sim robot-tips`.
+#[derive(Args, Debug)]
+pub(crate) struct RobotTipsArgs {
+    /// The robot description the simulated robot is drawn about (the simulator's nominal
+    /// robot for --jaw without).
+    #[arg(long = "robot-file")]
+    robot_file: Option<PathBuf>,
+    /// `lower` or `upper`.
+    #[arg(long, default_value = "lower")]
+    jaw: Jaw,
+    /// Seed of the simulated robot's errors (the same seed gives the same robot in
+    /// `sim robot-firmware` and `guide --robot sim`).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where to write the tips (`arch3d-tip-observations/1`).
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+/// `arch3d sim robot-firmware`.
+#[derive(Args, Debug)]
+pub(crate) struct RobotFirmwareArgs {
+    /// The robot description the simulated robot is drawn about.
+    #[arg(long = "robot-file")]
+    robot_file: Option<PathBuf>,
+    /// `lower` or `upper`.
+    #[arg(long, default_value = "lower")]
+    jaw: Jaw,
+    /// Seed of the simulated robot's errors.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A file to write the serial line's path into once it is open.
+    #[arg(long)]
+    link: PathBuf,
+    /// Serve for at most this long (s).
+    #[arg(long, default_value_t = 600.0)]
+    seconds: f64,
+}
+
+fn model(robot_file: Option<&Path>, jaw: Jaw) -> Result<Robot> {
+    match robot_file {
+        Some(p) => RobotFile::load(p)?.robot(p),
+        None => nominal_robot(jaw),
+    }
+}
+
+pub(crate) fn guide_case(a: GuideCaseArgs) -> Result<()> {
+    prepare_output_dir(&a.output, a.force)?;
+    let errors = TrialErrors::default();
+    let arch = generate(&ArchParams {
+        grid_mm: 0.2,
+        ..ArchParams::new(a.jaw, a.seed)
+    });
+    let mut rng = Rng::stream(a.seed, &[0x5CA2]);
+    let scan = scanned(&arch, errors.scan_noise_mm, &mut rng);
+    let case = draw_case((0, a.seed), (&arch, a.jaw, scan), &errors)?;
+    case.scan.write_stl(&a.output.join("scan.stl"))?;
+    case.ct.mesh.write_stl(&a.output.join("ct.stl"))?;
+    formats::write(&a.output.join("plan.json"), &case.plan)?;
+    formats::write(
+        &a.output.join("landmarks.json"),
+        &LandmarksFile {
+            format: LandmarksFile::FORMAT.into(),
+            pairs: case.landmarks.clone(),
+        },
+    )?;
+    let im = &case.implant_arch;
+    println!(
+        "{:?} arch {}: implant at site {} ({:.1} × {:.1} mm), CT surface {} triangles, {} landmarks -> {}",
+        a.jaw,
+        a.seed,
+        im.fdi,
+        im.diameter_mm,
+        im.length_mm,
+        case.ct.mesh.triangles.len(),
+        case.landmarks.len(),
+        a.output.display()
+    );
+    Ok(())
+}
+
+pub(crate) fn robot_tips(a: RobotTipsArgs) -> Result<()> {
+    let nominal = model(a.robot_file.as_deref(), a.jaw)?;
+    let mut sim = SimRobot::new(&nominal, RobotErrors::default(), a.seed);
+    let observations = measure_tips(&mut sim, &nominal, TrialErrors::default().tip_noise_mm)?;
+    let n = observations.len();
+    formats::write(
+        &a.output,
+        &TipObservationsFile {
+            format: TipObservationsFile::FORMAT.into(),
+            observations,
+        },
+    )?;
+    println!("{n} drill tips measured -> {}", a.output.display());
+    Ok(())
+}
+
+pub(crate) fn robot_firmware(a: RobotFirmwareArgs) -> Result<()> {
+    if !(a.seconds > 0.0 && a.seconds.is_finite()) {
+        return Err(Error::Usage(format!(
+            "--seconds {}: a positive time",
+            a.seconds
+        )));
+    }
+    let nominal = model(a.robot_file.as_deref(), a.jaw)?;
+    let sim = SimRobot::new(&nominal, RobotErrors::default(), a.seed);
+    let (master, slave) = pty_pair()?;
+    let drive = nominal.drive;
+    // The firmware's own limits: the rods' full lever, the stage's travel and 1 mm beyond.
+    let config = FirmwareConfig {
+        rod_limit_steps: (drive.lever_mm.max(drive.spacing_mm) / drive.mm_per_step) as i64,
+        stage_limit_steps: [0, 1].map(|k| {
+            let [lo, hi] = nominal.limits.stage_mm[k];
+            ((lo.abs().max(hi.abs()) + 1.0) / drive.stage_mm_per_step[k]) as i64
+        }),
+        watchdog: Duration::from_millis(500),
+        silent_after: None,
+    };
+    let mut firmware = Firmware::new(master, sim, config);
+    let stop = Arc::new(AtomicBool::new(false));
+    let timer = stop.clone();
+    let seconds = a.seconds;
+    std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_secs_f64(seconds));
+        timer.store(true, Ordering::Relaxed);
+    });
+    let written = format!("{}\n", slave.display());
+    std::fs::write(&a.link, written).map_err(|e| Error::io(&a.link, e))?;
+    eprintln!(
+        "simulated robot controller on {} for {seconds} s",
+        slave.display()
+    );
+    firmware.serve(&stop)
+}
