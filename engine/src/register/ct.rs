@@ -154,6 +154,11 @@ fn shape_starts(ct: &[Point3<f64>], scan: &[Point3<f64>]) -> Vec<Isometry3<f64>>
     .collect()
 }
 
+/// About how many scan vertices the coarse search from shape alone matches against.
+const COARSE_TARGET_POINTS: usize = 20_000;
+/// About how many scan vertices the fine ICP matches against.
+const FINE_TARGET_POINTS: usize = 400_000;
+
 fn cloud(points: &[Point3<f64>]) -> Vec<[f32; 4]> {
     points
         .iter()
@@ -217,11 +222,16 @@ pub fn register_ct_surface(
             min_overlap: 0.0,
             ..IcpOptions::default()
         };
+        // Coarse matching over 10 mm radii against the full scan would search thousands of
+        // points per match: every k-th scan vertex (about 20 000) is plenty to find the pose.
+        let stride = (target.len() / COARSE_TARGET_POINTS).max(1);
+        let coarse_target: Vec<[f32; 4]> = target.iter().step_by(stride).copied().collect();
+        let coarse_normals: Vec<[f32; 4]> = normals.iter().step_by(stride).copied().collect();
         let mut best_score = f64::NEG_INFINITY;
         for s in &starts {
             let Ok(r) = register_pair(
                 compute,
-                (&source, &target, &normals),
+                (&source, &coarse_target, &coarse_normals),
                 s,
                 &coarse,
                 (&mut |_| {}, cancel),
@@ -237,9 +247,14 @@ pub fn register_ct_surface(
         }
     }
     let init = best.ok_or_else(|| Error::solve("CT-to-scan registration: no start converged"))?;
+    // A fused scan holds millions of vertices 50 µm apart; the CT's are 300 µm apart, and
+    // every k-th scan vertex (about 400 000) still puts several under each.
+    let stride = (target.len() / FINE_TARGET_POINTS).max(1);
+    let fine_target: Vec<[f32; 4]> = target.iter().step_by(stride).copied().collect();
+    let fine_normals: Vec<[f32; 4]> = normals.iter().step_by(stride).copied().collect();
     let r = register_pair(
         compute,
-        (&source, &target, &normals),
+        (&source, &fine_target, &fine_normals),
         &init,
         &fine,
         (progress, cancel),

@@ -549,11 +549,15 @@ mod tests {
             let mut c = Controller::new(&mut sim, model, ControlOptions::default());
             for _ in 0..30 {
                 let goal = Joints {
-                    stage_mm: [rng.range(l.stage_mm[0][0], l.stage_mm[0][1]), rng.range(l.stage_mm[1][0], l.stage_mm[1][1])],
+                    stage_mm: [
+                        rng.range(l.stage_mm[0][0], l.stage_mm[0][1]),
+                        rng.range(l.stage_mm[1][0], l.stage_mm[1][1]),
+                    ],
                     crank_rad: rng.range(l.crank_rad[0], l.crank_rad[1]),
                     roll_rad: rng.range(l.roll_rad[0], l.roll_rad[1]),
                 };
-                c.move_to(&goal).unwrap_or_else(|e| panic!("{backlash_mm} mm: {e}"));
+                c.move_to(&goal)
+                    .unwrap_or_else(|e| panic!("{backlash_mm} mm: {e}"));
             }
         }
     }
