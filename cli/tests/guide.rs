@@ -19,6 +19,25 @@ fn json(p: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(p).expect("read")).expect("json")
 }
 
+/// `guide --plan … --scan … --ct-surface … --landmarks …` for the case in `case`, then `rest`.
+fn guide_case(case: &Path, rest: &[&str]) -> common::Run {
+    let f = |name: &str| case.join(name).to_str().expect("utf-8 path").to_string();
+    let mut args = vec![
+        "guide".to_string(),
+        "--plan".into(),
+        f("plan.json"),
+        "--scan".into(),
+        f("scan.stl"),
+        "--ct-surface".into(),
+        f("ct.stl"),
+        "--landmarks".into(),
+        f("landmarks.json"),
+    ];
+    args.extend(rest.iter().map(|a| a.to_string()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    arch3d(&refs)
+}
+
 fn number(v: &Value, path: &[&str]) -> f64 {
     let mut v = v;
     for k in path {
@@ -66,21 +85,7 @@ fn a_planned_implant_is_guided_on_the_simulated_robot() {
         r.stdout
     );
     let report = dir.path().join("guide.json");
-    let r = arch3d(&[
-        "guide",
-        "--plan",
-        s(&f("plan.json")),
-        "--scan",
-        s(&f("scan.stl")),
-        "--ct-surface",
-        s(&f("ct.stl")),
-        "--landmarks",
-        s(&f("landmarks.json")),
-        "--robot",
-        "sim",
-        "--report",
-        s(&report),
-    ]);
+    let r = guide_case(&case, &["--robot", "sim", "--report", s(&report)]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let doc = json(&report);
     assert_eq!(doc["format"], "arch3d-guide-report/1");
@@ -170,24 +175,17 @@ fn a_planned_implant_is_guided_over_the_serial_line() {
         .to_string();
     let report = d.join("guide.json");
     let robot = format!("serial:{port}");
-    let f = |name: &str| case.join(name);
-    let r = arch3d(&[
-        "guide",
-        "--plan",
-        s(&f("plan.json")),
-        "--scan",
-        s(&f("scan.stl")),
-        "--ct-surface",
-        s(&f("ct.stl")),
-        "--landmarks",
-        s(&f("landmarks.json")),
-        "--robot",
-        &robot,
-        "--robot-file",
-        s(&calibrated),
-        "--report",
-        s(&report),
-    ]);
+    let r = guide_case(
+        &case,
+        &[
+            "--robot",
+            &robot,
+            "--robot-file",
+            s(&calibrated),
+            "--report",
+            s(&report),
+        ],
+    );
     let _ = firmware.kill();
     let _ = firmware.wait();
     assert_eq!(r.code, 0, "{}", r.stderr);

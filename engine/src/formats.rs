@@ -159,6 +159,23 @@ pub(crate) mod tests {
             alignment: pose,
         };
         assert_eq!(round_trip(&trueness), trueness);
+        let deviations = crate::guide::Deviations {
+            entry_mm: 0.05,
+            apex_mm: 0.06,
+            angle_deg: 0.07,
+            depth_mm: -0.04,
+        };
+        let trial = crate::guide::TrialRecord {
+            trial: 0,
+            seed: 1,
+            jaw: "lower".into(),
+            fdi: 36,
+            deviations,
+            model_deviations: deviations,
+            ct_registration_mm: 0.04,
+            ct_residual_mm: 0.05,
+            calibration_rms_mm: [1.2, 0.017],
+        };
         let demo = crate::scan::DemoReport {
             format: crate::scan::DemoReport::FORMAT.into(),
             stage: crate::scan::StageRecord {
@@ -202,11 +219,67 @@ pub(crate) mod tests {
                 register: 1.0,
                 fuse: 1.0,
                 report: 0.5,
+                guide: 0.7,
                 total: 6.0,
             },
             compute: "cpu (2 threads)".into(),
+            guided_implant: trial.clone(),
         };
         assert_eq!(round_trip(&demo), demo);
+        let guide = crate::guide::GuideReport {
+            format: crate::guide::GuideReport::FORMAT.into(),
+            robot: "sim".into(),
+            seed: Some(3),
+            summary: Some(crate::guide::Summary::of(std::slice::from_ref(&trial))),
+            sources: vec![crate::guide::SourceRow {
+                source: "rocker bending".into(),
+                summary: crate::guide::Summary::of(std::slice::from_ref(&trial)),
+            }],
+            trials: vec![trial.clone()],
+            guided: vec![crate::guide::GuidedImplant {
+                implant: 0,
+                fdi: 36,
+                entry_arch_mm: [1.0, 2.0, 3.0],
+                apex_arch_mm: [1.0, 2.0, -8.0],
+                joints: [1.0, -2.0, 95.0, 3.0],
+                slide_mm: 71.3,
+                model_deviations: trial.deviations,
+                truth_deviations: None,
+                ct_residual_mm: 0.05,
+                log: vec![
+                    crate::robot::LogEntry::Command {
+                        rod_steps: [1, 2],
+                        stage_steps: [3, 4],
+                    },
+                    crate::robot::LogEntry::Cue {
+                        cue: crate::device::DepthCue::Near,
+                        to_go_mm: 0.9,
+                    },
+                    crate::robot::LogEntry::Stop {
+                        reason: "test".into(),
+                    },
+                ],
+            }],
+        };
+        assert_eq!(round_trip(&guide), guide);
+        let tips = crate::robot::TipObservationsFile {
+            format: crate::robot::TipObservationsFile::FORMAT.into(),
+            observations: vec![crate::robot::TipObservation {
+                stage_steps: [1, -2],
+                encoder_counts: [4000, -12],
+                slide_mm: 40.0,
+                tip_arch_mm: [1.0, 20.0, -3.0],
+            }],
+        };
+        assert_eq!(round_trip(&tips), tips);
+        let landmarks = crate::register::LandmarksFile {
+            format: crate::register::LandmarksFile::FORMAT.into(),
+            pairs: vec![crate::register::LandmarkPair {
+                ct_mm: [1.0, 2.0, 3.0],
+                scan_mm: [4.0, 5.0, 6.0],
+            }],
+        };
+        assert_eq!(round_trip(&landmarks), landmarks);
         let patterns = crate::patterns::PatternsListing {
             format: crate::patterns::PatternsListing::FORMAT.into(),
             codec: crate::patterns::Codec::GrayInverse {

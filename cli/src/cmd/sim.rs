@@ -577,6 +577,26 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
                 .into(),
         },
     )?;
+    // The second half of the paper: an implant planned on the arch's CT, guided onto the
+    // scanned mesh by the calibrated robot.
+    let t = Instant::now();
+    let errors = arch3d_plugins::sim::guide::TrialErrors::default();
+    let case = arch3d_plugins::sim::guide::draw_case(
+        (0, a.options.seed),
+        (
+            &sim.arch,
+            arch3d_plugins::sim::arch::Jaw::Lower,
+            surface.mesh.clone(),
+        ),
+        &errors,
+    )?;
+    let guided = arch3d_plugins::sim::guide::guided_trial(
+        (0, a.options.seed),
+        &case,
+        &errors,
+        rec.compute(),
+    )?;
+    let guide_s = t.elapsed().as_secs_f64();
     let report = scan::DemoReport {
         format: scan::DemoReport::FORMAT.into(),
         stage: stage_record,
@@ -589,6 +609,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         coverage_reference: "truth/seen.ply (the arch surface the simulated views saw lit)".into(),
         coverage_of_measurable: coverage_measurable,
         coverage_measurable_reference: "truth/measurable.ply (lit within 75° of the normal)".into(),
+        guided_implant: guided.record.clone(),
         registration: scan::RegistrationRecord {
             pairs_tried: registration.edges.len(),
             pairs_kept: registration
@@ -615,6 +636,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
             register: register_s,
             fuse: fuse_s,
             report: report_s,
+            guide: guide_s,
             total: started.elapsed().as_secs_f64(),
         },
         compute: rec.compute().describe(),
@@ -655,8 +677,18 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         "the mesh covers {:.1} % of the surface lit within 75° of its normal",
         100.0 * mesh_measures.coverage_of_measurable
     );
+    let g = &guided.record;
     println!(
-        "simulate {simulate_s:.1} s, reconstruct {reconstruct_s:.1} s, register {register_s:.1} s, fuse {fuse_s:.1} s, report {report_s:.1} s, total {:.1} s -> {}",
+        "implant at site {} guided onto the mesh (CT registered to {:.3} mm RMS, robot calibrated to {:.3} mm): entry {:.3} mm, apex {:.3} mm, angle {:.3}° from the plan",
+        g.fdi,
+        g.ct_registration_mm,
+        g.calibration_rms_mm[1],
+        g.deviations.entry_mm,
+        g.deviations.apex_mm,
+        g.deviations.angle_deg
+    );
+    println!(
+        "simulate {simulate_s:.1} s, reconstruct {reconstruct_s:.1} s, register {register_s:.1} s, fuse {fuse_s:.1} s, report {report_s:.1} s, guide {guide_s:.1} s, total {:.1} s -> {}",
         started.elapsed().as_secs_f64(),
         a.output.join("report.json").display()
     );

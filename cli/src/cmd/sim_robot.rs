@@ -2,7 +2,7 @@
 //! from the simulator — a scanned arch with its CT surface, a plan and landmarks; the drill tips
 //! a calibration measures; and a robot controller on a pseudo-terminal for the serial driver.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -37,9 +37,9 @@ pub(crate) struct GuideCaseArgs {
     force: bool,
 }
 
-/// `arch3d sim robot-tips`.
+/// Which simulated robot: drawn about a description, for a jaw, with a seed.
 #[derive(Args, Debug)]
-pub(crate) struct RobotTipsArgs {
+pub(crate) struct SimRobotArgs {
     /// The robot description the simulated robot is drawn about (the simulator's nominal
     /// robot for --jaw without).
     #[arg(long = "robot-file")]
@@ -48,9 +48,28 @@ pub(crate) struct RobotTipsArgs {
     #[arg(long, default_value = "lower")]
     jaw: Jaw,
     /// Seed of the simulated robot's errors (the same seed gives the same robot in
-    /// `sim robot-firmware` and `guide --robot sim`).
+    /// `sim robot-tips`, `sim robot-firmware` and `guide --robot sim`).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+}
+
+impl SimRobotArgs {
+    /// The description and the simulated robot drawn about it.
+    fn robot(&self) -> Result<(Robot, SimRobot)> {
+        let nominal = match &self.robot_file {
+            Some(p) => RobotFile::load(p)?.robot(p)?,
+            None => nominal_robot(self.jaw)?,
+        };
+        let sim = SimRobot::new(&nominal, RobotErrors::default(), self.seed);
+        Ok((nominal, sim))
+    }
+}
+
+/// `arch3d sim robot-tips`.
+#[derive(Args, Debug)]
+pub(crate) struct RobotTipsArgs {
+    #[command(flatten)]
+    robot: SimRobotArgs,
     /// Where to write the tips (`arch3d-tip-observations/1`).
     #[arg(short, long)]
     output: PathBuf,
@@ -59,28 +78,14 @@ pub(crate) struct RobotTipsArgs {
 /// `arch3d sim robot-firmware`.
 #[derive(Args, Debug)]
 pub(crate) struct RobotFirmwareArgs {
-    /// The robot description the simulated robot is drawn about.
-    #[arg(long = "robot-file")]
-    robot_file: Option<PathBuf>,
-    /// `lower` or `upper`.
-    #[arg(long, default_value = "lower")]
-    jaw: Jaw,
-    /// Seed of the simulated robot's errors.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    robot: SimRobotArgs,
     /// A file to write the serial line's path into once it is open.
     #[arg(long)]
     link: PathBuf,
     /// Serve for at most this long (s).
     #[arg(long, default_value_t = 600.0)]
     seconds: f64,
-}
-
-fn model(robot_file: Option<&Path>, jaw: Jaw) -> Result<Robot> {
-    match robot_file {
-        Some(p) => RobotFile::load(p)?.robot(p),
-        None => nominal_robot(jaw),
-    }
 }
 
 pub(crate) fn guide_case(a: GuideCaseArgs) -> Result<()> {
@@ -119,8 +124,7 @@ pub(crate) fn guide_case(a: GuideCaseArgs) -> Result<()> {
 }
 
 pub(crate) fn robot_tips(a: RobotTipsArgs) -> Result<()> {
-    let nominal = model(a.robot_file.as_deref(), a.jaw)?;
-    let mut sim = SimRobot::new(&nominal, RobotErrors::default(), a.seed);
+    let (nominal, mut sim) = a.robot.robot()?;
     let observations = measure_tips(&mut sim, &nominal, TrialErrors::default().tip_noise_mm)?;
     let n = observations.len();
     formats::write(
@@ -141,8 +145,7 @@ pub(crate) fn robot_firmware(a: RobotFirmwareArgs) -> Result<()> {
             a.seconds
         )));
     }
-    let nominal = model(a.robot_file.as_deref(), a.jaw)?;
-    let sim = SimRobot::new(&nominal, RobotErrors::default(), a.seed);
+    let (nominal, sim) = a.robot.robot()?;
     let (master, slave) = pty_pair()?;
     let drive = nominal.drive;
     // The firmware's own limits: the rods' full lever, the stage's travel and 1 mm beyond.

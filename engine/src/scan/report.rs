@@ -1,4 +1,4 @@
-//! `arch3d-demo-report/3`: what `arch3d demo` measured.
+//! `arch3d-demo-report/4`: what `arch3d demo` measured.
 
 use std::path::PathBuf;
 
@@ -7,11 +7,11 @@ use serde::{Deserialize, Serialize};
 use crate::formats::Versioned;
 use crate::report::TruenessFile;
 
-/// `arch3d-demo-report/3`: a simulated stage calibrated, a scan reconstructed, placed by the
+/// `arch3d-demo-report/4`: a simulated stage calibrated, a scan reconstructed, placed by the
 /// calibrated stage, registered, fused into a mesh, and measured at each step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoReport {
-    /// `arch3d-demo-report/3`.
+    /// `arch3d-demo-report/4`.
     pub format: String,
     /// The stage calibration and how well it places the views.
     pub stage: StageRecord,
@@ -43,6 +43,10 @@ pub struct DemoReport {
     pub coverage_mesh_of_measurable: f64,
     /// What the measurable surface is.
     pub coverage_measurable_reference: String,
+    /// An implant planned on the arch's simulated CT and guided on the simulated robot onto
+    /// the fused mesh: its deviations from the plan, the CT registration and the robot
+    /// calibration.
+    pub guided_implant: crate::guide::TrialRecord,
     /// Wall times.
     pub seconds: DemoSeconds,
     /// The compute path.
@@ -50,7 +54,7 @@ pub struct DemoReport {
 }
 
 impl Versioned for DemoReport {
-    const FORMAT: &'static str = "arch3d-demo-report/3";
+    const FORMAT: &'static str = "arch3d-demo-report/4";
 }
 
 /// The demo's stage calibration.
@@ -115,5 +119,6 @@ pub struct DemoSeconds {
     pub register: f64,
     pub fuse: f64,
     pub report: f64,
+    pub guide: f64,
     pub total: f64,
 }
