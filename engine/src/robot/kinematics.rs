@@ -238,6 +238,74 @@ impl Robot {
     }
 }
 
+/// The axes a robot can take about one entry point: per azimuth (the direction the drill
+/// leans towards, about the arch frame's z axis), the largest tilt from straight along the
+/// jaw's long axis that the joints reach.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Workspace {
+    /// The entry the axes pass through (arch frame, mm).
+    pub entry: Point3<f64>,
+    /// Azimuths sampled (rad) and the largest tilt reached at each (rad).
+    pub tilt_by_azimuth: Vec<(f64, f64)>,
+    /// The smallest of them: every axis in this cone is reachable.
+    pub cone_rad: f64,
+}
+
+impl Robot {
+    /// The reachable workspace about `entry`: along `down` (the drilling direction straight into
+    /// the jaw, unit) tilted towards each of `azimuths` evenly spaced directions, the largest
+    /// tilt (to 0.01°, up to 60°) whose axis the joints reach through `entry`.
+    pub fn workspace(
+        &self,
+        entry: &Point3<f64>,
+        down: &Unit<Vector3<f64>>,
+        azimuths: usize,
+    ) -> Workspace {
+        // Two directions across `down`, so that azimuth 0 leans towards +x where it can.
+        let across = Unit::new_normalize(
+            (Vector3::x() - down.into_inner() * down.x)
+                .try_normalize(1e-9)
+                .unwrap_or_else(|| Vector3::y()),
+        );
+        let third = down.cross(&across);
+        let reach = |tilt: f64, azimuth: f64| {
+            let lean = across.into_inner() * azimuth.cos() + third * azimuth.sin();
+            let d = Unit::new_normalize(down.into_inner() * tilt.cos() + lean * tilt.sin());
+            self.inverse(entry, &d).is_ok()
+        };
+        let tilt_by_azimuth: Vec<(f64, f64)> = (0..azimuths.max(1))
+            .map(|k| {
+                let azimuth = std::f64::consts::TAU * k as f64 / azimuths.max(1) as f64;
+                if !reach(0.0, azimuth) {
+                    return (azimuth, 0.0);
+                }
+                let (mut lo, mut hi) = (0.0, 60f64.to_radians());
+                if reach(hi, azimuth) {
+                    return (azimuth, hi);
+                }
+                while hi - lo > 0.01f64.to_radians() {
+                    let mid = 0.5 * (lo + hi);
+                    if reach(mid, azimuth) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                (azimuth, lo)
+            })
+            .collect();
+        let cone_rad = tilt_by_azimuth
+            .iter()
+            .map(|(_, t)| *t)
+            .fold(f64::INFINITY, f64::min);
+        Workspace {
+            entry: *entry,
+            tilt_by_azimuth,
+            cone_rad,
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -321,6 +389,41 @@ pub(crate) mod tests {
             assert!(again.direction.dot(&axis.direction) > 1.0 - 1e-15);
         }
         assert!(tried > 1000, "{tried} reachable of 2000");
+    }
+
+    /// The workspace about an entry straight under the mid-range axis: every tilt it reports
+    /// is reached and a hundredth of a degree more is not (unless at the 60° cap), and the
+    /// cone is the smallest of them.
+    #[test]
+    fn the_workspace_is_the_edge_of_the_reachable_tilts() {
+        let r = robot();
+        let mid = r
+            .forward(&Joints {
+                stage_mm: [0.0, 0.0],
+                crank_rad: 1.6,
+                roll_rad: 0.0,
+            })
+            .expect("forward");
+        let entry = mid.point + mid.direction.into_inner() * 60.0;
+        let w = r.workspace(&entry, &mid.direction, 12);
+        assert!(w.cone_rad > 5f64.to_radians(), "{w:?}");
+        for &(azimuth, tilt) in &w.tilt_by_azimuth {
+            assert!(tilt >= w.cone_rad);
+            let lean = |t: f64| {
+                let down = mid.direction.into_inner();
+                let across = (Vector3::x() - down * down.x).normalize();
+                let third = down.cross(&across);
+                Unit::new_normalize(
+                    down * t.cos() + (across * azimuth.cos() + third * azimuth.sin()) * t.sin(),
+                )
+            };
+            assert!(r.inverse(&entry, &lean(tilt)).is_ok());
+            if tilt < 60f64.to_radians() {
+                assert!(r
+                    .inverse(&entry, &lean(tilt + 0.02f64.to_radians()))
+                    .is_err());
+            }
+        }
     }
 
     /// An axis whose roll is out of range, or that asks the crank past its limit, is refused

@@ -19,5 +19,5 @@ pub use control::{ControlOptions, Controller, DepthProgress, LogEntry};
 pub use drive::{Drive, DriveFault};
 pub use file::{LimitsJson, RobotFile, ToolJson};
 pub use fourbar::{FourBar, FourBarFault};
-pub use kinematics::{Axis, Joints, Limits, Robot, Tool, Unreachable};
+pub use kinematics::{Axis, Joints, Limits, Robot, Tool, Unreachable, Workspace};
 pub use pose::{optimise_pose, PoseSolution};
