@@ -1,10 +1,10 @@
 //! Control of the implant robot: joint targets to step commands, a closed loop on the encoders
-//! and backlash compensation (each rod's dead band taken up on a reversal, its size learnt
-//! from what the encoders saw the reversals do), the stage approached always from below (it
-//! has no encoder, so its backlash is taken up the same way every time), depth guidance for the manual slide, and
-//! the safety rules — no command outside the joints' ranges, a stop on a following error, on an
-//! encoder that stops counting, on a lost connection and on a robot pushed off its pose while
-//! the dentist drills. Every command and reading goes into the log.
+//! and backlash compensation (each rod's dead band taken up on a reversal, its size learnt from
+//! what the encoders saw the reversals do), the stage approached always from below (it has no
+//! encoder, so its backlash is taken up the same way every time), depth guidance for the manual
+//! slide, and the safety rules — no command outside the joints' ranges, a stop on a following
+//! error, on an encoder that stops counting, on a lost connection and on a robot pushed off its
+//! pose while the dentist drills. Every command and reading goes into the log.
 
 use serde::{Deserialize, Serialize};
 
@@ -44,10 +44,10 @@ pub struct ControlOptions {
 impl Default for ControlOptions {
     /// Sixteen corrections; a following error at 0.5° and 5 % of the move (the backlash alone is
     /// 0.08°, a lost step 1e-5 rad, a drive 1 % off 0.4° over a 40° move: beyond that it is a
-    /// jam or a slipped coupling, not the drive's own errors);
-    /// 20 000 polls; a 1 mm stage approach (five times its backlash); 0.05 mm of rod backlash
-    /// tolerated, 0.02 mm assumed until measured (the drawing's worm); Near at 1 mm; the pose held to 2 counts; 5 polls to
-    /// settle.
+    /// jam or a slipped coupling, not the drive's own errors); 20 000 polls; a 1 mm stage
+    /// approach (five times its backlash); 0.05 mm of rod backlash tolerated, 0.02 mm assumed
+    /// until measured (the drawing's worm); Near at 1 mm; the pose held to 2 counts; 5 polls
+    /// to settle.
     fn default() -> Self {
         Self {
             max_corrections: 16,
