@@ -39,14 +39,12 @@ pub struct RobotErrors {
     /// Chance that any one rod step is lost.
     pub lost_step_rate: f64,
     /// Bending of the rocker under the drill's weight at its worst (rad): the rocker turns by
-    /// this times the cosine of the drill's tilt from horizontal in the linkage plane.
+    /// this times the cosine of the drill's angle from horizontal.
     pub compliance_rad: f64,
     /// The stage's screw-pitch error left after its calibration (relative, both axes).
     pub stage_scale: f64,
     /// The stage's backlash (mm).
     pub stage_backlash_mm: f64,
-    /// Whether the encoders round to counts (off only to isolate the other errors).
-    pub quantised: bool,
 }
 
 impl Default for RobotErrors {
@@ -68,7 +66,6 @@ impl Default for RobotErrors {
             compliance_rad: 0.02f64.to_radians(),
             stage_scale: 1e-4,
             stage_backlash_mm: 0.01,
-            quantised: true,
         }
     }
 }
@@ -89,7 +86,6 @@ impl RobotErrors {
             compliance_rad: 0.0,
             stage_scale: 0.0,
             stage_backlash_mm: 0.0,
-            quantised: true,
         }
     }
 }
@@ -331,15 +327,10 @@ impl SimRobot {
         Some(tip + Vector3::new(self.rng.normal(), self.rng.normal(), self.rng.normal()) * noise_mm)
     }
 
+    /// The encoders' counts at the true angles (an encoder reads whole counts).
     fn counts(&self) -> [i64; 2] {
         let (crank, roll) = self.true_angles();
-        if self.errors.quantised {
-            self.truth.drive.encoder_counts(crank, roll)
-        } else {
-            let per = self.truth.drive.encoder_rad_per_count();
-            let z = self.truth.drive.encoder_zero_rad;
-            [((crank - z[0]) / per) as i64, ((roll - z[1]) / per) as i64]
-        }
+        self.truth.drive.encoder_counts(crank, roll)
     }
 
     /// One poll's worth of motion.
