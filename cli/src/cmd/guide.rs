@@ -165,7 +165,38 @@ fn robot_model(path: &Path) -> Result<Robot> {
     RobotFile::load(path)?.robot(path)
 }
 
+/// The robot `--robot` names.
+enum RobotSpec<'a> {
+    /// The simulated robot.
+    Sim,
+    /// A controller on the serial line `port`, modelled by the calibrated `robot_file`.
+    Serial {
+        port: &'a Path,
+        robot_file: &'a Path,
+    },
+}
+
+fn robot_spec<'a>(robot: &'a str, robot_file: Option<&'a Path>) -> Result<RobotSpec<'a>> {
+    match (robot, robot.strip_prefix("serial:"), robot_file) {
+        ("sim", _, _) => Ok(RobotSpec::Sim),
+        (_, Some(port), Some(robot_file)) if !port.is_empty() => Ok(RobotSpec::Serial {
+            port: Path::new(port),
+            robot_file,
+        }),
+        (_, Some(_), None) => Err(Error::Usage(
+            "--robot serial:PORT needs --robot-file (the calibrated robot)".into(),
+        )),
+        _ => Err(Error::Usage(format!("--robot {robot}: sim or serial:PORT"))),
+    }
+}
+
 fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
+    // Everything the command line says is checked before the slow steps.
+    let spec = robot_spec(&a.robot, a.robot_file.as_deref())?;
+    let serial_model = match spec {
+        RobotSpec::Serial { robot_file, .. } => Some(robot_model(robot_file)?),
+        RobotSpec::Sim => None,
+    };
     let plan = PlanFile::load(plan_path)?;
     let (Some(scan_path), Some(ct_path)) = (&a.scan, &a.ct_surface) else {
         return Err(Error::Usage(
@@ -180,7 +211,7 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
         reg.rms_mm,
         100.0 * reg.overlap
     );
-    let show = |p: GuideProgress| {
+    let mut show = |p: GuideProgress| {
         if let GuideProgress::Moving { joints } = p {
             eprintln!(
                 "moving to stage {:.2}, {:.2} mm, crank {:.3}°, roll {:.3}°",
@@ -191,8 +222,19 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
             );
         }
     };
-    let mut show = show;
-    let (outcome, truth) = if a.robot == "sim" {
+    let (outcome, truth) = if let (RobotSpec::Serial { port, .. }, Some(model)) =
+        (spec, serial_model)
+    {
+        let mut device = SerialRobot::connect(port)?;
+        let request = GuideRequest {
+            plan: &plan,
+            implant: a.implant,
+            t_arch_ct: reg.t_arch_ct,
+            robot: model,
+            control: ControlOptions::default(),
+        };
+        (guide(&mut device, &request, &mut show)?, None)
+    } else {
         let jaw = match plan.jaw {
             arch3d_engine::plan::Jaw::Lower => Jaw::Lower,
             arch3d_engine::plan::Jaw::Upper => Jaw::Upper,
@@ -228,25 +270,6 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
         );
         let truth = Deviations::between((&outcome.entry_arch, &outcome.apex_arch), (&entry, &apex));
         (outcome, Some(truth))
-    } else if let Some(port) = a.robot.strip_prefix("serial:") {
-        let model_path = a.robot_file.as_ref().ok_or_else(|| {
-            Error::Usage("--robot serial:PORT needs --robot-file (the calibrated robot)".into())
-        })?;
-        let model = robot_model(model_path)?;
-        let mut device = SerialRobot::connect(Path::new(port))?;
-        let request = GuideRequest {
-            plan: &plan,
-            implant: a.implant,
-            t_arch_ct: reg.t_arch_ct,
-            robot: model,
-            control: ControlOptions::default(),
-        };
-        (guide(&mut device, &request, &mut show)?, None)
-    } else {
-        return Err(Error::Usage(format!(
-            "--robot {}: sim or serial:PORT",
-            a.robot
-        )));
     };
     let implant = &plan.implants[a.implant];
     let d = &outcome.model_deviations;
