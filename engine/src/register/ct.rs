@@ -54,7 +54,7 @@ impl LandmarksFile {
             if p.ct_mm.iter().chain(&p.scan_mm).any(|v| !v.is_finite()) {
                 return Err(Error::invalid(
                     path,
-                    &format!("pairs[{i}]"),
+                    format!("pairs[{i}]"),
                     "a coordinate is not a finite number",
                 ));
             }

@@ -361,9 +361,9 @@ impl<'a> Controller<'a> {
                 &s,
             )?;
             self.learn_backlash(&before, &s, reversed);
-            for k in 0..2 {
-                if delta[k] != 0 {
-                    self.rod_direction[k] = delta[k].signum();
+            for (direction, d) in self.rod_direction.iter_mut().zip(delta) {
+                if d != 0 {
+                    *direction = d.signum();
                 }
             }
             stage = goal_stage;

@@ -265,7 +265,7 @@ impl Robot {
         let across = Unit::new_normalize(
             (Vector3::x() - down.into_inner() * down.x)
                 .try_normalize(1e-9)
-                .unwrap_or_else(|| Vector3::y()),
+                .unwrap_or_else(Vector3::y),
         );
         let third = down.cross(&across);
         let reach = |tilt: f64, azimuth: f64| {

@@ -384,9 +384,13 @@ impl ImplantRobot for SimRobot {
         }
         self.advance();
         let mut counts = self.counts();
-        for k in 0..2 {
-            if self.faults.frozen_encoder[k] {
-                counts[k] = self.frozen_counts[k];
+        for ((count, frozen), held) in counts
+            .iter_mut()
+            .zip(self.faults.frozen_encoder)
+            .zip(self.frozen_counts)
+        {
+            if frozen {
+                *count = held;
             }
         }
         self.frozen_counts = counts;
