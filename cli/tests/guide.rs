@@ -165,14 +165,16 @@ fn a_planned_implant_is_guided_over_the_serial_line() {
         .stderr(Stdio::null())
         .spawn()
         .expect("firmware");
+    // The firmware writes the path atomically; wait for it.
     let started = Instant::now();
-    while !link.exists() && started.elapsed() < Duration::from_secs(20) {
+    let port = loop {
+        let text = std::fs::read_to_string(&link).unwrap_or_default();
+        if !text.trim().is_empty() || started.elapsed() > Duration::from_secs(20) {
+            break text.trim().to_string();
+        }
         std::thread::sleep(Duration::from_millis(20));
-    }
-    let port = std::fs::read_to_string(&link)
-        .expect("link")
-        .trim()
-        .to_string();
+    };
+    assert!(!port.is_empty(), "the firmware wrote no serial line's path");
     let report = d.join("guide.json");
     let robot = format!("serial:{port}");
     let r = guide_case(

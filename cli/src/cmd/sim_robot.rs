@@ -166,8 +166,9 @@ pub(crate) fn robot_firmware(a: RobotFirmwareArgs) -> Result<()> {
         std::thread::sleep(Duration::from_secs_f64(seconds));
         timer.store(true, Ordering::Relaxed);
     });
+    // Written whole or not at all: a host that sees the file reads the full path.
     let written = format!("{}\n", slave.display());
-    std::fs::write(&a.link, written).map_err(|e| Error::io(&a.link, e))?;
+    arch3d_engine::fsutil::write_atomic(&a.link, |w| w.write_all(written.as_bytes()))?;
     eprintln!(
         "simulated robot controller on {} for {seconds} s",
         slave.display()
