@@ -5,13 +5,13 @@ use std::path::{Path, PathBuf};
 
 use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::guide::{
-    guide, placed, Deviations, GuideProgress, GuideReport, GuideRequest, GuidedImplant, Summary,
+    guide, Deviations, GuideProgress, GuideReport, GuideRequest, GuidedImplant, Summary,
     TrialRecord,
 };
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::plan::PlanFile;
 use arch3d_engine::register::{register_ct_surface, CoarseStart, CtRegistration, LandmarksFile};
-use arch3d_engine::robot::{calibrate, ControlOptions, Robot, RobotFile};
+use arch3d_engine::robot::{calibrate, ControlOptions, RobotFile};
 use arch3d_engine::scan::Cancel;
 use arch3d_engine::{Error, Result};
 use arch3d_plugins::serial::SerialRobot;
@@ -161,10 +161,6 @@ pub(crate) fn registration(
     register_ct_surface(&compute, ct, scan, start, (&mut |_| {}, &Cancel::new()))
 }
 
-fn robot_model(path: &Path) -> Result<Robot> {
-    RobotFile::load(path)?.robot(path)
-}
-
 /// The robot `--robot` names.
 enum RobotSpec<'a> {
     /// The simulated robot.
@@ -194,7 +190,7 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
     // Everything the command line says is checked before the slow steps.
     let spec = robot_spec(&a.robot, a.robot_file.as_deref())?;
     let serial_model = match spec {
-        RobotSpec::Serial { robot_file, .. } => Some(robot_model(robot_file)?),
+        RobotSpec::Serial { robot_file, .. } => Some(RobotFile::load_robot(robot_file)?),
         RobotSpec::Sim => None,
     };
     let plan = PlanFile::load(plan_path)?;
@@ -240,7 +236,7 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
             arch3d_engine::plan::Jaw::Upper => Jaw::Upper,
         };
         let nominal = match &a.robot_file {
-            Some(p) => robot_model(p)?,
+            Some(p) => RobotFile::load_robot(p)?,
             None => nominal_robot(jaw)?,
         };
         let mut sim = SimRobot::new(&nominal, RobotErrors::default(), a.seed);
@@ -258,16 +254,10 @@ fn guide_plan(a: &GuideArgs, plan_path: &Path) -> Result<()> {
             control: ControlOptions::default(),
         };
         let outcome = guide(&mut sim, &request, &mut show)?;
-        let axis = sim
-            .true_axis()
-            .ok_or_else(|| Error::Internal("the simulated linkage does not close".into()))?;
         let implant = &plan.implants[a.implant];
-        let (entry, apex) = placed(
-            &axis.point,
-            &axis.direction,
-            sim.slide_mm(),
-            implant.length_mm,
-        );
+        let (entry, apex) = sim
+            .true_implant(implant.length_mm)
+            .ok_or_else(|| Error::Internal("the simulated linkage does not close".into()))?;
         let truth = Deviations::between((&outcome.entry_arch, &outcome.apex_arch), (&entry, &apex));
         (outcome, Some(truth))
     };

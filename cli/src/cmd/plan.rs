@@ -73,7 +73,7 @@ fn check_against_scan(a: &CheckArgs, plan: &PlanFile, scan_path: &std::path::Pat
         None => nalgebra::Isometry3::identity(),
     };
     let robot = match &a.robot_file {
-        Some(p) => RobotFile::load(p)?.robot(p)?,
+        Some(p) => RobotFile::load_robot(p)?,
         None => nominal_robot(match plan.jaw {
             Jaw::Lower => SimJaw::Lower,
             Jaw::Upper => SimJaw::Upper,

@@ -68,7 +68,7 @@ pub(crate) fn run(c: RobotCommand) -> Result<()> {
             Ok(())
         }
         RobotCommand::Workspace(a) => {
-            let robot = RobotFile::load(&a.robot)?.robot(&a.robot)?;
+            let robot = RobotFile::load_robot(&a.robot)?;
             let l = &robot.limits;
             let mid = Joints {
                 stage_mm: [0.0, 0.0],
@@ -101,7 +101,7 @@ pub(crate) fn run(c: RobotCommand) -> Result<()> {
             Ok(())
         }
         RobotCommand::Calibrate(a) => {
-            let nominal = RobotFile::load(&a.robot)?.robot(&a.robot)?;
+            let nominal = RobotFile::load_robot(&a.robot)?;
             let tips: TipObservationsFile = formats::read(&a.tips)?;
             let cal = calibrate(&nominal, &tips.observations)?;
             for p in &cal.parameters {

@@ -57,7 +57,7 @@ impl SimRobotArgs {
     /// The description and the simulated robot drawn about it.
     fn robot(&self) -> Result<(Robot, SimRobot)> {
         let nominal = match &self.robot_file {
-            Some(p) => RobotFile::load(p)?.robot(p)?,
+            Some(p) => RobotFile::load_robot(p)?,
             None => nominal_robot(self.jaw)?,
         };
         let sim = SimRobot::new(&nominal, RobotErrors::default(), self.seed);

@@ -89,6 +89,13 @@ impl RobotFile {
         Ok(file)
     }
 
+    /// Reads the file at `path` and gives the robot it describes (checked once, as
+    /// [`RobotFile::robot`] checks it).
+    pub fn load_robot(path: &Path) -> Result<Robot> {
+        let file: Self = formats::read(path)?;
+        file.robot(path)
+    }
+
     /// The file that describes `robot` (angles in degrees).
     pub fn of(robot: &Robot) -> Self {
         let (d, l) = (&robot.drive, &robot.limits);

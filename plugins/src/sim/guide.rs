@@ -8,7 +8,7 @@
 //! normals (a full simulated scan takes minutes; `arch3d demo` guides on a real one).
 
 use arch3d_engine::guide::{
-    guide, placed, Deviations, GuideOutcome, GuideRequest, SourceRow, Summary, TrialRecord,
+    guide, Deviations, GuideOutcome, GuideRequest, SourceRow, Summary, TrialRecord,
 };
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::mesh::TriangleMesh;
@@ -372,15 +372,9 @@ pub fn guided_trial(
         },
         &mut |_| {},
     )?;
-    let axis = sim
-        .true_axis()
+    let (placed_entry, placed_apex) = sim
+        .true_implant(implant_arch.length_mm)
         .ok_or_else(|| Error::Internal("the true linkage does not close".into()))?;
-    let (placed_entry, placed_apex) = placed(
-        &axis.point,
-        &axis.direction,
-        sim.slide_mm(),
-        implant_arch.length_mm,
-    );
     let deviations = Deviations::between(
         (&implant_arch.entry(), &implant_arch.apex()),
         (&placed_entry, &placed_apex),

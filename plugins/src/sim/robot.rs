@@ -310,6 +310,19 @@ impl SimRobot {
             .map(|a| a.point + a.direction.into_inner() * self.slide_mm)
     }
 
+    /// Where an implant `length_mm` long truly goes when drilled to the slide's current
+    /// reading: its entry and apex on the true axis (see [`arch3d_engine::guide::placed`]);
+    /// None where the true linkage does not close.
+    pub fn true_implant(&self, length_mm: f64) -> Option<(Point3<f64>, Point3<f64>)> {
+        let axis = self.true_axis()?;
+        Some(arch3d_engine::guide::placed(
+            &axis.point,
+            &axis.direction,
+            self.slide_mm,
+            length_mm,
+        ))
+    }
+
     /// Where the slide truly is (mm).
     pub fn slide_mm(&self) -> f64 {
         self.slide_mm
