@@ -1,4 +1,5 @@
-//! `arch3d bench reconstruct|calibrate`: speed, side by side with a baseline in one run.
+//! `arch3d bench reconstruct|calibrate|register|sim-cast`: speed, side by side with a baseline
+//! in one run.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,6 +22,45 @@ pub(crate) enum BenchCommand {
     /// Pairwise ICP (10, 3, 1 mm, point to plane) on the CPU mirror and the GPU, from the
     /// identity and from each --init.
     Register(BenchRegisterArgs),
+    /// The simulator's ray casting on one view of an arch: fans beside one ray at a time
+    /// through the hierarchy, and whether the two saw the same.
+    SimCast(BenchSimCastArgs),
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct BenchSimCastArgs {
+    /// Which arch: lower or upper.
+    #[arg(long, default_value = "lower")]
+    arch: String,
+    /// Seed of the arch.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn bench_sim_cast(a: BenchSimCastArgs) -> Result<()> {
+    let jaw: arch3d_plugins::sim::arch::Jaw = a.arch.parse().map_err(Error::Usage)?;
+    let b = arch3d_plugins::sim::bench::bench_casting(jaw, a.seed, threads())?;
+    println!(
+        "one view of the {} arch ({} triangles), {} camera sub-pixel rays and their shadow rays:",
+        a.arch, b.triangles, b.rays
+    );
+    let rate = |s: f64| b.rays as f64 / s / 1e6;
+    println!(
+        "  one ray at a time through the hierarchy  {:>7.2} s  {:>6.2} M rays/s",
+        b.traversal_s,
+        rate(b.traversal_s)
+    );
+    println!(
+        "  fans through the camera and projector    {:>7.2} s  {:>6.2} M rays/s  ({:.1}x)",
+        b.fans_s,
+        rate(b.fans_s),
+        b.traversal_s / b.fans_s
+    );
+    println!(
+        "  rays whose view differs: {} of {}",
+        b.differing_rays, b.rays
+    );
+    Ok(())
 }
 
 #[derive(Args, Debug)]
@@ -252,5 +292,6 @@ pub(crate) fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Reconstruct(a) => bench_reconstruct(a),
         BenchCommand::Calibrate(a) => bench_calibrate(a),
         BenchCommand::Register(a) => bench_register(a),
+        BenchCommand::SimCast(a) => bench_sim_cast(a),
     }
 }

@@ -20,10 +20,10 @@ struct Node {
 
 /// A triangle prepared for the Möller–Trumbore test.
 #[derive(Debug, Clone, Copy)]
-struct Tri {
-    v0: [f64; 3],
-    e1: [f64; 3],
-    e2: [f64; 3],
+pub(super) struct Tri {
+    pub(super) v0: [f64; 3],
+    pub(super) e1: [f64; 3],
+    pub(super) e2: [f64; 3],
 }
 
 /// The first surface a ray meets.
@@ -38,9 +38,10 @@ pub struct Hit {
 /// The hierarchy; triangle indices refer to the mesh it was built from.
 pub struct Bvh {
     nodes: Vec<Node>,
-    tris: Vec<Tri>,
+    /// The triangles in leaf order (spatially coherent).
+    pub(super) tris: Vec<Tri>,
     /// Mesh triangle index of each entry of `tris`.
-    order: Vec<u32>,
+    pub(super) order: Vec<u32>,
 }
 
 #[derive(Clone, Copy)]
@@ -225,8 +226,10 @@ fn slab(node: &Node, o: &[f32; 3], inv: &[f32; 3], t_far: f32) -> Option<f32> {
     (t0 <= t1 * (1.0 + 4.0 * f32::EPSILON)).then_some(t0)
 }
 
+/// Distance along `dir` to the triangle's plane where the ray crosses the triangle
+/// (Möller–Trumbore), or `None`.
 #[inline]
-fn hit_triangle(tri: &Tri, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<f64> {
+pub(super) fn hit_triangle(tri: &Tri, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<f64> {
     let e1 = Vector3::from(tri.e1);
     let e2 = Vector3::from(tri.e2);
     let p = dir.cross(&e2);

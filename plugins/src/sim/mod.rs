@@ -1,10 +1,12 @@
 //! The simulated scanner.
 
 pub mod arch;
+pub mod bench;
 pub mod blur;
 pub mod bvh;
 pub mod ct;
 pub mod effects;
+pub mod fan;
 pub mod files;
 pub mod guide;
 pub mod optics;

@@ -14,8 +14,9 @@ use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
 use super::arch::Material;
 use super::blur::{box_gaussian_taps, gaussian_taps, par_rows, separable};
-use super::bvh::Bvh;
+use super::bvh::{Bvh, Hit};
 use super::effects::Effects;
+use super::fan::FanRay;
 use super::rng::Rng;
 
 /// The scene: a mesh, its materials and its ray-casting hierarchy, in the `arch` frame.
@@ -96,21 +97,123 @@ pub struct CameraGeometry {
     pub projector_sigma_range: (f64, f64),
 }
 
+impl CameraGeometry {
+    /// Sub-pixel rays.
+    pub fn rays(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Sub-pixel rays whose view of the projector differs from `other`'s (all of them when the
+    /// two are of different cameras).
+    pub fn differing_rays(&self, other: &CameraGeometry) -> usize {
+        if self.samples.len() != other.samples.len() {
+            return self.samples.len().max(other.samples.len());
+        }
+        self.samples
+            .iter()
+            .zip(&other.samples)
+            .filter(|(a, b)| a != b)
+            .count()
+    }
+}
+
+/// Image rows whose rays are cast together: bounds the memory of the rays in flight (about
+/// 200 bytes per sub-pixel ray, so ~65 MB for 64 rows of 1280 pixels at 2×2).
+const BAND_ROWS: usize = 64;
+
+/// How far a shadow ray starts off the surface along its normal, so that it does not meet the
+/// triangle it leaves, mm.
+const SHADOW_LIFT_MM: f64 = 1e-4;
+
+/// Where a camera ray's surface point is lit from, before the shadow test.
+#[derive(Debug, Clone, Copy)]
+struct LightPath {
+    /// Projector pixel coordinates of the point.
+    proj: Point2<f64>,
+    /// Depth of the point in the projector frame, mm.
+    depth_mm: f64,
+    /// Cosine of the incidence of the projector's light.
+    cos_in: f64,
+    /// From just off the point to the projector's centre (its direction: towards the light).
+    shadow: FanRay,
+}
+
+/// The projector's view of the surface point where `ray` hit: `None` when the point faces away
+/// from the camera or the projector, or lies outside the projector's image.
+fn light_path(
+    scene: &Scene,
+    ray: &FanRay,
+    hit: &Hit,
+    projector: &PlacedDevice,
+    t_proj_arch: &Isometry3<f64>,
+) -> Option<LightPath> {
+    let p = ray.origin + ray.dir * hit.t;
+    let normal = scene.mesh.normal(hit.triangle as usize);
+    if normal.dot(&-ray.dir) <= 0.0 {
+        return None;
+    }
+    let q = t_proj_arch * p;
+    let proj = projector.model.project(&q)?;
+    let (pw, ph) = (projector.model.width as f64, projector.model.height as f64);
+    if !(-0.5..pw - 0.5).contains(&proj.x) || !(-0.5..ph - 0.5).contains(&proj.y) {
+        return None;
+    }
+    let to_proj = Point3::from(projector.t_arch_device.translation.vector) - p;
+    let dist = to_proj.norm();
+    let light = to_proj / dist;
+    let cos_in = normal.dot(&light);
+    if cos_in <= 0.0 {
+        return None;
+    }
+    Some(LightPath {
+        proj,
+        depth_mm: q.z,
+        cos_in,
+        shadow: FanRay {
+            origin: p + normal * SHADOW_LIFT_MM,
+            dir: light,
+            t_min: 1e-5,
+            t_max: dist,
+        },
+    })
+}
+
+/// How [`camera_geometry`] casts its rays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Casting {
+    /// Every camera's rays and every shadow ray together, as fans through the camera's and the
+    /// projector's centres ([`super::fan`]).
+    #[default]
+    Fans,
+    /// One ray at a time through the hierarchy: the reference the fans are checked and timed
+    /// against (`arch3d bench sim-cast`).
+    Traversal,
+}
+
 /// Casts every sub-pixel ray of `camera` with the projector at `projector`.
 pub fn camera_geometry(
     scene: &Scene,
     camera: &PlacedDevice,
     projector: &PlacedDevice,
     effects: &Effects,
+    casting: Casting,
     threads: usize,
 ) -> CameraGeometry {
     let (w, h) = (camera.model.width as usize, camera.model.height as usize);
     let ss = effects.supersampling.max(1) as usize;
     let rays = ss * ss;
     let t_proj_arch = projector.t_arch_device.inverse();
-    let proj_centre = Point3::from(projector.t_arch_device.translation.vector);
+    let t_cam_arch = camera.t_arch_device.inverse();
     let cam_origin = Point3::from(camera.t_arch_device.translation.vector);
-    let (pw, ph) = (projector.model.width as f64, projector.model.height as f64);
+    // Every camera ray starts at the camera's centre; every shadow ray stays within its lift
+    // of the line from the projector's centre through its start.
+    let (camera_view, projector_view) = match casting {
+        Casting::Fans => (
+            scene.bvh.fan_view(&t_cam_arch, 0.0),
+            scene.bvh.fan_view(&t_proj_arch, 2.0 * SHADOW_LIFT_MM),
+        ),
+        Casting::Traversal => (None, None),
+    };
     // Per pixel: (samples, ambient, projector sigma of the centre, camera sigma, truth, seen).
     struct Row {
         samples: Vec<Sample>,
@@ -121,7 +224,58 @@ pub fn camera_geometry(
         seen: Vec<u32>,
         measurable: Vec<u32>,
     }
-    let row_of = |y: usize| -> Row {
+    // One band's rays (pixel by pixel, row-major), their hits, light paths and shadows.
+    struct Band {
+        rays: Vec<FanRay>,
+        hits: Vec<Option<Hit>>,
+        paths: Vec<Option<LightPath>>,
+        shadowed: Vec<bool>,
+    }
+    let cast_band = |y0: usize, y1: usize| -> Band {
+        let mut band_rays = vec![
+            FanRay {
+                origin: cam_origin,
+                dir: Vector3::z(),
+                t_min: 1e-6,
+                t_max: 1e5,
+            };
+            (y1 - y0) * w * rays
+        ];
+        par_rows(&mut band_rays, w * rays, threads, |first, part| {
+            for (i, r) in part.iter_mut().enumerate() {
+                let (y, x, k) = (y0 + first + i / (w * rays), i / rays % w, i % rays);
+                let pixel = Point2::new(
+                    x as f64 + ((k % ss) as f64 + 0.5) / ss as f64 - 0.5,
+                    y as f64 + ((k / ss) as f64 + 0.5) / ss as f64 - 0.5,
+                );
+                let n = camera.model.undistort_pixel(pixel);
+                r.dir = (camera.t_arch_device.rotation * Vector3::new(n.x, n.y, 1.0)).normalize();
+            }
+        });
+        let hits = scene
+            .bvh
+            .first_hits(camera_view.as_ref(), &band_rays, threads);
+        let pairs: Vec<(&FanRay, &Option<Hit>)> = band_rays.iter().zip(&hits).collect();
+        let paths = arch3d_engine::kernels::par::map(&pairs, threads, |(ray, hit)| {
+            hit.and_then(|hit| light_path(scene, ray, &hit, projector, &t_proj_arch))
+        });
+        let shadow_rays: Vec<FanRay> = paths.iter().flatten().map(|p| p.shadow).collect();
+        let mut shadow = scene
+            .bvh
+            .occlusions(projector_view.as_ref(), &shadow_rays, threads)
+            .into_iter();
+        let shadowed = paths
+            .iter()
+            .map(|p| p.is_some() && shadow.next().unwrap_or(true))
+            .collect();
+        Band {
+            rays: band_rays,
+            hits,
+            paths,
+            shadowed,
+        }
+    };
+    let row_of = |band: &Band, row_in_band: usize| -> Row {
         let mut row = Row {
             samples: Vec::with_capacity(w * rays),
             ambient: Vec::with_capacity(w),
@@ -135,46 +289,22 @@ pub fn camera_geometry(
             let (mut ambient, mut lit, mut sum_p, mut depth, mut hits, mut psig) =
                 (0.0, 0, [0.0f64; 2], 0.0, 0, 0.0);
             for k in 0..rays {
-                let (i, j) = (k % ss, k / ss);
-                let pixel = Point2::new(
-                    x as f64 + (i as f64 + 0.5) / ss as f64 - 0.5,
-                    y as f64 + (j as f64 + 0.5) / ss as f64 - 0.5,
-                );
-                let n = camera.model.undistort_pixel(pixel);
-                let dir = (camera.t_arch_device.rotation * Vector3::new(n.x, n.y, 1.0)).normalize();
-                let Some(hit) = scene.bvh.intersect(&cam_origin, &dir, 1e-6, 1e5) else {
+                let i = (row_in_band * w + x) * rays + k;
+                let (ray, path) = (&band.rays[i], band.paths[i]);
+                let Some(hit) = band.hits[i] else {
                     row.samples.push(Sample::default());
                     continue;
                 };
-                let p = cam_origin + dir * hit.t;
                 let tri = hit.triangle as usize;
                 let normal = scene.mesh.normal(tri);
                 let optics = scene.material(tri).optics();
                 hits += 1;
-                depth += hit.t * n.push(1.0).normalize().z;
+                depth += hit.t * (t_cam_arch.rotation * ray.dir).z;
                 ambient += effects.ambient * optics.albedo;
-                let sample = (|| {
-                    let view = -dir;
-                    if normal.dot(&view) <= 0.0 {
-                        return None;
-                    }
-                    let q = t_proj_arch * p;
-                    let proj = projector.model.project(&q)?;
-                    if !(-0.5..pw - 0.5).contains(&proj.x) || !(-0.5..ph - 0.5).contains(&proj.y) {
-                        return None;
-                    }
-                    let to_proj = proj_centre - p;
-                    let dist = to_proj.norm();
-                    let light = to_proj / dist;
-                    let cos_in = normal.dot(&light);
-                    if cos_in <= 0.0 {
-                        return None;
-                    }
-                    let start = p + normal * 1e-4;
-                    if scene.bvh.occluded(&start, &light, 1e-5, dist) {
-                        return None;
-                    }
-                    let falloff = (projector.focus_mm / q.z).powi(2);
+                let sample = path.filter(|_| !band.shadowed[i]).map(|path| {
+                    let view = -ray.dir;
+                    let light = path.shadow.dir;
+                    let falloff = (projector.focus_mm / path.depth_mm).powi(2);
                     let halfway = (light + view).normalize();
                     let spec = effects.specular
                         * optics.specular
@@ -184,33 +314,31 @@ pub fn camera_geometry(
                     } else {
                         0.0
                     };
-                    let diffuse = optics.albedo * cos_in;
-                    Some((
-                        proj,
-                        q.z,
-                        cos_in,
-                        Sample {
-                            px: proj.x as f32,
-                            py: proj.y as f32,
-                            direct: (falloff * (diffuse * (1.0 - share) + spec)) as f32,
-                            scatter: (falloff * diffuse * share) as f32,
-                        },
-                    ))
-                })();
-                match sample {
-                    Some((proj, z, cos_in, s)) => {
-                        if cos_in >= f64::from(arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE) {
+                    let diffuse = optics.albedo * path.cos_in;
+                    Sample {
+                        px: path.proj.x as f32,
+                        py: path.proj.y as f32,
+                        direct: (falloff * (diffuse * (1.0 - share) + spec)) as f32,
+                        scatter: (falloff * diffuse * share) as f32,
+                    }
+                });
+                match (sample, path) {
+                    (Some(s), Some(path)) => {
+                        if path.cos_in
+                            >= f64::from(arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE)
+                        {
                             row.measurable.push(hit.triangle);
                         }
                         lit += 1;
-                        sum_p[0] += proj.x;
-                        sum_p[1] += proj.y;
+                        sum_p[0] += path.proj.x;
+                        sum_p[1] += path.proj.y;
                         psig += effects.projector_blur_px
-                            + effects.projector_blur_px_per_mm * (z - projector.focus_mm).abs();
+                            + effects.projector_blur_px_per_mm
+                                * (path.depth_mm - projector.focus_mm).abs();
                         row.seen.push(hit.triangle);
                         row.samples.push(s);
                     }
-                    None => row.samples.push(Sample::default()),
+                    _ => row.samples.push(Sample::default()),
                 }
             }
             row.ambient.push((ambient / rays as f64) as f32);
@@ -245,11 +373,15 @@ pub fn camera_geometry(
         row
     };
     let mut rows: Vec<Option<Row>> = (0..h).map(|_| None).collect();
-    par_rows(&mut rows, 1, threads, |first, band| {
-        for (k, r) in band.iter_mut().enumerate() {
-            *r = Some(row_of(first + k));
-        }
-    });
+    for y0 in (0..h).step_by(BAND_ROWS) {
+        let y1 = (y0 + BAND_ROWS).min(h);
+        let band = cast_band(y0, y1);
+        par_rows(&mut rows[y0..y1], 1, threads, |first, part| {
+            for (k, r) in part.iter_mut().enumerate() {
+                *r = Some(row_of(&band, first + k));
+            }
+        });
+    }
     let mut g = CameraGeometry {
         width: w,
         height: h,

@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3};
 
 use super::effects::Effects;
 use super::optics::{
-    camera_geometry, expose, irradiance, projector_planes, CameraGeometry, PlacedDevice,
+    camera_geometry, expose, irradiance, projector_planes, CameraGeometry, Casting, PlacedDevice,
     ProjectorPlanes, Scene,
 };
 use super::rig::RigGeometry;
@@ -33,6 +33,7 @@ pub struct SimScanner<'s> {
     stage: SimStage,
     seed: u64,
     threads: usize,
+    casting: Casting,
     geometry: Option<(Isometry3<f64>, Vec<CameraGeometry>)>,
     planes: Option<ProjectorPlanes>,
     captures: u64,
@@ -64,11 +65,18 @@ impl<'s> SimScanner<'s> {
             stage,
             seed,
             threads: threads.max(1),
+            casting: Casting::default(),
             geometry: None,
             planes: None,
             captures: 0,
             poses: Vec::new(),
         })
+    }
+
+    /// The scanner casting its rays by `casting` (fans unless told).
+    pub fn with_casting(mut self, casting: Casting) -> Self {
+        self.casting = casting;
+        self
     }
 
     /// Every head pose imaged so far, in order, with what it saw.
@@ -107,7 +115,14 @@ impl<'s> SimScanner<'s> {
                         focus_mm: (focus_point - Point3::from(t_head_cam.translation.vector))
                             .norm(),
                     };
-                    camera_geometry(self.scene, &placed, &projector, &self.effects, self.threads)
+                    camera_geometry(
+                        self.scene,
+                        &placed,
+                        &projector,
+                        &self.effects,
+                        self.casting,
+                        self.threads,
+                    )
                 })
                 .collect();
             let union = |pick: fn(&CameraGeometry) -> &Vec<u32>| {
