@@ -396,19 +396,20 @@ pub struct Within {
 
 /// Point-to-plane ICP of `points` onto the reference: `T_reference_points`.
 fn best_fit(reference: &Reference, points: &[Point3<f64>]) -> Isometry3<f64> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut t = Isometry3::identity();
     for _ in 0..50 {
         let mut h = Matrix6::<f64>::zeros();
         let mut g = Vector6::<f64>::zeros();
-        let matches: Vec<_> = points
-            .iter()
-            .filter_map(|p| {
-                let q = t * p;
-                reference
-                    .closest(&q)
-                    .map(|(d, c, tri)| (q, c, reference.mesh.normal(tri), d.abs()))
-            })
-            .collect();
+        let matches: Vec<_> = arch3d_kernels::par::map(points, threads, |p| {
+            let q = t * p;
+            reference
+                .closest(&q)
+                .map(|(d, c, tri)| (q, c, reference.mesh.normal(tri), d.abs()))
+        })
+        .into_iter()
+        .flatten()
+        .collect();
         // Trim the worst tenth: outliers and points beyond the reference's border.
         let mut ds: Vec<f64> = matches.iter().map(|m| m.3).collect();
         ds.sort_by(f64::total_cmp);

@@ -543,6 +543,42 @@ pub fn irradiance(g: &CameraGeometry, planes: &ProjectorPlanes, threads: usize) 
     out
 }
 
+/// Coarse cells of the response's lookup, over the full-well share 0..1.
+const RESPONSE_CELLS: usize = 4096;
+
+/// The camera's response, `round(share^(1/γ) · max_dn)` of the full-well share, found among the
+/// shares where each level begins instead of by a power per pixel and frame (the same levels
+/// but at the boundaries themselves, where the power's rounding may differ by one ulp).
+struct Response {
+    /// `starts[d]`: the share from which level `d + 1` is read, `((d + ½) / max_dn)^γ`.
+    starts: Vec<f64>,
+    /// `first[k]`: the levels that begin below the share `k / RESPONSE_CELLS`.
+    first: Vec<u32>,
+}
+
+impl Response {
+    fn new(gamma: f64, max_dn: u32) -> Self {
+        let starts: Vec<f64> = (0..max_dn)
+            .map(|d| ((f64::from(d) + 0.5) / f64::from(max_dn)).powf(gamma))
+            .collect();
+        let first = (0..=RESPONSE_CELLS + 1)
+            .map(|k| {
+                let share = k as f64 / RESPONSE_CELLS as f64;
+                starts.partition_point(|&s| s < share) as u32
+            })
+            .collect();
+        Self { starts, first }
+    }
+
+    /// The level of `share` (clamped to 0..1).
+    fn level(&self, share: f64) -> u16 {
+        let share = share.clamp(0.0, 1.0);
+        let k = ((share * RESPONSE_CELLS as f64) as usize).min(RESPONSE_CELLS);
+        let (lo, hi) = (self.first[k] as usize, self.first[k + 1] as usize);
+        (lo + self.starts[lo..hi].partition_point(|&s| s <= share)) as u16
+    }
+}
+
 /// The camera's frame of `light` (from [`irradiance`]): depth-dependent defocus, vignetting,
 /// electrons with shot and read noise, response curve and quantisation. `stream` seeds the
 /// noise of this frame.
@@ -566,7 +602,7 @@ pub fn expose(
     let max_dn = ((1u64 << effects.bits) - 1) as f64;
     let full_well = effects.full_well_e;
     let electrons_per_unit = effects.exposure * full_well;
-    let inv_gamma = 1.0 / effects.gamma;
+    let response = Response::new(effects.gamma, max_dn as u32);
     let mut out = vec![0u16; w * h];
     par_rows(&mut out, w, threads, |first, band| {
         for (k, row) in band.chunks_mut(w).enumerate() {
@@ -589,8 +625,7 @@ pub fn expose(
                     }
                     e += effects.read_noise_e * n2;
                 }
-                let v = (e / full_well).clamp(0.0, 1.0).powf(inv_gamma) * max_dn;
-                *o = v.round() as u16;
+                *o = response.level(e / full_well);
             }
         }
     });
@@ -602,5 +637,32 @@ pub fn expose(
         } else {
             Pixels::U16(out)
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lookup reads the level the power would, for 8-, 10- and 16-bit cameras over shares
+    /// drawn at random and at every level's boundary ± 1e-12.
+    #[test]
+    fn the_response_lookup_reads_the_levels_of_the_power_law() {
+        for (bits, gamma) in [(8u32, 2.2), (10, 1.5), (16, 1.0), (10, 2.2)] {
+            let max_dn = (1u32 << bits) - 1;
+            let response = Response::new(gamma, max_dn);
+            let by_power =
+                |s: f64| (s.clamp(0.0, 1.0).powf(1.0 / gamma) * f64::from(max_dn)).round() as u16;
+            let mut rng = Rng::stream(5, &[u64::from(bits)]);
+            let mut shares: Vec<f64> = (0..200_000).map(|_| rng.uniform()).collect();
+            shares.extend([-0.5, 0.0, 1.0, 1.5]);
+            for d in 0..max_dn {
+                let s = ((f64::from(d) + 0.5) / f64::from(max_dn)).powf(gamma);
+                shares.extend([s - 1e-12, s + 1e-12]);
+            }
+            for s in shares {
+                assert_eq!(response.level(s), by_power(s), "{bits} bits, share {s}");
+            }
+        }
     }
 }
