@@ -201,6 +201,13 @@ pub(crate) mod tests {
                 pairs_tried: 3,
                 pairs_kept: 2,
                 rms_mm: 0.004,
+                pairs: vec![crate::scan::PairRecord {
+                    source: 1,
+                    target: 0,
+                    rms_mm: Some(0.008),
+                    overlap: Some(0.4),
+                    rejected: None,
+                }],
             },
             mesh: crate::scan::MeshRecord {
                 files: vec!["arch.stl".into(), "arch.glb".into()],

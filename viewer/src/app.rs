@@ -12,6 +12,7 @@ use crate::camera::{OrbitCamera, Preset};
 use crate::colour::{colours, ColourMode, Histogram};
 use crate::render::{Frame, GpuModel, Renderer};
 use crate::scene::Scene;
+use crate::views::ViewsPanel;
 
 /// The device the 3D view renders on, and egui's renderer that shows it.
 pub struct Gpu<'a> {
@@ -65,6 +66,8 @@ pub struct Viewer {
     pub show_timing: bool,
     /// Bytes the 3D view holds on the device.
     pub gpu_bytes: u64,
+    /// The views panel of an open scan folder.
+    pub views: ViewsPanel,
     reference_mesh: Option<arch3d_engine::mesh::TriangleMesh>,
     colours_stale: bool,
     gpu: Option<ViewGpu>,
@@ -84,6 +87,7 @@ impl Default for Viewer {
             frame_ms: None,
             show_timing: true,
             gpu_bytes: 0,
+            views: ViewsPanel::default(),
             reference_mesh: None,
             colours_stale: true,
             gpu: None,
@@ -97,6 +101,20 @@ impl Viewer {
     pub fn open(&mut self, path: &Path) {
         match self.scene.open(path, self.reference_mesh.as_ref()) {
             Ok(()) => {
+                if path.is_dir() {
+                    self.scene.views = match crate::scene::reported_views(path) {
+                        Ok(Some(v)) => v,
+                        Ok(None) => crate::scene::listed_views(path),
+                        Err(e) => {
+                            self.messages.push(format!(
+                                "{}: its report is not read ({e}); the views are listed without their figures",
+                                path.display()
+                            ));
+                            crate::scene::listed_views(path)
+                        }
+                    };
+                    self.views = ViewsPanel::default();
+                }
                 self.remember(path);
                 if self.scene.layers.len() == 1 {
                     self.mode = default_mode(self);
@@ -200,6 +218,16 @@ impl Viewer {
                 .min_size(160.0)
                 .default_size(180.0)
                 .show(ui, |ui| self.deviation_panel(ui));
+        }
+        if !self.scene.views.is_empty() {
+            egui::Panel::right("views")
+                .resizable(true)
+                .default_size(330.0)
+                .show(ui, |ui| {
+                    egui::ScrollArea::vertical().show(ui, |ui| {
+                        self.views.ui(ui, &self.scene.views, &mut self.messages)
+                    })
+                });
         }
         if !self.messages.is_empty() {
             egui::Panel::bottom("messages").show(ui, |ui| self.messages_panel(ui));

@@ -9,3 +9,4 @@ pub mod colour;
 pub mod offscreen;
 pub mod render;
 pub mod scene;
+pub mod views;

@@ -34,6 +34,12 @@ struct Args {
     /// Size of the screenshot, WxH pixels.
     #[arg(long, default_value = "1280x800")]
     size: String,
+    /// Select this view of a scan folder in the views panel (0-based).
+    #[arg(long)]
+    view: Option<usize>,
+    /// With --view: the frame shown (0-based).
+    #[arg(long, default_value_t = 0)]
+    frame: usize,
     /// Frames rendered for the screenshot's timing (the median is printed).
     #[arg(long, default_value_t = 1)]
     frames: usize,
@@ -78,6 +84,16 @@ fn run(args: Args) -> Result<(), String> {
         viewer.set_mode(m);
     }
     viewer.fit(Some(preset));
+    if let Some(v) = args.view {
+        if v >= viewer.scene.views.len() {
+            return Err(format!(
+                "--view {v}: the scan has {} views",
+                viewer.scene.views.len()
+            ));
+        }
+        viewer.views.selected = Some(v);
+        viewer.views.frame = args.frame;
+    }
     match &args.screenshot {
         Some(out) => screenshot(&mut viewer, out, &args.size, args.frames),
         None => window(viewer),

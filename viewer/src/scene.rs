@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use arch3d_engine::io::Model;
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::report::trueness::Reference;
+use arch3d_engine::scan::DemoReport;
 use nalgebra::Point3;
 
 /// One opened file.
@@ -19,6 +20,19 @@ pub struct Layer {
     pub visible: bool,
 }
 
+/// One view of an opened scan folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewEntry {
+    /// Its capture manifest.
+    pub manifest: PathBuf,
+    /// Points it reconstructed to (from the scan's report).
+    pub points: Option<usize>,
+    /// Mean residual of the kept registration pairs it is in, mm.
+    pub residual_mm: Option<f64>,
+    /// Largest overlap of those pairs (share of the source matched).
+    pub overlap: Option<f64>,
+}
+
 /// Everything open.
 #[derive(Default)]
 pub struct Scene {
@@ -26,6 +40,8 @@ pub struct Scene {
     pub layers: Vec<Layer>,
     /// The reference mesh's file, when one is set.
     pub reference: Option<PathBuf>,
+    /// The views of the last scan folder opened (its `view_NNN/capture.json`).
+    pub views: Vec<ViewEntry>,
 }
 
 impl Scene {
@@ -106,6 +122,50 @@ impl Scene {
             .copied()
             .collect()
     }
+}
+
+/// The views of scan folder `dir` with their figures, from its `report.json` (`arch3d demo`'s:
+/// points and registration per view); `None` when it has no report.
+pub fn reported_views(dir: &Path) -> arch3d_engine::Result<Option<Vec<ViewEntry>>> {
+    let report = dir.join("report.json");
+    if !report.is_file() {
+        return Ok(None);
+    }
+    let r: DemoReport = arch3d_engine::formats::read(&report)?;
+    let per_view = r.registration.per_view(r.views.len());
+    Ok(Some(
+        r.views
+            .iter()
+            .zip(per_view)
+            .map(|(v, reg)| ViewEntry {
+                manifest: v.manifest.clone(),
+                points: Some(v.points),
+                residual_mm: reg.map(|r| r.0),
+                overlap: reg.map(|r| r.1),
+            })
+            .collect(),
+    ))
+}
+
+/// Every `NAME/capture.json` in scan folder `dir`, by name, without figures.
+pub fn listed_views(dir: &Path) -> Vec<ViewEntry> {
+    let mut manifests: Vec<PathBuf> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path().join("capture.json"))
+        .filter(|m| m.is_file())
+        .collect();
+    manifests.sort();
+    manifests
+        .into_iter()
+        .map(|manifest| ViewEntry {
+            manifest,
+            points: None,
+            residual_mm: None,
+            overlap: None,
+        })
+        .collect()
 }
 
 /// Signed distance of every point of `model` to `reference` (the engine's trueness measure).

@@ -610,15 +610,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         coverage_of_measurable: coverage_measurable,
         coverage_measurable_reference: "truth/measurable.ply (lit within 75° of the normal)".into(),
         guided_implant: guided.record.clone(),
-        registration: scan::RegistrationRecord {
-            pairs_tried: registration.edges.len(),
-            pairs_kept: registration
-                .edges
-                .iter()
-                .filter(|e| e.rejected.is_none())
-                .count(),
-            rms_mm: registration.rms_mm,
-        },
+        registration: scan::RegistrationRecord::of(registration),
         mesh: scan::MeshRecord {
             files: mesh_files.clone(),
             vertices: surface.mesh.vertices.len(),

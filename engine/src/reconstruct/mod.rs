@@ -2,7 +2,8 @@
 //! Kernels are compiled once per [`Reconstructor`], so repeated views (and benchmarks) pay for
 //! compilation once. Here: the [`Reconstructor`] and its two paths; `inputs.rs` what a
 //! reconstruction reads (rig, camera matching, plans); `bands.rs` the CPU path's band
-//! workers; `packing.rs` range images into points (support filter); `report.rs` its report.
+//! workers; `packing.rs` range images into points (support filter); `report.rs` its report;
+//! `maps.rs` a view's decoded maps as images (for the viewer).
 
 use std::sync::Mutex;
 use std::time::Instant;
@@ -21,6 +22,7 @@ use crate::rig::Rig;
 
 mod bands;
 mod inputs;
+mod maps;
 mod packing;
 mod report;
 
@@ -28,6 +30,7 @@ use bands::{begin_pass, par_bands, workers, BandInput, BandState, BandWorker};
 pub(crate) use inputs::axes_and_plans;
 pub use inputs::{check_frame_size, load_rig, match_cameras, setup_for};
 use inputs::{decoded_input, no_columns};
+pub use maps::{decode_maps, DecodedMaps};
 pub use packing::transform_points;
 use packing::{Packer, PACK_BAND_ROWS};
 pub use report::{CameraRecord, ReconstructReport, Timings};

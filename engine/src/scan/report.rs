@@ -1,4 +1,4 @@
-//! `arch3d-demo-report/4`: what `arch3d demo` measured.
+//! `arch3d-demo-report/5`: what `arch3d demo` measured.
 
 use std::path::PathBuf;
 
@@ -7,11 +7,11 @@ use serde::{Deserialize, Serialize};
 use crate::formats::Versioned;
 use crate::report::TruenessFile;
 
-/// `arch3d-demo-report/4`: a simulated stage calibrated, a scan reconstructed, placed by the
+/// `arch3d-demo-report/5`: a simulated stage calibrated, a scan reconstructed, placed by the
 /// calibrated stage, registered, fused into a mesh, and measured at each step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DemoReport {
-    /// `arch3d-demo-report/4`.
+    /// `arch3d-demo-report/5`.
     pub format: String,
     /// The stage calibration and how well it places the views.
     pub stage: StageRecord,
@@ -54,7 +54,7 @@ pub struct DemoReport {
 }
 
 impl Versioned for DemoReport {
-    const FORMAT: &'static str = "arch3d-demo-report/4";
+    const FORMAT: &'static str = "arch3d-demo-report/5";
 }
 
 /// The demo's stage calibration.
@@ -80,6 +80,66 @@ pub struct RegistrationRecord {
     pub pairs_kept: usize,
     /// RMS point-to-plane residual of the refinement, mm.
     pub rms_mm: f64,
+    /// Every pair tried, kept or not: the viewer plots each view's residual and overlap.
+    pub pairs: Vec<PairRecord>,
+}
+
+/// One pair of views registered pairwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PairRecord {
+    /// Index of the view moved.
+    pub source: usize,
+    /// Index of the view it was moved onto.
+    pub target: usize,
+    /// RMS residual of the pair, mm (absent when ICP did not converge).
+    pub rms_mm: Option<f64>,
+    /// Share of the source matched (absent when ICP did not converge).
+    pub overlap: Option<f64>,
+    /// Why the pair was left out of the joint refinement (absent when it was kept).
+    pub rejected: Option<String>,
+}
+
+impl RegistrationRecord {
+    /// The record of `registration`.
+    pub fn of(registration: &crate::register::ViewsRegistration) -> Self {
+        Self {
+            pairs_tried: registration.edges.len(),
+            pairs_kept: registration
+                .edges
+                .iter()
+                .filter(|e| e.rejected.is_none())
+                .count(),
+            rms_mm: registration.rms_mm,
+            pairs: registration
+                .edges
+                .iter()
+                .map(|e| PairRecord {
+                    source: e.source,
+                    target: e.target,
+                    rms_mm: e.rms_mm,
+                    overlap: e.overlap,
+                    rejected: e.rejected.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// Per view of `views`: the mean residual (mm) and the largest overlap of the kept pairs
+    /// it is in (`None` for a view in no kept pair).
+    pub fn per_view(&self, views: usize) -> Vec<Option<(f64, f64)>> {
+        (0..views)
+            .map(|v| {
+                let kept: Vec<&PairRecord> = self
+                    .pairs
+                    .iter()
+                    .filter(|p| p.rejected.is_none() && (p.source == v || p.target == v))
+                    .collect();
+                let rms: Vec<f64> = kept.iter().filter_map(|p| p.rms_mm).collect();
+                let overlap = kept.iter().filter_map(|p| p.overlap).fold(0.0, f64::max);
+                (!rms.is_empty()).then(|| (rms.iter().sum::<f64>() / rms.len() as f64, overlap))
+            })
+            .collect()
+    }
 }
 
 /// The fused mesh of a scan.
