@@ -122,9 +122,8 @@ impl Viewer {
                 self.fit(None);
                 self.colours_stale = true;
             }
-            Err(e) => self
-                .messages
-                .push(format!("could not open {}: {e}", path.display())),
+            // The engine's errors name the file and the field.
+            Err(e) => self.messages.push(format!("not opened: {e}")),
         }
     }
 
@@ -136,10 +135,9 @@ impl Viewer {
                 self.mode = ColourMode::Deviation;
                 self.colours_stale = true;
             }
-            Err(e) => self.messages.push(format!(
-                "could not use {} as the reference: {e}",
-                path.display()
-            )),
+            Err(e) => self
+                .messages
+                .push(format!("not used as the reference: {e}")),
         }
     }
 

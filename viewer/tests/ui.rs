@@ -118,15 +118,19 @@ fn bad_input_is_named_and_the_viewer_goes_on() {
     let mut h = harness();
     type_and_press(&mut h, &good, "Open");
     for (path, says) in [
-        (&not_a_scan, "not a scan"),
-        (&truncated, "truncated.ply"),
-        (&broken, "broken.glb"),
+        (&not_a_scan, "scan directory: holds none of"),
+        (&truncated, "element vertex"),
+        (&broken, "length: the header declares"),
     ] {
         type_and_press(&mut h, path, "Open");
         let last = h.state().messages.last().cloned().unwrap_or_default();
-        assert!(last.contains(says), "{last}");
+        // The file and what is wrong with it.
+        assert!(
+            last.contains(&path.display().to_string()) && last.contains(says),
+            "{last}"
+        );
         // The message is on screen, and nothing of the bad file was kept.
-        h.get_by_label_contains(&format!("could not open {}", path.display()));
+        h.get_by_label_contains(&format!("not opened: {}", path.display()));
         assert_eq!(h.state().scene.layers.len(), 1);
     }
     h.get_by_label("Dismiss").click();
