@@ -201,7 +201,7 @@ pub(crate) mod tests {
                 pairs_tried: 3,
                 pairs_kept: 2,
                 rms_mm: 0.004,
-                pairs: vec![crate::scan::PairRecord {
+                pairs: vec![crate::register::PairRecord {
                     source: 1,
                     target: 0,
                     rms_mm: Some(0.008),

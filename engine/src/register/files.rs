@@ -47,7 +47,7 @@ pub struct ViewPose {
     pub t_anchor_view: PoseJson,
 }
 
-/// One pair tried, in `arch3d-view-poses/1`.
+/// One pair tried, in `arch3d-view-poses/1` and the demo report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PairRecord {
     /// Index of the source view.
@@ -60,6 +60,19 @@ pub struct PairRecord {
     pub overlap: Option<f64>,
     /// Why it was left out of the refinement; absent when it is in.
     pub rejected: Option<String>,
+}
+
+impl PairRecord {
+    /// The record of a pair of the registration graph.
+    pub fn of(edge: &super::PairEdge) -> Self {
+        Self {
+            source: edge.source,
+            target: edge.target,
+            rms_mm: edge.rms_mm,
+            overlap: edge.overlap,
+            rejected: edge.rejected.clone(),
+        }
+    }
 }
 
 /// `arch3d-view-poses/1`: every view's pose after the joint refinement.

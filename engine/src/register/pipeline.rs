@@ -112,17 +112,7 @@ pub fn register_view_files(
                 t_anchor_view: PoseJson::of(t),
             })
             .collect(),
-        pairs: reg
-            .edges
-            .iter()
-            .map(|e| PairRecord {
-                source: e.source,
-                target: e.target,
-                rms_mm: e.rms_mm,
-                overlap: e.overlap,
-                rejected: e.rejected.clone(),
-            })
-            .collect(),
+        pairs: reg.edges.iter().map(PairRecord::of).collect(),
         rms_mm: reg.rms_mm,
     })
 }

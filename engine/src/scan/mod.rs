@@ -57,7 +57,7 @@ impl Cancel {
     }
 }
 pub use report::{
-    DemoReport, DemoSeconds, MeshRecord, PairRecord, RegistrationRecord, StageRecord, ViewRecord,
+    DemoReport, DemoSeconds, MeshRecord, RegistrationRecord, StageRecord, ViewRecord,
 };
 
 /// What the pipeline has done, for a progress display.

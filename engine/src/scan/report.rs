@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::formats::Versioned;
+use crate::register::PairRecord;
 use crate::report::TruenessFile;
 
 /// `arch3d-demo-report/5`: a simulated stage calibrated, a scan reconstructed, placed by the
@@ -84,21 +85,6 @@ pub struct RegistrationRecord {
     pub pairs: Vec<PairRecord>,
 }
 
-/// One pair of views registered pairwise.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PairRecord {
-    /// Index of the view moved.
-    pub source: usize,
-    /// Index of the view it was moved onto.
-    pub target: usize,
-    /// RMS residual of the pair, mm (absent when ICP did not converge).
-    pub rms_mm: Option<f64>,
-    /// Share of the source matched (absent when ICP did not converge).
-    pub overlap: Option<f64>,
-    /// Why the pair was left out of the joint refinement (absent when it was kept).
-    pub rejected: Option<String>,
-}
-
 impl RegistrationRecord {
     /// The record of `registration`.
     pub fn of(registration: &crate::register::ViewsRegistration) -> Self {
@@ -110,17 +96,7 @@ impl RegistrationRecord {
                 .filter(|e| e.rejected.is_none())
                 .count(),
             rms_mm: registration.rms_mm,
-            pairs: registration
-                .edges
-                .iter()
-                .map(|e| PairRecord {
-                    source: e.source,
-                    target: e.target,
-                    rms_mm: e.rms_mm,
-                    overlap: e.overlap,
-                    rejected: e.rejected.clone(),
-                })
-                .collect(),
+            pairs: registration.edges.iter().map(PairRecord::of).collect(),
         }
     }
 
@@ -181,4 +157,39 @@ pub struct DemoSeconds {
     pub report: f64,
     pub guide: f64,
     pub total: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A view's residual is the mean over the kept pairs it is in, its overlap their largest;
+    /// rejected pairs and pairs that did not converge count for neither.
+    #[test]
+    fn per_view_figures_come_from_the_kept_pairs() {
+        let pair = |source, target, rms: Option<f64>, overlap, rejected: Option<&str>| PairRecord {
+            source,
+            target,
+            rms_mm: rms,
+            overlap,
+            rejected: rejected.map(String::from),
+        };
+        let record = RegistrationRecord {
+            pairs_tried: 4,
+            pairs_kept: 2,
+            rms_mm: 0.008,
+            pairs: vec![
+                pair(1, 0, Some(0.006), Some(0.4), None),
+                pair(2, 1, Some(0.010), Some(0.3), None),
+                pair(2, 0, Some(0.1), Some(0.9), Some("residual")),
+                pair(3, 2, None, None, Some("no convergence")),
+            ],
+        };
+        let v = record.per_view(4);
+        assert_eq!(v[0], Some((0.006, 0.4)));
+        let (rms, overlap) = v[1].expect("view 1");
+        assert!((rms - 0.008).abs() < 1e-12 && overlap == 0.4);
+        assert_eq!(v[2], Some((0.010, 0.3)));
+        assert_eq!(v[3], None);
+    }
 }
