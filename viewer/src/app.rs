@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use arch3d_engine::io::deviation_colour;
+use arch3d_engine::io::{deviation_colour, ViewerSettings};
 
 use crate::camera::{OrbitCamera, Preset};
 use crate::colour::{colours, ColourMode, Histogram};
@@ -68,6 +68,9 @@ pub struct Viewer {
     pub gpu_bytes: u64,
     /// The views panel of an open scan folder.
     pub views: ViewsPanel,
+    /// Where the recent files are remembered between runs (the window's; none in tests and
+    /// screenshots).
+    pub settings: Option<PathBuf>,
     reference_mesh: Option<arch3d_engine::mesh::TriangleMesh>,
     colours_stale: bool,
     gpu: Option<ViewGpu>,
@@ -88,6 +91,7 @@ impl Default for Viewer {
             show_timing: true,
             gpu_bytes: 0,
             views: ViewsPanel::default(),
+            settings: None,
             reference_mesh: None,
             colours_stale: true,
             gpu: None,
@@ -172,11 +176,35 @@ impl Viewer {
         }
     }
 
+    /// Reads the recent files remembered at `settings` (a missing file is a first run), and
+    /// remembers there from now on.
+    pub fn remember_at(&mut self, settings: PathBuf) {
+        if settings.is_file() {
+            match arch3d_engine::formats::read::<ViewerSettings>(&settings) {
+                Ok(s) => self.recent = s.recent.into_iter().take(RECENT).collect(),
+                Err(e) => self.messages.push(format!("recent files not read: {e}")),
+            }
+        }
+        self.settings = Some(settings);
+    }
+
     fn remember(&mut self, path: &Path) {
-        let path = path.to_path_buf();
+        let path = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
         self.recent.retain(|p| *p != path);
         self.recent.insert(0, path);
         self.recent.truncate(RECENT);
+        if let Some(file) = &self.settings {
+            let written = file
+                .parent()
+                .map_or(Ok(()), std::fs::create_dir_all)
+                .map_err(|e| arch3d_engine::Error::io(file, e))
+                .and_then(|()| {
+                    arch3d_engine::formats::write(file, &ViewerSettings::new(self.recent.clone()))
+                });
+            if let Err(e) = written {
+                self.messages.push(format!("recent files not saved: {e}"));
+            }
+        }
     }
 
     /// Per-layer colours under the current mode.

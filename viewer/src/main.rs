@@ -74,6 +74,12 @@ fn run(args: Args) -> Result<(), String> {
         .ok_or_else(|| format!("--preset {}: occlusal, buccal or lingual", args.preset))?;
     let mut viewer = Viewer::default();
     viewer.range_um = args.range_um;
+    // The window remembers what it opened; a screenshot leaves no trace.
+    if args.screenshot.is_none() {
+        if let Some(settings) = arch3d_engine::io::ViewerSettings::default_path() {
+            viewer.remember_at(settings);
+        }
+    }
     for p in &args.paths {
         viewer.open(p);
     }

@@ -140,3 +140,28 @@ fn bad_input_is_named_and_the_viewer_goes_on() {
     type_and_press(&mut h, &good, "Open");
     assert_eq!(h.state().scene.layers.len(), 2);
 }
+
+/// What one run opened, the next finds under *Recent* (through `arch3d-viewer-settings/1`).
+#[test]
+fn recent_files_are_remembered_between_runs() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scan = dir.path().join("arch.ply");
+    write_surface_ply(&scan, &surface(0.0), "test").expect("ply");
+    let settings = dir.path().join("config/arch3d/viewer.json");
+    let mut first = Viewer::default();
+    first.remember_at(settings.clone());
+    first.open(&scan);
+    assert!(first.messages.is_empty(), "{:?}", first.messages);
+    let mut next = Viewer::default();
+    next.remember_at(settings);
+    assert_eq!(next.recent, vec![scan.canonicalize().expect("absolute")]);
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(1200.0, 800.0))
+        .build_ui_state(|ui, v: &mut Viewer| v.ui(ui, None), next);
+    h.get_by_label("Recent").click();
+    h.run();
+    h.get_by_label(&scan.canonicalize().expect("absolute").display().to_string())
+        .click();
+    h.run();
+    assert_eq!(h.state().scene.layers.len(), 1);
+}

@@ -7,9 +7,11 @@
 mod glb;
 mod glb_read;
 mod model;
+mod settings;
 mod surface_ply;
 
 pub use glb::{deviation_colour, quality_colour, write_glb, ScanMetadata, VertexColours};
 pub use glb_read::{read_glb, GlbMesh};
 pub use model::{Model, SCAN_RESULTS};
+pub use settings::ViewerSettings;
 pub use surface_ply::write_surface_ply;
