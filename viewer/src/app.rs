@@ -10,6 +10,7 @@ use arch3d_engine::io::{deviation_colour, ViewerSettings};
 
 use crate::camera::{OrbitCamera, Preset};
 use crate::colour::{colours, ColourMode, Histogram};
+use crate::live::{ScanOutcome, ScanPanel};
 use crate::render::{Frame, GpuModel, Renderer};
 use crate::scene::Scene;
 use crate::views::ViewsPanel;
@@ -68,6 +69,8 @@ pub struct Viewer {
     pub gpu_bytes: u64,
     /// The views panel of an open scan folder.
     pub views: ViewsPanel,
+    /// The Scan panel.
+    pub scan: ScanPanel,
     /// Where the recent files are remembered between runs (the window's; none in tests and
     /// screenshots).
     pub settings: Option<PathBuf>,
@@ -91,6 +94,7 @@ impl Default for Viewer {
             show_timing: true,
             gpu_bytes: 0,
             views: ViewsPanel::default(),
+            scan: ScanPanel::default(),
             settings: None,
             reference_mesh: None,
             colours_stale: true,
@@ -402,6 +406,12 @@ impl Viewer {
             }
         }
         ui.checkbox(&mut self.lit, "Shade by normals");
+        ui.separator();
+        match self.scan.ui(ui) {
+            ScanOutcome::Open(folder) => self.open(&folder),
+            ScanOutcome::Stopped(message) => self.messages.push(message),
+            ScanOutcome::Running => {}
+        }
         ui.separator();
         ui.heading("Held");
         ui.label(format!(

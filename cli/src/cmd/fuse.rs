@@ -17,7 +17,11 @@ use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{Error, Result};
 use clap::Args;
 
-use super::sim::{calibrate_sim_stage, config_from, prepare_sim_dir, run_simulation, SimOptions};
+use arch3d_engine::device::CaptureProgress;
+use arch3d_plugins::sim::live::{scan_to_mesh, LiveProgress, LiveScan};
+use arch3d_plugins::sim::scan::SimProgress;
+
+use super::sim::{config_from, prepare_sim_dir, print_stage_fit, SimOptions};
 use super::{compute_from, threads};
 
 /// How the pipeline runs: shared by `fuse` and `scan`.
@@ -119,7 +123,8 @@ pub(crate) fn fuse(a: FuseArgs) -> Result<()> {
     write_outputs(&a.output, &result, &a.pipeline)
 }
 
-/// `arch3d scan`: captures with the plugin scanner, then runs the pipeline to a mesh.
+/// `arch3d scan`: captures with the plugin scanner, then runs the pipeline to a mesh (the
+/// plugins' library call, with a progress bar).
 pub(crate) fn scan_command(a: ScanArgs) -> Result<()> {
     if a.plugin != "sim" {
         return Err(Error::Usage(format!(
@@ -128,21 +133,50 @@ pub(crate) fn scan_command(a: ScanArgs) -> Result<()> {
         )));
     }
     let config = config_from(&a.arch, a.views, &a.options)?;
+    let compute = compute_from(a.pipeline.compute.as_deref())?;
+    let stage = a.stage.as_deref().map(StageCalibration::load).transpose()?;
     prepare_sim_dir(&a.output, a.options.force)?;
-    let meshes = ["arch.stl", "arch.ply", "arch.glb"].map(|n| a.output.join(n));
-    let calibration = match &a.stage {
-        Some(path) => StageCalibration::load(path)?,
-        None => calibrate_sim_stage(&a.arch, &a.options, &a.output, threads())?.0,
+    let live = LiveScan {
+        config,
+        output: a.output.clone(),
+        stage,
+        pipeline: pipeline_options(&a.pipeline),
     };
-    let sim = run_simulation(&config, &a.output, threads())?;
-    let placer = StagePlacer {
-        calibration,
-        tilt_rad: sim.tilt_rad,
-        plate: sim.plate,
-    };
-    let manifests: Vec<PathBuf> = sim.views.iter().map(|v| v.manifest.clone()).collect();
-    let result = pipeline(&sim.rig_path, &manifests, &placer, &a.pipeline)?;
-    write_outputs(&meshes, &result, &a.pipeline)
+    let bar = progress_bar(a.views);
+    let t = Instant::now();
+    let out = scan_to_mesh(
+        &live,
+        compute,
+        &mut |p| match p {
+            LiveProgress::StageTarget { done, of } => {
+                bar.set_message("stage target");
+                bar.set_length(of as u64);
+                bar.set_position(done as u64);
+            }
+            LiveProgress::StageSolve => bar.set_message("calibrating the stage"),
+            LiveProgress::Capture(SimProgress::Scene) => bar.set_message("generating the arch"),
+            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Moving {
+                view, ..
+            })) => {
+                bar.set_message("capturing views");
+                bar.set_length(a.views as u64);
+                bar.set_position(view as u64);
+            }
+            LiveProgress::Capture(_) => {}
+            LiveProgress::Pipeline(p) => show_pipeline(&bar, p),
+        },
+        &scan::Cancel::new(),
+    );
+    bar.finish_and_clear();
+    let out = out?;
+    if let Some(fit) = &out.stage_fit {
+        print_stage_fit(fit, &a.output);
+    }
+    print_summary(&out.result, out.sim.views.len(), &live.pipeline, t);
+    for m in &out.meshes {
+        println!("-> {}", m.display());
+    }
+    Ok(())
 }
 
 /// Refuses outputs whose format is unknown or whose folder cannot be written, before any work.
@@ -151,6 +185,51 @@ fn check_outputs(outputs: &[PathBuf]) -> Result<()> {
         MeshFormat::of(p)?;
     }
     arch3d_engine::fsutil::check_writable(outputs.iter().map(|p| p.as_path()))
+}
+
+/// The engine's pipeline options of `a`.
+fn pipeline_options(a: &PipelineArgs) -> PipelineOptions {
+    PipelineOptions {
+        registration: (!a.no_register).then(Default::default),
+        fuse: FuseOptions {
+            voxel_um: a.voxel_um,
+            island_share: a.island_share,
+            fill_radius_px: a.fill_px,
+            ..Default::default()
+        },
+        threads: threads(),
+    }
+}
+
+/// A bar for `views` views.
+fn progress_bar(views: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(views as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// The pipeline's progress on `bar`.
+fn show_pipeline(bar: &indicatif::ProgressBar, p: PipelineProgress) {
+    match p {
+        PipelineProgress::Views(scan::Progress::Views { done, of }) => {
+            bar.set_message("reconstructing views");
+            bar.set_length(of as u64);
+            bar.set_position(done as u64)
+        }
+        PipelineProgress::Registration(arch3d_engine::register::GraphProgress::Pairs {
+            done,
+            of,
+        }) => {
+            bar.set_message("registering view pairs");
+            bar.set_length(of as u64);
+            bar.set_position(done as u64);
+        }
+        PipelineProgress::Registration(_) => bar.set_message("refining every view"),
+        PipelineProgress::Fusion(_) => bar.set_message("fusing"),
+    }
 }
 
 fn pipeline(
@@ -162,22 +241,8 @@ fn pipeline(
     let rig = arch3d_engine::rig::Rig::load(rig_path)?;
     let first = CaptureManifest::load(&manifests[0], &shared_root())?;
     let rec = Reconstructor::new(compute_from(a.compute.as_deref())?)?.with_filters(&first.filters);
-    let options = PipelineOptions {
-        registration: (!a.no_register).then(Default::default),
-        fuse: FuseOptions {
-            voxel_um: a.voxel_um,
-            island_share: a.island_share,
-            fill_radius_px: a.fill_px,
-            ..Default::default()
-        },
-        threads: threads(),
-    };
-    let bar = indicatif::ProgressBar::new(manifests.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg:28} [{bar:30}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_message("reconstructing views");
+    let options = pipeline_options(a);
+    let bar = progress_bar(manifests.len());
     let t = Instant::now();
     let result = scan::run_pipeline(
         &rec,
@@ -185,26 +250,21 @@ fn pipeline(
         manifests,
         placer,
         &options,
-        (
-            &mut |p| match p {
-                PipelineProgress::Views(scan::Progress::Views { done, .. }) => {
-                    bar.set_position(done as u64)
-                }
-                PipelineProgress::Registration(arch3d_engine::register::GraphProgress::Pairs {
-                    done,
-                    of,
-                }) => {
-                    bar.set_message("registering view pairs");
-                    bar.set_length(of as u64);
-                    bar.set_position(done as u64);
-                }
-                PipelineProgress::Registration(_) => bar.set_message("refining every view"),
-                PipelineProgress::Fusion(_) => bar.set_message("fusing"),
-            },
-            &scan::Cancel::new(),
-        ),
-    )?;
+        (&mut |p| show_pipeline(&bar, p), &scan::Cancel::new()),
+    );
     bar.finish_and_clear();
+    let result = result?;
+    print_summary(&result, manifests.len(), &options, t);
+    Ok(result)
+}
+
+/// What the pipeline did, in a line, and its total time since `started`.
+fn print_summary(
+    result: &PipelineResult,
+    views: usize,
+    options: &PipelineOptions,
+    started: Instant,
+) {
     let kept = result.registration.as_ref().map(|r| {
         (
             r.edges.iter().filter(|e| e.rejected.is_none()).count(),
@@ -214,7 +274,7 @@ fn pipeline(
     });
     println!(
         "{} reconstructed in {:.1} s ({} points){}; fused at {} µm in {:.1} s ({:.0} MiB volume): {} triangles",
-        arch3d_engine::words::count(manifests.len(), "view"),
+        arch3d_engine::words::count(views, "view"),
         result.seconds.reconstruct,
         result.placed.points.len(),
         kept.map_or(String::new(), |(k, n, rms)| format!(
@@ -226,8 +286,7 @@ fn pipeline(
         result.volume_bytes as f64 / (1 << 20) as f64,
         result.surface.mesh.triangles.len(),
     );
-    println!("total {:.1} s", t.elapsed().as_secs_f64());
-    Ok(result)
+    println!("total {:.1} s", started.elapsed().as_secs_f64());
 }
 
 fn write_outputs(outputs: &[PathBuf], result: &PipelineResult, a: &PipelineArgs) -> Result<()> {

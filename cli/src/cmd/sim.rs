@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use arch3d_engine::calib::stage::{calibrate_stage, detect_stage_target, StageFit};
+use arch3d_engine::calib::stage::StageFit;
 use arch3d_engine::device::CaptureProgress;
 use arch3d_engine::formats::{self, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
@@ -356,13 +356,7 @@ fn run_stage_target(
     dir: &Path,
     threads: usize,
 ) -> Result<StageTargetOutput> {
-    let bar = indicatif::ProgressBar::new((config.grid[0] * config.grid[1]) as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "stage target [{bar:30}] {pos}/{len} positions {elapsed}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = stage_target_bar(config.grid[0] * config.grid[1]);
     let out = simulate_stage_target(config, dir, threads, &mut |done, _| {
         bar.set_position(done as u64)
     });
@@ -370,31 +364,51 @@ fn run_stage_target(
     out
 }
 
-/// Calibrates the simulated stage as a clinic does at installation: the marked board captured
-/// into `dir/stage_target/`, the stage solved from it into `dir/stage_calibrated.json` (and
-/// its report beside the captures).
+/// Calibrates the simulated stage as a clinic does at installation (the plugins' library call,
+/// with a progress bar): the marked board captured into `dir/stage_target/`, the stage solved
+/// from it into `dir/stage_calibrated.json` (and its report beside the captures).
 pub(crate) fn calibrate_sim_stage(
     jaw: &str,
     options: &SimOptions,
     dir: &Path,
     threads: usize,
-) -> Result<(StageCalibration, StageFit, StageTargetOutput)> {
-    let config = stage_target_config(jaw, (5, 4), 1.5, options)?;
-    let target_dir = dir.join("stage_target");
-    let out = run_stage_target(&config, &target_dir, threads)?;
-    let rig = arch3d_engine::rig::Rig::load(&out.rig_path)?;
-    let (target, observations) = detect_stage_target(&out.manifest, &rig, threads)?;
-    let fit = calibrate_stage(&rig, &target, &observations)?;
-    fit.calibration.save(&dir.join("stage_calibrated.json"))?;
-    formats::write(&target_dir.join("calibration_report.json"), &fit.report)?;
+) -> Result<(StageCalibration, StageFit)> {
+    let config = config_from(jaw, 1, options)?;
+    let positions = arch3d_plugins::sim::live::STAGE_GRID
+        .iter()
+        .product::<usize>();
+    let bar = stage_target_bar(positions);
+    let fit =
+        arch3d_plugins::sim::live::calibrate_sim_stage(&config, dir, threads, &mut |done, _| {
+            bar.set_position(done as u64)
+        });
+    bar.finish_and_clear();
+    let fit = fit?;
+    print_stage_fit(&fit, dir);
+    Ok((fit.calibration.clone(), fit))
+}
+
+/// The bar of a stage target's capture.
+pub(crate) fn stage_target_bar(positions: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(positions as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "stage target [{bar:30}] {pos}/{len} positions {elapsed}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// What a stage calibration into `dir` fitted.
+pub(crate) fn print_stage_fit(fit: &StageFit, dir: &Path) {
     println!(
         "stage calibrated from {} images ({} corners, RMS {:.3} px) -> {}",
-        observations.len(),
+        fit.report.views.len(),
         fit.report.corners,
         fit.report.rms_px,
         dir.join("stage_calibrated.json").display()
     );
-    Ok((fit.calibration.clone(), fit, out))
 }
 
 /// `arch3d sim stage-target`.
@@ -424,7 +438,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
     let config = config_from("lower", a.views, &a.options)?;
     prepare_sim_dir(&a.output, a.options.force)?;
     let started = Instant::now();
-    let (calibration, fit, _) = calibrate_sim_stage("lower", &a.options, &a.output, threads)?;
+    let (calibration, fit) = calibrate_sim_stage("lower", &a.options, &a.output, threads)?;
     let calibrate_s = started.elapsed().as_secs_f64();
     let t = Instant::now();
     let sim = run_simulation(&config, &a.output, threads)?;

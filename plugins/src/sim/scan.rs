@@ -12,6 +12,7 @@ use arch3d_engine::device::{
 use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
 use arch3d_engine::mesh::TriangleMesh;
 use arch3d_engine::patterns::{Axes, Codec};
+use arch3d_engine::scan::Cancel;
 use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -270,6 +271,18 @@ pub fn simulate_scan(
     threads: usize,
     progress: &mut dyn FnMut(SimProgress),
 ) -> Result<SimScanOutput> {
+    simulate_scan_until(config, out_dir, threads, progress, &Cancel::new())
+}
+
+/// As [`simulate_scan`], stopping with [`Error::Cancelled`] at the next frame once `cancel`
+/// is raised (what was written of the scan stays: the caller owns `out_dir`).
+pub fn simulate_scan_until(
+    config: &SimScanConfig,
+    out_dir: &Path,
+    threads: usize,
+    progress: &mut dyn FnMut(SimProgress),
+    cancel: &Cancel,
+) -> Result<SimScanOutput> {
     config.validate()?;
     progress(SimProgress::Scene);
     let arch = generate(&ArchParams {
@@ -295,7 +308,8 @@ pub fn simulate_scan(
         calibration.clone(),
         config.faults.clone(),
         threads,
-    )?;
+    )?
+    .with_cancel(cancel.clone());
     let plan = ScanPlan {
         codec: config.codec.clone(),
         decode: super::sweep::sim_decode_params(),

@@ -34,6 +34,7 @@ pub struct SimScanner<'s> {
     seed: u64,
     threads: usize,
     casting: Casting,
+    cancel: Option<arch3d_engine::scan::Cancel>,
     geometry: Option<(Isometry3<f64>, Vec<CameraGeometry>)>,
     planes: Option<ProjectorPlanes>,
     captures: u64,
@@ -66,6 +67,7 @@ impl<'s> SimScanner<'s> {
             seed,
             threads: threads.max(1),
             casting: Casting::default(),
+            cancel: None,
             geometry: None,
             planes: None,
             captures: 0,
@@ -76,6 +78,13 @@ impl<'s> SimScanner<'s> {
     /// The scanner casting its rays by `casting` (fans unless told).
     pub fn with_casting(mut self, casting: Casting) -> Self {
         self.casting = casting;
+        self
+    }
+
+    /// The scanner refusing to capture (with [`Error::Cancelled`]) once `cancel` is raised: a
+    /// scan stops at the next frame.
+    pub fn with_cancel(mut self, cancel: arch3d_engine::scan::Cancel) -> Self {
+        self.cancel = Some(cancel);
         self
     }
 
@@ -201,6 +210,9 @@ impl Cameras for SimScanner<'_> {
     }
 
     fn capture(&mut self) -> Result<Vec<GrayImage>> {
+        if self.cancel.as_ref().is_some_and(|c| c.is_cancelled()) {
+            return Err(Error::Cancelled);
+        }
         self.geometry();
         let (Some(planes), Some((_, cams))) = (&self.planes, &self.geometry) else {
             return Err(Error::Device(
