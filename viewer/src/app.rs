@@ -10,6 +10,7 @@ use arch3d_engine::io::{deviation_colour, ViewerSettings};
 
 use crate::camera::{OrbitCamera, Preset};
 use crate::colour::{colours, ColourMode, Histogram};
+use crate::guidance::GuidancePanel;
 use crate::live::{ScanOutcome, ScanPanel};
 use crate::render::{Frame, GpuModel, Renderer};
 use crate::scene::Scene;
@@ -71,6 +72,10 @@ pub struct Viewer {
     pub views: ViewsPanel,
     /// The Scan panel.
     pub scan: ScanPanel,
+    /// The guidance screen.
+    pub guidance: GuidancePanel,
+    /// The scan folder opened last.
+    pub folder: Option<PathBuf>,
     /// Where the recent files are remembered between runs (the window's; none in tests and
     /// screenshots).
     pub settings: Option<PathBuf>,
@@ -95,6 +100,8 @@ impl Default for Viewer {
             gpu_bytes: 0,
             views: ViewsPanel::default(),
             scan: ScanPanel::default(),
+            guidance: GuidancePanel::default(),
+            folder: None,
             settings: None,
             reference_mesh: None,
             colours_stale: true,
@@ -122,6 +129,7 @@ impl Viewer {
                         }
                     };
                     self.views = ViewsPanel::default();
+                    self.folder = Some(path.to_path_buf());
                 }
                 self.remember(path);
                 if self.scene.layers.len() == 1 {
@@ -413,6 +421,8 @@ impl Viewer {
             ScanOutcome::Running => {}
         }
         ui.separator();
+        self.guidance.ui(ui, self.folder.as_ref());
+        ui.separator();
         ui.heading("Held");
         ui.label(format!(
             "{} points, {} triangles",
@@ -600,12 +610,17 @@ impl Viewer {
         let (Some(frame), Some(camera)) = (view.frame.as_ref(), self.camera) else {
             return;
         };
+        // The guidance's axes, drawn last and over everything.
+        let segments = self.guidance.segments();
+        let overlay =
+            (!segments.is_empty()).then(|| view.renderer.upload_lines(gpu.device, &segments));
         let shown: Vec<&GpuModel> = view
             .models
             .iter()
             .zip(&self.scene.layers)
             .filter(|(_, l)| l.visible)
             .map(|(m, _)| m)
+            .chain(overlay.as_ref())
             .collect();
         let started = Instant::now();
         view.renderer.render(

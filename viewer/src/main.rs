@@ -40,6 +40,10 @@ struct Args {
     /// With --view: the frame shown (0-based).
     #[arg(long, default_value_t = 0)]
     frame: usize,
+    /// With --screenshot and a simulated scan folder: guide an implant onto it with the
+    /// simulated robot first, and show the guidance screen at the planned depth.
+    #[arg(long)]
+    guide: bool,
     /// Frames rendered for the screenshot's timing (the median is printed).
     #[arg(long, default_value_t = 1)]
     frames: usize,
@@ -99,6 +103,20 @@ fn run(args: Args) -> Result<(), String> {
         }
         viewer.views.selected = Some(v);
         viewer.views.frame = args.frame;
+    }
+    if args.guide {
+        let folder = viewer
+            .folder
+            .clone()
+            .ok_or("--guide needs a simulated scan folder")?;
+        viewer.guidance.start(&folder, &egui::Context::default());
+        while viewer.guidance.running() {
+            viewer.guidance.poll();
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        if let Some(m) = &viewer.guidance.state.stopped {
+            return Err(format!("guidance: {m}"));
+        }
     }
     match &args.screenshot {
         Some(out) => screenshot(&mut viewer, out, &args.size, args.frames),

@@ -31,6 +31,8 @@ struct Vertex {
 pub struct Renderer {
     points: wgpu::RenderPipeline,
     triangles: wgpu::RenderPipeline,
+    /// Line segments drawn over everything (guidance axes run inside the bone).
+    overlay: wgpu::RenderPipeline,
     camera: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
 }
@@ -40,6 +42,8 @@ pub struct GpuModel {
     geometry: wgpu::Buffer,
     colours: wgpu::Buffer,
     indices: Option<wgpu::Buffer>,
+    /// Line segments (vertex pairs) drawn over everything.
+    overlay: bool,
     vertices: u32,
     index_count: u32,
     /// Bytes of the buffers.
@@ -193,7 +197,7 @@ impl Renderer {
         });
         let geometry_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
         let colour_attributes = wgpu::vertex_attr_array![2 => Unorm8x4];
-        let pipeline = |topology, label| {
+        let pipeline = |topology, label, on_top: bool| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&pipeline_layout),
@@ -230,8 +234,12 @@ impl Renderer {
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    depth_write_enabled: Some(!on_top),
+                    depth_compare: Some(if on_top {
+                        wgpu::CompareFunction::Always
+                    } else {
+                        wgpu::CompareFunction::Less
+                    }),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
@@ -241,8 +249,9 @@ impl Renderer {
             })
         };
         Self {
-            points: pipeline(wgpu::PrimitiveTopology::PointList, "points"),
-            triangles: pipeline(wgpu::PrimitiveTopology::TriangleList, "triangles"),
+            points: pipeline(wgpu::PrimitiveTopology::PointList, "points", false),
+            triangles: pipeline(wgpu::PrimitiveTopology::TriangleList, "triangles", false),
+            overlay: pipeline(wgpu::PrimitiveTopology::LineList, "overlay", true),
             camera,
             bind_group,
         }
@@ -289,11 +298,26 @@ impl Renderer {
                 "colours",
             ),
             indices,
+            overlay: false,
             vertices: positions.len() as u32,
             index_count: 3 * triangles.len() as u32,
             bytes: (std::mem::size_of::<Vertex>() * positions.len()
                 + 4 * positions.len()
                 + 12 * triangles.len()) as u64,
+        }
+    }
+
+    /// Line segments drawn over everything, one colour each.
+    pub fn upload_lines(
+        &self,
+        device: &wgpu::Device,
+        segments: &[([f32; 3], [f32; 3], [u8; 4])],
+    ) -> GpuModel {
+        let positions: Vec<[f32; 3]> = segments.iter().flat_map(|(a, b, _)| [*a, *b]).collect();
+        let colours: Vec<[u8; 4]> = segments.iter().flat_map(|(_, _, c)| [*c, *c]).collect();
+        GpuModel {
+            overlay: true,
+            ..self.upload(device, &positions, None, &colours, &[])
         }
     }
 
@@ -358,6 +382,10 @@ impl Renderer {
                 pass.set_vertex_buffer(0, m.geometry.slice(..));
                 pass.set_vertex_buffer(1, m.colours.slice(..));
                 match &m.indices {
+                    None if m.overlay => {
+                        pass.set_pipeline(&self.overlay);
+                        pass.draw(0..m.vertices, 0..1);
+                    }
                     Some(indices) => {
                         pass.set_pipeline(&self.triangles);
                         pass.set_index_buffer(indices.slice(..), wgpu::IndexFormat::Uint32);

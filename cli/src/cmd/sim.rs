@@ -609,6 +609,7 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         &case,
         &errors,
         rec.compute(),
+        &mut |_| {},
     )?;
     let guide_s = t.elapsed().as_secs_f64();
     let report = scan::DemoReport {

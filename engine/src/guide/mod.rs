@@ -30,10 +30,30 @@ pub enum GuideProgress {
         /// The target joints.
         joints: Joints,
     },
+    /// The robot reached the pose (as its encoders read it): where the drill axis is, and the
+    /// deviations the implant would have, drilled along it to the planned depth.
+    Holding {
+        /// Planned entry, arch frame (mm).
+        entry_arch_mm: [f64; 3],
+        /// Planned apex, arch frame (mm).
+        apex_arch_mm: [f64; 3],
+        /// The drill axis as the encoders read it: a point on it (arch frame, mm) …
+        axis_point_arch_mm: [f64; 3],
+        /// … and its direction, towards the apex (unit, arch frame).
+        axis_direction_arch: [f64; 3],
+        /// The implant along this axis at the planned slide against the plan.
+        deviations: Deviations,
+    },
     /// The robot holds the pose; the dentist advances the slide.
     Drilling {
-        /// Distance to the planned depth (mm).
+        /// Distance to the planned depth (mm; negative past it).
         to_go_mm: f64,
+        /// The slide's reading (mm).
+        slide_mm: f64,
+        /// The cue the dentist sees.
+        cue: crate::device::DepthCue,
+        /// The drill's tip, arch frame (mm).
+        tip_arch_mm: [f64; 3],
     },
 }
 
@@ -167,11 +187,31 @@ pub fn guide(
     });
     let outcome = (|| {
         let joints = control.move_to(&pose.joints)?;
+        let reached = robot
+            .forward(&joints)
+            .map_err(|e| Error::Device(format!("the encoders read a pose where {e}")))?;
+        let (entry_then, apex_then) = placed(
+            &reached.point,
+            &reached.direction,
+            pose.slide_apex_mm,
+            implant.length_mm,
+        );
+        progress(GuideProgress::Holding {
+            entry_arch_mm: entry_arch.coords.into(),
+            apex_arch_mm: apex_arch.coords.into(),
+            axis_point_arch_mm: reached.point.coords.into(),
+            axis_direction_arch: reached.direction.into_inner().into(),
+            deviations: Deviations::between((&entry_arch, &apex_arch), (&entry_then, &apex_then)),
+        });
         let status = control.poll()?;
         let hold = status.encoder_counts;
         let slide_mm = control.guide_depth(pose.slide_apex_mm, hold, &mut |p| {
+            let tip = reached.point + reached.direction.into_inner() * p.slide_mm;
             progress(GuideProgress::Drilling {
                 to_go_mm: p.to_go_mm,
+                slide_mm: p.slide_mm,
+                cue: p.cue,
+                tip_arch_mm: tip.coords.into(),
             })
         })?;
         Ok::<_, Error>((joints, slide_mm))

@@ -8,7 +8,7 @@
 //! normals (a full simulated scan takes minutes; `arch3d demo` guides on a real one).
 
 use arch3d_engine::guide::{
-    guide, Deviations, GuideOutcome, GuideRequest, SourceRow, Summary, TrialRecord,
+    guide, Deviations, GuideOutcome, GuideProgress, GuideRequest, SourceRow, Summary, TrialRecord,
 };
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::mesh::TriangleMesh;
@@ -332,12 +332,14 @@ pub struct GuidedTrial {
 }
 
 /// `case` guided on a simulated robot with `errors`, after the robot's calibration and the
-/// CT's registration onto the case's scan; `trial` and `seed` pick the robot's draws.
+/// CT's registration onto the case's scan; `trial` and `seed` pick the robot's draws;
+/// `progress` hears the guidance (the pose held, the slide's advance).
 pub fn guided_trial(
     (trial, seed): (usize, u64),
     case: &GuideCase,
     errors: &TrialErrors,
     compute: &Compute,
+    progress: &mut dyn FnMut(GuideProgress),
 ) -> Result<GuidedTrial> {
     let mut rng = Rng::stream(seed, &[0x6D1DE, trial as u64, 2]);
     let (ct, plan, implant_arch, jaw) = (&case.ct, &case.plan, &case.implant_arch, case.jaw);
@@ -370,7 +372,7 @@ pub fn guided_trial(
             robot: calibration.robot,
             control: ControlOptions::default(),
         },
-        &mut |_| {},
+        progress,
     )?;
     let (placed_entry, placed_apex) = sim
         .true_implant(implant_arch.length_mm)
@@ -416,7 +418,7 @@ pub fn run_trial(
     });
     let scan = scanned(&arch, errors.scan_noise_mm, &mut rng);
     let case = draw_case((trial, seed), (&arch, jaw, scan), errors)?;
-    Ok(guided_trial((trial, seed), &case, errors, compute)?.record)
+    Ok(guided_trial((trial, seed), &case, errors, compute, &mut |_| {})?.record)
 }
 
 /// `trials` trials with `errors` from `seed`, `progress` told after each.
