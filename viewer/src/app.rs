@@ -1,6 +1,6 @@
 //! The viewer's window: a bar (open, recent files, presets, fit), a side panel (layers, colour
-//! mode, deviation range, what is held), the 3D view, and under it the deviation colour bar and
-//! histogram. [`Viewer::ui`] draws it into any egui `Ui`: eframe's window, the offscreen
+//! mode, deviation range, the Scan and Guidance panels, what is held), the views panel of a scan
+//! folder, the 3D view, and under it the deviation colour bar and histogram. [`Viewer::ui`] draws it into any egui `Ui`: eframe's window, the offscreen
 //! renderer of `--screenshot`, or a test harness (which may have no GPU).
 
 use std::path::{Path, PathBuf};
@@ -222,12 +222,10 @@ impl Viewer {
     /// Per-layer colours under the current mode.
     fn layer_colours(&self, k: usize) -> Vec<[u8; 4]> {
         let l = &self.scene.layers[k];
-        let n = l.model.positions.len();
         colours(
             self.mode,
-            n,
+            (l.model.positions.len(), k),
             l.model.quality.as_deref(),
-            &vec![k as u32; n],
             (l.deviation_mm.as_deref(), 1e-3 * self.range_um),
             l.model.colours.as_deref(),
         )
@@ -249,7 +247,9 @@ impl Viewer {
         egui::Panel::left("side")
             .resizable(true)
             .default_size(250.0)
-            .show(ui, |ui| self.side(ui));
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| self.side(ui));
+            });
         if self.mode == ColourMode::Deviation && self.mode_available(ColourMode::Deviation) {
             egui::Panel::bottom("deviation")
                 .resizable(true)
@@ -546,33 +546,26 @@ impl Viewer {
 
     /// Uploads new layers, rebuilds stale colours, resizes the target and renders a frame.
     fn sync_gpu(&mut self, gpu: &mut Gpu<'_>, pixels: (u32, u32)) {
+        // New layers' colours first: `layer_colours` reads the viewer as a whole.
+        let have = self.gpu.as_ref().map_or(0, |v| v.models.len());
+        let fresh: Vec<Vec<[u8; 4]>> = (have..self.scene.layers.len())
+            .map(|k| self.layer_colours(k))
+            .collect();
         let view = self.gpu.get_or_insert_with(|| ViewGpu {
             renderer: Renderer::new(gpu.device),
             models: Vec::new(),
             frame: None,
             texture: None,
         });
-        while view.models.len() < self.scene.layers.len() {
-            let l = &self.scene.layers[view.models.len()];
-            let k = view.models.len();
-            let model = {
-                let c = colours(
-                    self.mode,
-                    l.model.positions.len(),
-                    l.model.quality.as_deref(),
-                    &vec![k as u32; l.model.positions.len()],
-                    (l.deviation_mm.as_deref(), 1e-3 * self.range_um),
-                    l.model.colours.as_deref(),
-                );
-                view.renderer.upload(
-                    gpu.device,
-                    &l.model.positions,
-                    l.model.normals.as_deref(),
-                    &c,
-                    &l.model.triangles,
-                )
-            };
-            view.models.push(model);
+        for (layer, c) in self.scene.layers[have..].iter().zip(fresh) {
+            let m = &layer.model;
+            view.models.push(view.renderer.upload(
+                gpu.device,
+                &m.positions,
+                m.normals.as_deref(),
+                &c,
+                &m.triangles,
+            ));
         }
         if self.colours_stale {
             for k in 0..self.scene.layers.len() {

@@ -63,20 +63,19 @@ pub fn rgba8(c: [f32; 3]) -> [u8; 4] {
     [q(c[0]), q(c[1]), q(c[2]), 255]
 }
 
-/// Per-point colours under `mode`: `quality`, `views` (file index per point), `deviation_mm`
+/// Per-point colours under `mode` of the `points` of layer `view`: `quality`, `deviation_mm`
 /// and `stored` are what the model has; missing ones give [`NO_VALUE`].
 pub fn colours(
     mode: ColourMode,
-    points: usize,
+    (points, view): (usize, usize),
     quality: Option<&[f32]>,
-    views: &[u32],
     (deviation_mm, range_mm): (Option<&[f32]>, f32),
     stored: Option<&[[f32; 3]]>,
 ) -> Vec<[u8; 4]> {
     let pick = |i: usize| -> [f32; 3] {
         match mode {
             ColourMode::Quality => quality.map_or(NO_VALUE, |q| quality_colour(q[i])),
-            ColourMode::View => views.get(i).map_or(NO_VALUE, |&v| view_colour(v as usize)),
+            ColourMode::View => view_colour(view),
             ColourMode::Deviation => deviation_mm.map_or(NO_VALUE, |d| {
                 if d[i].is_finite() {
                     deviation_colour(d[i], range_mm)
@@ -128,12 +127,12 @@ mod tests {
     fn modes_use_the_engine_maps_and_mark_missing_values() {
         let q = [0.0, 1.0];
         let d = [-0.05, f32::NAN];
-        let c = colours(ColourMode::Quality, 2, Some(&q), &[], (None, 0.05), None);
+        let c = colours(ColourMode::Quality, (2, 0), Some(&q), (None, 0.05), None);
         assert_eq!(c[1], rgba8(quality_colour(1.0)));
-        let c = colours(ColourMode::Deviation, 2, None, &[], (Some(&d), 0.05), None);
+        let c = colours(ColourMode::Deviation, (2, 0), None, (Some(&d), 0.05), None);
         assert_eq!(c[0], rgba8(deviation_colour(-0.05, 0.05)));
         assert_eq!(c[1], rgba8(NO_VALUE));
-        let c = colours(ColourMode::View, 2, None, &[0, 11], (None, 0.05), None);
+        let c = colours(ColourMode::View, (2, 11), None, (None, 0.05), None);
         assert_eq!(c[1], rgba8(view_colour(1)));
     }
 
