@@ -114,6 +114,13 @@ impl Viewer {
     /// Opens `path` as a new layer; a failure becomes a message naming the file, and nothing
     /// of it is kept.
     pub fn open(&mut self, path: &Path) {
+        if path.is_file()
+            && path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+        {
+            return self.open_json(path);
+        }
         match self.scene.open(path, self.reference_mesh.as_ref()) {
             Ok(()) => {
                 if path.is_dir() {
@@ -139,6 +146,52 @@ impl Viewer {
                 self.colours_stale = true;
             }
             // The engine's errors name the file and the field.
+            Err(e) => self.messages.push(format!("not opened: {e}")),
+        }
+    }
+
+    /// A capture manifest (shown in the views panel, selected) or a demo report (its folder
+    /// opened); another JSON file is named with its format.
+    fn open_json(&mut self, path: &Path) {
+        let opened = (|| -> arch3d_engine::Result<Option<PathBuf>> {
+            let text = arch3d_engine::fsutil::read_to_string_limited(
+                path,
+                arch3d_engine::fsutil::limits::DESCRIPTION_BYTES,
+            )?;
+            let doc = arch3d_engine::json_fields::parse(path, &text)?;
+            let format = doc.get("format").and_then(|f| f.as_str()).unwrap_or("");
+            if format == arch3d_engine::capture::CAPTURE_FORMAT {
+                let shared = path.parent().unwrap_or(Path::new("."));
+                arch3d_engine::capture::CaptureManifest::load(path, shared)?;
+                return Ok(None);
+            }
+            if format
+                == <arch3d_engine::scan::DemoReport as arch3d_engine::formats::Versioned>::FORMAT
+            {
+                return Ok(path.parent().map(Path::to_path_buf));
+            }
+            Err(arch3d_engine::Error::invalid(
+                path,
+                "format",
+                format!(
+                    "'{format}': the viewer opens capture manifests ({}) and demo reports",
+                    arch3d_engine::capture::CAPTURE_FORMAT
+                ),
+            ))
+        })();
+        match opened {
+            Ok(Some(folder)) => self.open(&folder),
+            Ok(None) => {
+                self.scene.views = vec![crate::scene::ViewEntry {
+                    manifest: path.to_path_buf(),
+                    points: None,
+                    residual_mm: None,
+                    overlap: None,
+                }];
+                self.views = ViewsPanel::default();
+                self.views.selected = Some(0);
+                self.remember(path);
+            }
             Err(e) => self.messages.push(format!("not opened: {e}")),
         }
     }

@@ -73,3 +73,38 @@ fn decoded_maps_cover_the_view_within_the_projector() {
         .as_ref()
         .is_none_or(|r| r.len() == maps.column.len()));
 }
+
+/// A capture manifest opens on its own into the views panel, selected; a JSON file of another
+/// format is named with it; a demo report opens its folder.
+#[test]
+fn manifests_and_reports_open_and_other_json_is_named() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    simulated_scan(dir.path());
+    let mut v = Viewer::default();
+    let manifest = dir.path().join("view_000/capture.json");
+    v.open(&manifest);
+    assert!(v.messages.is_empty(), "{:?}", v.messages);
+    assert_eq!(v.scene.views.len(), 1);
+    assert_eq!(v.views.selected, Some(0));
+    assert!(v.scene.layers.is_empty());
+    let other = dir.path().join("sim.json");
+    v.open(&other);
+    let last = v.messages.last().cloned().unwrap_or_default();
+    assert!(
+        last.contains("sim.json") && last.contains("'arch3d-sim/1'"),
+        "{last}"
+    );
+    // A report opens its folder (this one is only a tag: its figures are refused, the views
+    // listed without them).
+    let report = dir.path().join("report.json");
+    std::fs::write(&report, r#"{"format": "arch3d-demo-report/5"}"#).expect("write");
+    let mut v = Viewer::default();
+    v.open(&report);
+    assert_eq!(v.scene.layers.len(), 1, "{:?}", v.messages);
+    assert_eq!(v.scene.views.len(), 1);
+    assert!(
+        v.messages.iter().any(|m| m.contains("report is not read")),
+        "{:?}",
+        v.messages
+    );
+}
