@@ -12,7 +12,7 @@ use crate::camera::{OrbitCamera, Preset};
 use crate::colour::{colours, ColourMode, Histogram};
 use crate::guidance::GuidancePanel;
 use crate::live::{ScanOutcome, ScanPanel};
-use crate::render::{Frame, GpuModel, Renderer};
+use crate::render::{Frame, GpuModel, Renderer, Segment};
 use crate::scene::Scene;
 use crate::views::ViewsPanel;
 
@@ -42,6 +42,8 @@ struct ViewGpu {
     models: Vec<GpuModel>,
     frame: Option<Frame>,
     texture: Option<egui::TextureId>,
+    /// The guidance's axes and their buffers, uploaded again only when they change.
+    overlay: Option<(Vec<Segment>, GpuModel)>,
 }
 
 /// The viewer's state.
@@ -161,8 +163,8 @@ impl Viewer {
             let doc = arch3d_engine::json_fields::parse(path, &text)?;
             let format = doc.get("format").and_then(|f| f.as_str()).unwrap_or("");
             if format == arch3d_engine::capture::CAPTURE_FORMAT {
-                let shared = path.parent().unwrap_or(Path::new("."));
-                arch3d_engine::capture::CaptureManifest::load(path, shared)?;
+                let shared = arch3d_engine::capture::shared_root();
+                arch3d_engine::capture::CaptureManifest::load(path, &shared)?;
                 return Ok(None);
             }
             if format
@@ -182,12 +184,7 @@ impl Viewer {
         match opened {
             Ok(Some(folder)) => self.open(&folder),
             Ok(None) => {
-                self.scene.views = vec![crate::scene::ViewEntry {
-                    manifest: path.to_path_buf(),
-                    points: None,
-                    residual_mm: None,
-                    overlap: None,
-                }];
+                self.scene.views = vec![crate::scene::ViewEntry::bare(path.to_path_buf())];
                 self.views = ViewsPanel::default();
                 self.views.selected = Some(0);
                 self.remember(path);
@@ -609,6 +606,7 @@ impl Viewer {
             models: Vec::new(),
             frame: None,
             texture: None,
+            overlay: None,
         });
         for (layer, c) in self.scene.layers[have..].iter().zip(fresh) {
             let m = &layer.model;
@@ -658,15 +656,19 @@ impl Viewer {
         };
         // The guidance's axes, drawn last and over everything.
         let segments = self.guidance.segments();
-        let overlay =
-            (!segments.is_empty()).then(|| view.renderer.upload_lines(gpu.device, &segments));
+        if view.overlay.as_ref().map(|(s, _)| s) != Some(&segments) {
+            view.overlay = (!segments.is_empty()).then(|| {
+                let model = view.renderer.upload_lines(gpu.device, &segments);
+                (segments, model)
+            });
+        }
         let shown: Vec<&GpuModel> = view
             .models
             .iter()
             .zip(&self.scene.layers)
             .filter(|(_, l)| l.visible)
             .map(|(m, _)| m)
-            .chain(overlay.as_ref())
+            .chain(view.overlay.as_ref().map(|(_, m)| m))
             .collect();
         let started = Instant::now();
         view.renderer.render(

@@ -135,7 +135,7 @@ impl GuidancePanel {
 
     /// Line segments for the 3D view: the planned axis (white, the implant itself brighter)
     /// and the current one (cyan), its tip marked.
-    pub fn segments(&self) -> Vec<([f32; 3], [f32; 3], [u8; 4])> {
+    pub fn segments(&self) -> Vec<crate::render::Segment> {
         let f = |p: [f64; 3]| p.map(|v| v as f32);
         let mut out = Vec::new();
         if let Some((entry, apex)) = self.state.planned {

@@ -140,12 +140,12 @@ fn screenshot(
     viewer.show_timing = false;
     let mut off = Offscreen::new()?;
     let image = off.render(viewer, (w, h), 3)?;
-    let mut times = Vec::new();
+    // The first frame's time, then one per frame more.
+    let mut times: Vec<f64> = viewer.frame_ms.into_iter().collect();
     for _ in 1..frames.max(1) {
         off.render(viewer, (w, h), 1)?;
         times.extend(viewer.frame_ms);
     }
-    times.extend(viewer.frame_ms);
     times.sort_by(f64::total_cmp);
     image.write_png(out)?;
     println!(

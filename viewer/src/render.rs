@@ -27,6 +27,9 @@ struct Vertex {
     normal: [f32; 3],
 }
 
+/// A line segment drawn over everything: its ends (model frame) and its colour.
+pub type Segment = ([f32; 3], [f32; 3], [u8; 4]);
+
 /// The pipelines.
 pub struct Renderer {
     points: wgpu::RenderPipeline,
@@ -308,11 +311,7 @@ impl Renderer {
     }
 
     /// Line segments drawn over everything, one colour each.
-    pub fn upload_lines(
-        &self,
-        device: &wgpu::Device,
-        segments: &[([f32; 3], [f32; 3], [u8; 4])],
-    ) -> GpuModel {
+    pub fn upload_lines(&self, device: &wgpu::Device, segments: &[Segment]) -> GpuModel {
         let positions: Vec<[f32; 3]> = segments.iter().flat_map(|(a, b, _)| [*a, *b]).collect();
         let colours: Vec<[u8; 4]> = segments.iter().flat_map(|(_, _, c)| [*c, *c]).collect();
         GpuModel {

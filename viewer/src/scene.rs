@@ -33,6 +33,18 @@ pub struct ViewEntry {
     pub overlap: Option<f64>,
 }
 
+impl ViewEntry {
+    /// The view of `manifest`, without figures.
+    pub fn bare(manifest: PathBuf) -> Self {
+        Self {
+            manifest,
+            points: None,
+            residual_mm: None,
+            overlap: None,
+        }
+    }
+}
+
 /// Everything open.
 #[derive(Default)]
 pub struct Scene {
@@ -52,7 +64,7 @@ impl Scene {
         reference: Option<&TriangleMesh>,
     ) -> arch3d_engine::Result<()> {
         let model = Model::open(path)?;
-        let deviation_mm = reference.map(|r| deviations(&model, r));
+        let deviation_mm = reference.map(|r| deviations(&model, &Reference::new(r)));
         self.layers.push(Layer {
             model,
             deviation_mm,
@@ -71,8 +83,9 @@ impl Scene {
                 "none: a reference must be a surface",
             ));
         }
+        let index = Reference::new(&mesh);
         for layer in &mut self.layers {
-            layer.deviation_mm = Some(deviations(&layer.model, &mesh));
+            layer.deviation_mm = Some(deviations(&layer.model, &index));
         }
         self.reference = Some(path.to_path_buf());
         Ok(mesh)
@@ -157,20 +170,11 @@ pub fn listed_views(dir: &Path) -> Vec<ViewEntry> {
         .filter(|m| m.is_file())
         .collect();
     manifests.sort();
-    manifests
-        .into_iter()
-        .map(|manifest| ViewEntry {
-            manifest,
-            points: None,
-            residual_mm: None,
-            overlap: None,
-        })
-        .collect()
+    manifests.into_iter().map(ViewEntry::bare).collect()
 }
 
 /// Signed distance of every point of `model` to `reference` (the engine's trueness measure).
-fn deviations(model: &Model, reference: &TriangleMesh) -> Vec<f32> {
-    let index = Reference::new(reference);
+fn deviations(model: &Model, index: &Reference) -> Vec<f32> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     arch3d_kernels::par::map(&model.positions, threads, |p| {
         let q = Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));

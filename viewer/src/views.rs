@@ -129,8 +129,8 @@ impl ViewsPanel {
     ) -> Result<(), String> {
         let fail = |e: arch3d_engine::Error| format!("view {}: {e}", manifest_path.display());
         if self.shown.as_ref().is_none_or(|s| s.maps_of.0 != view) {
-            let shared = manifest_path.parent().unwrap_or(Path::new("."));
-            let manifest = CaptureManifest::load(manifest_path, shared).map_err(fail)?;
+            let shared = arch3d_engine::capture::shared_root();
+            let manifest = CaptureManifest::load(manifest_path, &shared).map_err(fail)?;
             self.camera = self.camera.min(manifest.cameras.len().saturating_sub(1));
             self.shown = Some(Shown {
                 maps_of: (usize::MAX, 0),

@@ -340,15 +340,11 @@ fn stage_target_config(
     square_mm: f64,
     o: &SimOptions,
 ) -> Result<StageTargetConfig> {
-    let scan = config_from(jaw, 1, o)?;
-    let mut config = StageTargetConfig::new(scan.jaw, scan.seed);
-    config.capture_seed = scan.capture_seed;
-    config.preset = scan.preset;
-    config.effects = scan.effects;
-    config.faults = scan.faults;
-    config.grid = [grid.0 as usize, grid.1 as usize];
-    config.square_mm = square_mm;
-    Ok(config)
+    Ok(arch3d_plugins::sim::live::stage_target_config(
+        &config_from(jaw, 1, o)?,
+        [grid.0 as usize, grid.1 as usize],
+        square_mm,
+    ))
 }
 
 fn run_stage_target(

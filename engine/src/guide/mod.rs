@@ -214,18 +214,15 @@ pub fn guide(
                 tip_arch_mm: tip.coords.into(),
             })
         })?;
-        Ok::<_, Error>((joints, slide_mm))
+        Ok::<_, Error>((joints, reached, slide_mm))
     })();
     let log = std::mem::take(&mut control.log);
-    let (joints, slide_mm) = outcome.map_err(|e| match e {
+    let (joints, axis, slide_mm) = outcome.map_err(|e| match e {
         Error::Device(m) => {
             Error::Device(format!("guidance stopped: {m} ({} log lines)", log.len()))
         }
         other => other,
     })?;
-    let axis = robot
-        .forward(&joints)
-        .map_err(|e| Error::Device(format!("the encoders read a pose where {e}")))?;
     let (placed_entry, placed_apex) =
         placed(&axis.point, &axis.direction, slide_mm, implant.length_mm);
     Ok(GuideOutcome {

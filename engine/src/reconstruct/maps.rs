@@ -35,8 +35,7 @@ pub fn decode_maps(
     camera: usize,
     threads: usize,
 ) -> Result<DecodedMaps> {
-    let shared = manifest_path.parent().unwrap_or(Path::new("."));
-    let manifest = CaptureManifest::load(manifest_path, shared)?;
+    let manifest = CaptureManifest::load(manifest_path, &crate::capture::shared_root())?;
     let cam = manifest.cameras.get(camera).ok_or_else(|| {
         Error::invalid(
             manifest_path,
@@ -46,21 +45,16 @@ pub fn decode_maps(
     })?;
     let stack = FrameStack::load(&cam.files, manifest.bit_depth, threads)?;
     let (axes, plans) = axes_and_plans(&manifest);
-    let mut decoded = arch3d_kernels::decode::decode(compute, &stack.view(), &plans)
+    let decoded = arch3d_kernels::decode::decode(compute, &stack.view(), &plans)
         .map_err(|e| Error::invalid(manifest_path, "frames", e.to_string()))?;
-    let take = |want: Axis, decoded: &mut Vec<arch3d_kernels::decode::AxisDecode>| {
-        axes.iter().position(|a| *a == want).map(|k| {
-            std::mem::replace(
-                &mut decoded[k],
-                arch3d_kernels::decode::AxisDecode {
-                    coord: Vec::new(),
-                    quality: Vec::new(),
-                },
-            )
-        })
-    };
-    let column = take(Axis::Column, &mut decoded).ok_or_else(super::no_columns)?;
-    let row = take(Axis::Row, &mut decoded).map(|r| r.coord);
+    let (mut column, mut row) = (None, None);
+    for (axis, d) in axes.iter().zip(decoded) {
+        match axis {
+            Axis::Column => column = Some(d),
+            Axis::Row => row = Some(d.coord),
+        }
+    }
+    let column = column.ok_or_else(super::no_columns)?;
     Ok(DecodedMaps {
         width: stack.width,
         height: stack.height,
@@ -75,7 +69,7 @@ pub fn decode_maps(
 mod tests {
     use super::*;
 
-    /// A missing camera and a missing manifest are named.
+    /// A missing manifest is named.
     #[test]
     fn bad_requests_are_named() {
         let dir = tempfile::tempdir().expect("temp dir");

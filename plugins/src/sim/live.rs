@@ -65,15 +65,20 @@ pub struct LiveResult {
     pub meshes: Vec<PathBuf>,
 }
 
-/// The stage target of `config`'s arch, rig and effects.
-fn stage_target_config(config: &SimScanConfig) -> StageTargetConfig {
+/// The stage target of `config`'s arch, rig and effects: the board of `square_mm` squares at a
+/// `grid` of stage positions.
+pub fn stage_target_config(
+    config: &SimScanConfig,
+    grid: [usize; 2],
+    square_mm: f64,
+) -> StageTargetConfig {
     let mut target = StageTargetConfig::new(config.jaw, config.seed);
     target.capture_seed = config.capture_seed;
     target.preset = config.preset;
     target.effects = config.effects.clone();
     target.faults = config.faults.clone();
-    target.grid = STAGE_GRID;
-    target.square_mm = STAGE_SQUARE_MM;
+    target.grid = grid;
+    target.square_mm = square_mm;
     target
 }
 
@@ -87,7 +92,8 @@ pub fn calibrate_sim_stage(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StageFit> {
     let target_dir = dir.join("stage_target");
-    let out = simulate_stage_target(&stage_target_config(config), &target_dir, threads, progress)?;
+    let target = stage_target_config(config, STAGE_GRID, STAGE_SQUARE_MM);
+    let out = simulate_stage_target(&target, &target_dir, threads, progress)?;
     let rig = arch3d_engine::rig::Rig::load(&out.rig_path)?;
     let (target, observations) = detect_stage_target(&out.manifest, &rig, threads)?;
     let fit = calibrate_stage(&rig, &target, &observations)?;

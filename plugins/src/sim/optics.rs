@@ -134,6 +134,8 @@ struct LightPath {
     depth_mm: f64,
     /// Cosine of the incidence of the projector's light.
     cos_in: f64,
+    /// The surface's unit normal there.
+    normal: Vector3<f64>,
     /// From just off the point to the projector's centre (its direction: towards the light).
     shadow: FanRay,
 }
@@ -169,6 +171,7 @@ fn light_path(
         proj,
         depth_mm: q.z,
         cos_in,
+        normal,
         shadow: FanRay {
             origin: p + normal * SHADOW_LIFT_MM,
             dir: light,
@@ -295,35 +298,24 @@ pub fn camera_geometry(
                     row.samples.push(Sample::default());
                     continue;
                 };
-                let tri = hit.triangle as usize;
-                let normal = scene.mesh.normal(tri);
-                let optics = scene.material(tri).optics();
+                let optics = scene.material(hit.triangle as usize).optics();
                 hits += 1;
                 depth += hit.t * (t_cam_arch.rotation * ray.dir).z;
                 ambient += effects.ambient * optics.albedo;
-                let sample = path.filter(|_| !band.shadowed[i]).map(|path| {
-                    let view = -ray.dir;
-                    let light = path.shadow.dir;
-                    let falloff = (projector.focus_mm / path.depth_mm).powi(2);
-                    let halfway = (light + view).normalize();
-                    let spec = effects.specular
-                        * optics.specular
-                        * normal.dot(&halfway).max(0.0).powf(optics.shininess);
-                    let share = if effects.subsurface > 0.0 {
-                        optics.scatter_share
-                    } else {
-                        0.0
-                    };
-                    let diffuse = optics.albedo * path.cos_in;
-                    Sample {
-                        px: path.proj.x as f32,
-                        py: path.proj.y as f32,
-                        direct: (falloff * (diffuse * (1.0 - share) + spec)) as f32,
-                        scatter: (falloff * diffuse * share) as f32,
-                    }
-                });
-                match (sample, path) {
-                    (Some(s), Some(path)) => {
+                match path.filter(|_| !band.shadowed[i]) {
+                    Some(path) => {
+                        let light = path.shadow.dir;
+                        let falloff = (projector.focus_mm / path.depth_mm).powi(2);
+                        let halfway = (light - ray.dir).normalize();
+                        let spec = effects.specular
+                            * optics.specular
+                            * path.normal.dot(&halfway).max(0.0).powf(optics.shininess);
+                        let share = if effects.subsurface > 0.0 {
+                            optics.scatter_share
+                        } else {
+                            0.0
+                        };
+                        let diffuse = optics.albedo * path.cos_in;
                         if path.cos_in
                             >= f64::from(arch3d_engine::reconstruct::GRAZING_LIMIT_COSINE)
                         {
@@ -336,9 +328,14 @@ pub fn camera_geometry(
                             + effects.projector_blur_px_per_mm
                                 * (path.depth_mm - projector.focus_mm).abs();
                         row.seen.push(hit.triangle);
-                        row.samples.push(s);
+                        row.samples.push(Sample {
+                            px: path.proj.x as f32,
+                            py: path.proj.y as f32,
+                            direct: (falloff * (diffuse * (1.0 - share) + spec)) as f32,
+                            scatter: (falloff * diffuse * share) as f32,
+                        });
                     }
-                    _ => row.samples.push(Sample::default()),
+                    None => row.samples.push(Sample::default()),
                 }
             }
             row.ambient.push((ambient / rays as f64) as f32);

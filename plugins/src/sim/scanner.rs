@@ -34,7 +34,7 @@ pub struct SimScanner<'s> {
     seed: u64,
     threads: usize,
     casting: Casting,
-    cancel: Option<arch3d_engine::scan::Cancel>,
+    cancel: arch3d_engine::scan::Cancel,
     geometry: Option<(Isometry3<f64>, Vec<CameraGeometry>)>,
     planes: Option<ProjectorPlanes>,
     captures: u64,
@@ -67,7 +67,7 @@ impl<'s> SimScanner<'s> {
             seed,
             threads: threads.max(1),
             casting: Casting::default(),
-            cancel: None,
+            cancel: arch3d_engine::scan::Cancel::new(),
             geometry: None,
             planes: None,
             captures: 0,
@@ -84,7 +84,7 @@ impl<'s> SimScanner<'s> {
     /// The scanner refusing to capture (with [`Error::Cancelled`]) once `cancel` is raised: a
     /// scan stops at the next frame.
     pub fn with_cancel(mut self, cancel: arch3d_engine::scan::Cancel) -> Self {
-        self.cancel = Some(cancel);
+        self.cancel = cancel;
         self
     }
 
@@ -210,7 +210,7 @@ impl Cameras for SimScanner<'_> {
     }
 
     fn capture(&mut self) -> Result<Vec<GrayImage>> {
-        if self.cancel.as_ref().is_some_and(|c| c.is_cancelled()) {
+        if self.cancel.is_cancelled() {
             return Err(Error::Cancelled);
         }
         self.geometry();
