@@ -68,6 +68,14 @@ impl PoseJson {
             translation: [v.x, v.y, v.z],
         }
     }
+
+    /// The transform, or what is wrong with it (not a rotation, not finite).
+    pub fn to_isometry(&self) -> std::result::Result<nalgebra::Isometry3<f64>, String> {
+        crate::rig::isometry_from(
+            nalgebra::Matrix3::from_row_slice(&self.rotation.concat()),
+            nalgebra::Vector3::from(self.translation),
+        )
+    }
 }
 
 /// A rigid transform as the stage files write it: `rotation_row_major` (nine numbers) and

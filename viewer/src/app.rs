@@ -44,6 +44,8 @@ struct ViewGpu {
     texture: Option<egui::TextureId>,
     /// The guidance's axes and their buffers, uploaded again only when they change.
     overlay: Option<(Vec<Segment>, GpuModel)>,
+    /// The highlighted view's points, as (view, buffers).
+    highlight: Option<(usize, GpuModel)>,
 }
 
 /// The viewer's state.
@@ -137,7 +139,7 @@ impl Viewer {
                             crate::scene::listed_views(path)
                         }
                     };
-                    self.views = ViewsPanel::default();
+                    self.views = ViewsPanel::of_folder(path, &self.scene.views, &mut self.messages);
                     self.folder = Some(path.to_path_buf());
                 }
                 self.remember(path);
@@ -269,6 +271,34 @@ impl Viewer {
         }
     }
 
+    /// Opens `mesh`, fused again without some views, over the layers it replaces (hidden).
+    fn open_refused(&mut self, mesh: &Path) {
+        let before = self.scene.layers.len();
+        match self.scene.open(mesh, self.reference_mesh.as_ref()) {
+            Ok(()) => {
+                for l in &mut self.scene.layers[..before] {
+                    l.visible = false;
+                }
+                self.colours_stale = true;
+            }
+            Err(e) => self.messages.push(format!("not opened: {e}")),
+        }
+    }
+
+    /// Removes the views a running scan showed as they came (with their device buffers).
+    fn remove_live_layers(&mut self) {
+        let keep: Vec<bool> = self.scene.layers.iter().map(|l| !l.live).collect();
+        if let Some(view) = self.gpu.as_mut() {
+            let mut k = 0;
+            view.models.retain(|_| {
+                k += 1;
+                keep.get(k - 1).copied().unwrap_or(true)
+            });
+        }
+        self.scene.layers.retain(|l| !l.live);
+        self.colours_stale = true;
+    }
+
     /// Per-layer colours under the current mode.
     fn layer_colours(&self, k: usize) -> Vec<[u8; 4]> {
         let l = &self.scene.layers[k];
@@ -308,14 +338,20 @@ impl Viewer {
                 .show(ui, |ui| self.deviation_panel(ui));
         }
         if !self.scene.views.is_empty() {
-            egui::Panel::right("views")
+            let refused = egui::Panel::right("views")
                 .resizable(true)
                 .default_size(330.0)
                 .show(ui, |ui| {
-                    egui::ScrollArea::vertical().show(ui, |ui| {
-                        self.views.ui(ui, &self.scene.views, &mut self.messages)
-                    })
-                });
+                    egui::ScrollArea::vertical()
+                        .show(ui, |ui| {
+                            self.views.ui(ui, &self.scene.views, &mut self.messages)
+                        })
+                        .inner
+                })
+                .inner;
+            if let Some(mesh) = refused {
+                self.open_refused(&mesh);
+            }
         }
         if !self.messages.is_empty() {
             egui::Panel::bottom("messages").show(ui, |ui| self.messages_panel(ui));
@@ -465,9 +501,27 @@ impl Viewer {
         }
         ui.checkbox(&mut self.lit, "Shade by normals");
         ui.separator();
-        match self.scan.ui(ui) {
-            ScanOutcome::Open(folder) => self.open(&folder),
-            ScanOutcome::Stopped(message) => self.messages.push(message),
+        let outcome = self.scan.ui(ui);
+        let arrived = self.scan.take_views();
+        if !arrived.is_empty() {
+            let first = self.scene.layers.is_empty();
+            for model in arrived {
+                self.scene.add(model, self.reference_mesh.as_ref(), true);
+            }
+            if first {
+                self.mode = ColourMode::View;
+                self.fit(Some(Preset::Occlusal));
+            }
+        }
+        match outcome {
+            ScanOutcome::Open(folder) => {
+                self.remove_live_layers();
+                self.open(&folder);
+            }
+            ScanOutcome::Stopped(message) => {
+                self.remove_live_layers();
+                self.messages.push(message);
+            }
             ScanOutcome::Running => {}
         }
         ui.separator();
@@ -607,6 +661,7 @@ impl Viewer {
             frame: None,
             texture: None,
             overlay: None,
+            highlight: None,
         });
         for (layer, c) in self.scene.layers[have..].iter().zip(fresh) {
             let m = &layer.model;
@@ -662,12 +717,22 @@ impl Viewer {
                 (segments, model)
             });
         }
+        let wanted = self.views.highlight();
+        if view.highlight.as_ref().map(|(v, _)| *v) != wanted.map(|(v, _)| v) {
+            view.highlight = wanted.map(|(v, points)| {
+                let model =
+                    view.renderer
+                        .upload_highlight(gpu.device, points, crate::views::HIGHLIGHT);
+                (v, model)
+            });
+        }
         let shown: Vec<&GpuModel> = view
             .models
             .iter()
             .zip(&self.scene.layers)
             .filter(|(_, l)| l.visible)
             .map(|(m, _)| m)
+            .chain(view.highlight.as_ref().map(|(_, m)| m))
             .chain(view.overlay.as_ref().map(|(_, m)| m))
             .collect();
         let started = Instant::now();

@@ -9,6 +9,7 @@ pub mod colour;
 pub mod guidance;
 pub mod live;
 pub mod offscreen;
+pub mod refuse;
 pub mod render;
 pub mod scene;
 pub mod views;

@@ -1,12 +1,14 @@
 //! The *Scan* panel: a plugin scanner (the simulator) run from capture to mesh by the plugins'
-//! [`scan_to_mesh`] on a worker thread, a progress bar per stage, cancellable; the scan folder
-//! opens when it is done. A cancelled or failed scan's folder is removed: nothing half written
+//! [`scan_to_mesh`] on a worker thread, a progress bar per stage, cancellable; each view is
+//! handed to the viewer as it is reconstructed and placed, and the scan folder opens when it is
+//! done. A cancelled or failed scan's folder is removed: nothing half written
 //! is left to be mistaken for a scan.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{channel, Receiver};
 
 use arch3d_engine::device::CaptureProgress;
+use arch3d_engine::io::Model;
 use arch3d_engine::register::GraphProgress;
 use arch3d_engine::scan::{self, Cancel, PipelineOptions, PipelineProgress};
 use arch3d_plugins::sim::arch::Jaw;
@@ -33,7 +35,10 @@ struct Job {
 }
 
 enum Event {
-    Progress(LiveProgress),
+    /// Shares done of each stage.
+    Stages([f32; 5]),
+    /// A view reconstructed and placed by the stage.
+    View(Model),
     Finished(Result<(), String>),
 }
 
@@ -50,6 +55,8 @@ pub struct ScanPanel {
     /// Folder the scans go into (each in a numbered subfolder).
     pub folder: String,
     job: Option<Job>,
+    /// Views reconstructed since the viewer last took them ([`Self::take_views`]).
+    arrived: Vec<Model>,
 }
 
 impl Default for ScanPanel {
@@ -61,6 +68,7 @@ impl Default for ScanPanel {
             preset: Preset::Modern,
             folder: "out/viewer-scans".into(),
             job: None,
+            arrived: Vec::new(),
         }
     }
 }
@@ -119,12 +127,21 @@ impl ScanPanel {
         std::thread::spawn(move || {
             let compute =
                 arch3d_engine::kernels::Compute::select(arch3d_engine::kernels::ComputeMode::Auto);
+            let mut done = [0.0; 5];
             let result = compute.map_err(|e| e.to_string()).and_then(|compute| {
                 scan_to_mesh(
                     &live,
                     compute,
                     &mut |p| {
-                        let _ = tx.send(Event::Progress(p));
+                        advance(&mut done, p);
+                        let _ = tx.send(Event::Stages(done));
+                        if let LiveProgress::Pipeline(PipelineProgress::Views(
+                            scan::Progress::Views { done, points, .. },
+                        )) = p
+                        {
+                            let name = live.output.join(format!("view_{:03} (live)", done - 1));
+                            let _ = tx.send(Event::View(Model::of_cloud(&name, points)));
+                        }
                         repaint.request_repaint();
                     },
                     &flag,
@@ -144,6 +161,12 @@ impl ScanPanel {
         Ok(())
     }
 
+    /// The views reconstructed since the last call, each placed in the arch frame by the stage
+    /// (before registration), for the viewer to show as they come.
+    pub fn take_views(&mut self) -> Vec<Model> {
+        std::mem::take(&mut self.arrived)
+    }
+
     /// Asks the running scan to stop (at its next frame or view).
     pub fn cancel(&self) {
         if let Some(job) = &self.job {
@@ -159,7 +182,8 @@ impl ScanPanel {
         let mut finished = None;
         while let Ok(event) = job.events.try_recv() {
             match event {
-                Event::Progress(p) => advance(&mut job.done, p),
+                Event::Stages(done) => job.done = done,
+                Event::View(model) => self.arrived.push(model),
                 Event::Finished(r) => finished = Some(r),
             }
         }
@@ -221,7 +245,7 @@ impl ScanPanel {
 }
 
 /// Moves the stage shares on by `p`.
-fn advance(done: &mut [f32; 5], p: LiveProgress) {
+fn advance(done: &mut [f32; 5], p: LiveProgress<'_>) {
     let share = |a: usize, b: usize| a as f32 / b.max(1) as f32;
     match p {
         LiveProgress::StageTarget { done: d, of } => done[0] = 0.9 * share(d, of),
@@ -232,7 +256,11 @@ fn advance(done: &mut [f32; 5], p: LiveProgress) {
             done[1] = share(view, views);
         }
         LiveProgress::Capture(_) => {}
-        LiveProgress::Pipeline(PipelineProgress::Views(scan::Progress::Views { done: d, of })) => {
+        LiveProgress::Pipeline(PipelineProgress::Views(scan::Progress::Views {
+            done: d,
+            of,
+            ..
+        })) => {
             done[1] = 1.0;
             done[2] = share(d, of);
         }

@@ -1,6 +1,6 @@
 //! The 3D view on wgpu: a model's points or triangles drawn into a colour and a depth texture
 //! of the view's size. The viewer shows that texture in its window; `--screenshot` and the
-//! tests read it back. One pipeline per primitive, sharing `scene.wgsl`.
+//! tests read it back. One pipeline per kind of model ([`Draw`]), sharing `scene.wgsl`.
 
 use wgpu::util::DeviceExt;
 
@@ -30,12 +30,27 @@ struct Vertex {
 /// A line segment drawn over everything: its ends (model frame) and its colour.
 pub type Segment = ([f32; 3], [f32; 3], [u8; 4]);
 
+/// How a model is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Draw {
+    /// Points, depth-tested.
+    Points,
+    /// Indexed triangles, depth-tested.
+    Triangles,
+    /// Line segments (vertex pairs) over everything: guidance axes run inside the bone.
+    Lines,
+    /// Points lifted towards the eye (by the shader's `HIGHLIGHT_LIFT_MM`), so that a view's
+    /// points show on the mesh fused from them (they lie on it to within the noise) yet stay
+    /// hidden behind a tooth in front.
+    Highlight,
+}
+
 /// The pipelines.
 pub struct Renderer {
     points: wgpu::RenderPipeline,
     triangles: wgpu::RenderPipeline,
-    /// Line segments drawn over everything (guidance axes run inside the bone).
-    overlay: wgpu::RenderPipeline,
+    lines: wgpu::RenderPipeline,
+    highlight: wgpu::RenderPipeline,
     camera: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
 }
@@ -45,8 +60,7 @@ pub struct GpuModel {
     geometry: wgpu::Buffer,
     colours: wgpu::Buffer,
     indices: Option<wgpu::Buffer>,
-    /// Line segments (vertex pairs) drawn over everything.
-    overlay: bool,
+    draw: Draw,
     vertices: u32,
     index_count: u32,
     /// Bytes of the buffers.
@@ -200,13 +214,13 @@ impl Renderer {
         });
         let geometry_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
         let colour_attributes = wgpu::vertex_attr_array![2 => Unorm8x4];
-        let pipeline = |topology, label, on_top: bool| {
+        let pipeline = |topology, label, entry: &str, on_top: bool| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&pipeline_layout),
                 vertex: wgpu::VertexState {
                     module: &shader,
-                    entry_point: Some("vs_main"),
+                    entry_point: Some(entry),
                     compilation_options: Default::default(),
                     buffers: &[
                         Some(wgpu::VertexBufferLayout {
@@ -252,9 +266,25 @@ impl Renderer {
             })
         };
         Self {
-            points: pipeline(wgpu::PrimitiveTopology::PointList, "points", false),
-            triangles: pipeline(wgpu::PrimitiveTopology::TriangleList, "triangles", false),
-            overlay: pipeline(wgpu::PrimitiveTopology::LineList, "overlay", true),
+            points: pipeline(
+                wgpu::PrimitiveTopology::PointList,
+                "points",
+                "vs_main",
+                false,
+            ),
+            triangles: pipeline(
+                wgpu::PrimitiveTopology::TriangleList,
+                "triangles",
+                "vs_main",
+                false,
+            ),
+            lines: pipeline(wgpu::PrimitiveTopology::LineList, "lines", "vs_main", true),
+            highlight: pipeline(
+                wgpu::PrimitiveTopology::PointList,
+                "highlight",
+                "vs_lifted",
+                false,
+            ),
             camera,
             bind_group,
         }
@@ -300,8 +330,12 @@ impl Renderer {
                 U::VERTEX | U::COPY_DST,
                 "colours",
             ),
+            draw: if indices.is_some() {
+                Draw::Triangles
+            } else {
+                Draw::Points
+            },
             indices,
-            overlay: false,
             vertices: positions.len() as u32,
             index_count: 3 * triangles.len() as u32,
             bytes: (std::mem::size_of::<Vertex>() * positions.len()
@@ -315,8 +349,21 @@ impl Renderer {
         let positions: Vec<[f32; 3]> = segments.iter().flat_map(|(a, b, _)| [*a, *b]).collect();
         let colours: Vec<[u8; 4]> = segments.iter().flat_map(|(_, _, c)| [*c, *c]).collect();
         GpuModel {
-            overlay: true,
+            draw: Draw::Lines,
             ..self.upload(device, &positions, None, &colours, &[])
+        }
+    }
+
+    /// Points drawn in `colour` just in front of the surface they lie on (a selected view's).
+    pub fn upload_highlight(
+        &self,
+        device: &wgpu::Device,
+        positions: &[[f32; 3]],
+        colour: [u8; 4],
+    ) -> GpuModel {
+        GpuModel {
+            draw: Draw::Highlight,
+            ..self.upload(device, positions, None, &vec![colour; positions.len()], &[])
         }
     }
 
@@ -380,18 +427,18 @@ impl Renderer {
             for m in models {
                 pass.set_vertex_buffer(0, m.geometry.slice(..));
                 pass.set_vertex_buffer(1, m.colours.slice(..));
-                match &m.indices {
-                    None if m.overlay => {
-                        pass.set_pipeline(&self.overlay);
-                        pass.draw(0..m.vertices, 0..1);
-                    }
-                    Some(indices) => {
+                match (&m.indices, m.draw) {
+                    (Some(indices), _) => {
                         pass.set_pipeline(&self.triangles);
                         pass.set_index_buffer(indices.slice(..), wgpu::IndexFormat::Uint32);
                         pass.draw_indexed(0..m.index_count, 0, 0..1);
                     }
-                    None => {
-                        pass.set_pipeline(&self.points);
+                    (None, draw) => {
+                        pass.set_pipeline(match draw {
+                            Draw::Lines => &self.lines,
+                            Draw::Highlight => &self.highlight,
+                            Draw::Points | Draw::Triangles => &self.points,
+                        });
                         pass.draw(0..m.vertices, 0..1);
                     }
                 }

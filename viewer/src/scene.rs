@@ -18,6 +18,8 @@ pub struct Layer {
     pub deviation_mm: Option<Vec<f32>>,
     /// Shown.
     pub visible: bool,
+    /// A view of a scan still running, shown as it came (replaced by the scan when it ends).
+    pub live: bool,
 }
 
 /// One view of an opened scan folder.
@@ -63,14 +65,19 @@ impl Scene {
         path: &Path,
         reference: Option<&TriangleMesh>,
     ) -> arch3d_engine::Result<()> {
-        let model = Model::open(path)?;
+        self.add(Model::open(path)?, reference, false);
+        Ok(())
+    }
+
+    /// Adds `model` as a new layer (`live`: a running scan's view).
+    pub fn add(&mut self, model: Model, reference: Option<&TriangleMesh>, live: bool) {
         let deviation_mm = reference.map(|r| deviations(&model, &Reference::new(r)));
         self.layers.push(Layer {
             model,
             deviation_mm,
             visible: true,
+            live,
         });
-        Ok(())
     }
 
     /// Reads the reference mesh at `path` and measures every layer against it.

@@ -22,14 +22,27 @@ struct VertexOut {
     @location(2) to_eye: vec3<f32>,
 };
 
-@vertex
-fn vs_main(v: VertexIn) -> VertexOut {
+// How far a highlighted view's points are moved towards the eye, mm: twice the default 50 µm
+// voxel, more than a view's noise about the surface fused from it.
+const HIGHLIGHT_LIFT_MM: f32 = 0.1;
+
+fn project(position: vec3<f32>, v: VertexIn) -> VertexOut {
     var out: VertexOut;
-    out.clip = camera.view_proj * vec4<f32>(v.position, 1.0);
+    out.clip = camera.view_proj * vec4<f32>(position, 1.0);
     out.colour = v.colour.rgb;
     out.normal = v.normal;
-    out.to_eye = camera.eye.xyz - v.position;
+    out.to_eye = camera.eye.xyz - position;
     return out;
+}
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    return project(v.position, v);
+}
+
+@vertex
+fn vs_lifted(v: VertexIn) -> VertexOut {
+    return project(v.position + HIGHLIGHT_LIFT_MM * normalize(camera.eye.xyz - v.position), v);
 }
 
 @fragment

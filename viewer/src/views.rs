@@ -1,13 +1,19 @@
 //! The views panel: every view of the open scan folder with its points, registration residual
 //! and overlap (plotted along the arch), and the selected view's frames and decoded maps (the
-//! engine's decode of that camera: projector column in false colour, quality in grey).
+//! engine's decode of that camera: projector column in false colour, quality in grey). With the
+//! folder's record (`scan.json`) the selected view's points are reconstructed again where they
+//! were fused, for the 3D view to highlight, and views can be unticked and the scan fused again
+//! without them.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use arch3d_engine::scan::{ScanRecord, SCAN_RECORD_FILE};
 
 use arch3d_engine::capture::CaptureManifest;
 use arch3d_engine::image::{read_image, GrayImage, Pixels};
 use arch3d_engine::reconstruct::{decode_maps, DecodedMaps};
 
+use crate::refuse::{RefuseOutcome, Refusing};
 use crate::scene::ViewEntry;
 
 /// Width the panel shows its images at, points.
@@ -22,8 +28,18 @@ pub struct ViewsPanel {
     pub camera: usize,
     /// The selected frame.
     pub frame: usize,
+    /// Per view: fused (ticked) or left out of the next fusion.
+    pub fused: Vec<bool>,
+    /// The scan folder and its record, when it has one.
+    record: Option<(PathBuf, ScanRecord)>,
+    /// The highlighted view's points (arch frame, mm), as (view, points).
+    highlight: Option<(usize, Vec<[f32; 3]>)>,
+    refusing: Option<Refusing>,
     shown: Option<Shown>,
 }
+
+/// The colour of the highlighted view's points.
+pub const HIGHLIGHT: [u8; 4] = [255, 200, 40, 255];
 
 /// The selected view's manifest and textures.
 struct Shown {
@@ -38,12 +54,111 @@ struct Shown {
 }
 
 impl ViewsPanel {
-    /// Draws the panel for `views`; a file that cannot be read becomes a message.
-    pub fn ui(&mut self, ui: &mut egui::Ui, views: &[ViewEntry], messages: &mut Vec<String>) {
+    /// The panel of scan folder `folder` with `views`, its record read when it has one (a
+    /// record that cannot be read becomes a message: the views are shown without it).
+    pub fn of_folder(folder: &Path, views: &[ViewEntry], messages: &mut Vec<String>) -> Self {
+        let record = if folder.join(SCAN_RECORD_FILE).is_file() {
+            match ScanRecord::read(folder) {
+                Ok(r) => Some((folder.to_path_buf(), r)),
+                Err(e) => {
+                    messages.push(format!("views not highlighted or fused again: {e}"));
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        Self {
+            fused: vec![true; views.len()],
+            record,
+            ..Self::default()
+        }
+    }
+
+    /// The highlighted view and its points (arch frame, mm).
+    pub fn highlight(&self) -> Option<(usize, &[[f32; 3]])> {
+        self.highlight.as_ref().map(|(v, p)| (*v, p.as_slice()))
+    }
+
+    /// Whether a fusion is running.
+    pub fn refusing(&self) -> bool {
+        self.refusing.is_some()
+    }
+
+    /// Draws the panel for `views`; a file that cannot be read becomes a message. A mesh fused
+    /// again, once done, is returned to be opened.
+    pub fn ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        views: &[ViewEntry],
+        messages: &mut Vec<String>,
+    ) -> Option<PathBuf> {
         ui.heading("Views");
+        self.fused.resize(views.len(), true);
         self.table(ui, views);
+        let refused = self.refuse_ui(ui, views, messages);
         along_the_arch(ui, views);
+        self.ui_selected(ui, views, messages);
+        refused
+    }
+
+    /// The fuse-again button and its progress; the new mesh once done.
+    fn refuse_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        views: &[ViewEntry],
+        messages: &mut Vec<String>,
+    ) -> Option<PathBuf> {
+        let Some((folder, record)) = self.record.as_ref() else {
+            return None;
+        };
+        if let Some(job) = self.refusing.as_mut() {
+            let outcome = job.poll();
+            ui.horizontal(|ui| {
+                ui.add(egui::ProgressBar::new(job.done).text("fusing again"));
+                if ui.button("Cancel").clicked() {
+                    job.cancel();
+                }
+            });
+            return match outcome {
+                RefuseOutcome::Running => None,
+                RefuseOutcome::Open(mesh) => {
+                    self.refusing = None;
+                    Some(mesh)
+                }
+                RefuseOutcome::Stopped(m) => {
+                    self.refusing = None;
+                    messages.push(m);
+                    None
+                }
+            };
+        }
+        let keep: Vec<usize> = views
+            .iter()
+            .zip(&self.fused)
+            .filter(|(_, f)| **f)
+            .filter_map(|(v, _)| record_index(record, &v.manifest))
+            .collect();
+        let left_out = self.fused.iter().filter(|f| !**f).count();
+        let can = left_out > 0 && !keep.is_empty();
+        if ui
+            .add_enabled(
+                can,
+                egui::Button::new(format!(
+                    "Fuse again without {left_out} view{}",
+                    if left_out == 1 { "" } else { "s" }
+                )),
+            )
+            .clicked()
+        {
+            self.refusing = Some(Refusing::start(record, folder.clone(), keep, ui.ctx()));
+        }
+        None
+    }
+
+    fn ui_selected(&mut self, ui: &mut egui::Ui, views: &[ViewEntry], messages: &mut Vec<String>) {
         let Some(v) = self.selected.filter(|v| *v < views.len()) else {
+            self.highlight = None;
             ui.label("Select a view to see its frames and decoded maps.");
             return;
         };
@@ -91,12 +206,24 @@ impl ViewsPanel {
     }
 
     fn table(&mut self, ui: &mut egui::Ui, views: &[ViewEntry]) {
+        let fusable = self.record.is_some() && self.refusing.is_none();
         egui::Grid::new("views").striped(true).show(ui, |ui| {
-            for h in ["view", "points", "residual µm", "overlap %"] {
+            for h in ["fuse", "view", "points", "residual µm", "overlap %"] {
                 ui.strong(h);
             }
             ui.end_row();
             for (k, v) in views.iter().enumerate() {
+                let mut ticked = self.fused[k];
+                ui.add_enabled(fusable, egui::Checkbox::without_text(&mut ticked))
+                    .widget_info(|| {
+                        egui::WidgetInfo::selected(
+                            egui::Role::CheckBox,
+                            fusable,
+                            ticked,
+                            format!("fuse view {k}"),
+                        )
+                    });
+                self.fused[k] = ticked;
                 let name = v
                     .manifest
                     .parent()
@@ -106,7 +233,8 @@ impl ViewsPanel {
                     .selectable_label(self.selected == Some(k), name)
                     .clicked()
                 {
-                    self.selected = Some(k);
+                    // A second click on the selected view clears the selection.
+                    self.selected = (self.selected != Some(k)).then_some(k);
                     self.frame = 0;
                 }
                 ui.label(v.points.map_or("—".into(), |p| p.to_string()));
@@ -140,6 +268,22 @@ impl ViewsPanel {
                 column: None,
                 quality: None,
             });
+        }
+        if self.highlight.as_ref().map(|h| h.0) != Some(view) {
+            self.highlight = None;
+            if let Some((_, record)) = &self.record {
+                if let Some(k) = record_index(record, manifest_path) {
+                    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                    let points = arch3d_engine::scan::view_points(
+                        record,
+                        k,
+                        arch3d_kernels::Compute::cpu(),
+                        threads,
+                    )
+                    .map_err(fail)?;
+                    self.highlight = Some((view, points.iter().map(|p| p.position).collect()));
+                }
+            }
         }
         let Some(shown) = self.shown.as_mut() else {
             return Ok(());
@@ -178,6 +322,17 @@ impl ViewsPanel {
         }
         Ok(())
     }
+}
+
+/// The index in `record` of the view whose manifest is `manifest` (the same file, however
+/// the two paths are written).
+fn record_index(record: &ScanRecord, manifest: &Path) -> Option<usize> {
+    let canonical = |p: &Path| std::fs::canonicalize(p).ok();
+    let want = canonical(manifest)?;
+    record
+        .views
+        .iter()
+        .position(|v| canonical(&v.manifest).as_ref() == Some(&want))
 }
 
 /// A frame as 8-bit grey (wider samples scaled by the capture's `bit_depth`).

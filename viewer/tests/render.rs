@@ -109,3 +109,78 @@ fn points_land_where_the_cpu_projection_puts_them() {
     assert_eq!(lit, expected.len());
     assert!(lit > 3000, "{lit}");
 }
+
+/// A selected view's points drawn as a highlight show on the surface they lie on (lifted
+/// towards the eye by 0.1 mm, more than the depth buffer's rounding) and stay hidden behind it
+/// when they lie 1 mm beyond it.
+#[test]
+fn highlighted_points_show_on_their_surface_and_not_through_it() {
+    let Some(gpu) = gpu_or_skip("highlighted_points_show_on_their_surface_and_not_through_it")
+    else {
+        return;
+    };
+    let (w, h) = (320u32, 240u32);
+    let (lo, hi) = ([-20.0f32, -20.0, -1.0], [20.0f32, 20.0, 1.0]);
+    let mut camera = OrbitCamera::fit(lo, hi, Preset::Occlusal);
+    camera.orbit(0.3, 0.2);
+    let grey = [90u8, 90, 90, 255];
+    let plane = [
+        [-20.0f32, -20.0, 0.0],
+        [20.0, -20.0, 0.0],
+        [20.0, 20.0, 0.0],
+        [-20.0, 20.0, 0.0],
+    ];
+    let renderer = Renderer::new(&gpu.device);
+    let mesh = renderer.upload(
+        &gpu.device,
+        &plane,
+        None,
+        &[grey; 4],
+        &[[0, 1, 2], [0, 2, 3]],
+    );
+    // On the plane, and 1 mm beyond it as the camera sees it (between the first's points).
+    let beyond = if camera.eye().z > 0.0 { -1.0 } else { 1.0 };
+    let grid = |offset: f32, z: f32| -> Vec<[f32; 3]> {
+        (0..30)
+            .flat_map(|i| {
+                (0..30).map(move |j| [-15.0 + offset + i as f32, -15.0 + offset + j as f32, z])
+            })
+            .collect()
+    };
+    let (on, behind) = (grid(0.0, 0.0), grid(0.5, beyond));
+    let all: Vec<[f32; 3]> = on.iter().chain(&behind).copied().collect();
+    let points = renderer.upload_highlight(&gpu.device, &all, arch3d_viewer::views::HIGHLIGHT);
+    let frame = Frame::new(&gpu.device, w, h);
+    renderer.render(
+        &gpu.device,
+        &gpu.queue,
+        &frame,
+        &[&mesh, &points],
+        (&camera, false),
+        [0.0; 3],
+    );
+    let rgba = frame.read_rgba(&gpu.device, &gpu.queue).expect("read back");
+    // Points within 0.01 px of a pixel edge are left out: there the rasteriser's rounding, not
+    // the projection, decides.
+    let pixel = |p: &[f32; 3]| -> Option<(u32, u32)> {
+        let [x, y, _] = camera.project(&Point3::from(*p), w, h)?;
+        let edge = |v: f32| (v - v.round()).abs() < 0.01;
+        (!edge(x) && !edge(y)).then(|| (x.floor() as u32, y.floor() as u32))
+    };
+    let shown = |(x, y): (u32, u32)| -> bool {
+        let px = &rgba[4 * (y * w + x) as usize..][..4];
+        px == arch3d_viewer::views::HIGHLIGHT
+    };
+    let on_pixels: std::collections::HashSet<(u32, u32)> = on.iter().filter_map(pixel).collect();
+    let seen = on_pixels.iter().filter(|p| shown(**p)).count();
+    // The lift is along the ray to the eye: it moves no point to another pixel.
+    assert_eq!(seen, on_pixels.len());
+    let behind_pixels: Vec<(u32, u32)> = behind
+        .iter()
+        .filter_map(pixel)
+        .filter(|p| !on_pixels.contains(p))
+        .collect();
+    assert!(behind_pixels.len() > 800, "{}", behind_pixels.len());
+    let through = behind_pixels.iter().filter(|p| shown(**p)).count();
+    assert_eq!(through, 0, "points beyond the surface shown through it");
+}

@@ -212,9 +212,9 @@ fn progress_bar(views: usize) -> indicatif::ProgressBar {
 }
 
 /// The pipeline's progress on `bar`.
-fn show_pipeline(bar: &indicatif::ProgressBar, p: PipelineProgress) {
+fn show_pipeline(bar: &indicatif::ProgressBar, p: PipelineProgress<'_>) {
     match p {
-        PipelineProgress::Views(scan::Progress::Views { done, of }) => {
+        PipelineProgress::Views(scan::Progress::Views { done, of, .. }) => {
             bar.set_message("reconstructing views");
             bar.set_length(of as u64);
             bar.set_position(done as u64)

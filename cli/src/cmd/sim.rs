@@ -254,6 +254,7 @@ pub(crate) fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
             let ours = name.starts_with("view_")
                 || name.starts_with(".view_")
                 || name.starts_with("pos_")
+                || name.starts_with("refused_")
                 || matches!(
                     name.as_str(),
                     "truth"
@@ -269,6 +270,7 @@ pub(crate) fn prepare_sim_dir(dir: &Path, force: bool) -> Result<()> {
                         | "arch.stl"
                         | "arch.ply"
                         | "arch.glb"
+                        | "scan.json"
                 );
             if ours {
                 let p = e.path();
@@ -491,6 +493,9 @@ pub(crate) fn demo(a: DemoArgs) -> Result<()> {
         ),
     )?;
     bar.finish_and_clear();
+    // Before the views are taken back to the stage's placement below: the record keeps where
+    // they were fused.
+    scan::ScanRecord::of(&sim.rig_path, &rec, &fuse_options, &result.placed).write(&a.output)?;
     let (reconstruct_s, register_s, fuse_s) = (
         result.seconds.reconstruct,
         result.seconds.register,

@@ -19,8 +19,9 @@ pub use range::{fill_holes, range_images, refine_normals};
 pub use surface::{extract_surface, remove_islands, SurfaceMesh};
 pub use volume::{Volume, VOXEL_BYTES};
 
-/// How views are fused and meshed.
-#[derive(Debug, Clone, PartialEq)]
+/// How views are fused and meshed (a scan record, `arch3d-scan/1`, keeps them).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FuseOptions {
     /// Voxel side (µm).
     pub voxel_um: f64,

@@ -89,6 +89,18 @@ impl Model {
         Ok(model)
     }
 
+    /// A cloud held in memory (a view reconstructed a moment ago), named `path` for display.
+    pub fn of_cloud(path: &Path, points: &[crate::ply::CloudPoint]) -> Model {
+        Model {
+            path: path.to_path_buf(),
+            positions: points.iter().map(|p| p.position).collect(),
+            normals: Some(points.iter().map(|p| p.normal).collect()),
+            quality: Some(points.iter().map(|p| p.quality).collect()),
+            colours: None,
+            triangles: Vec::new(),
+        }
+    }
+
     /// True when the model has triangles.
     pub fn is_mesh(&self) -> bool {
         !self.triangles.is_empty()

@@ -160,6 +160,17 @@ impl Reconstructor {
         self
     }
 
+    /// The filters this reconstructor applies, as a manifest or a scan record writes them.
+    pub fn filters(&self) -> crate::capture::Filters {
+        let (near, far) = self.depth_range_mm;
+        crate::capture::Filters {
+            min_incidence_cosine: (self.min_incidence_cosine > 0.0)
+                .then_some(self.min_incidence_cosine),
+            depth_range_mm: (near > 0.0 || far.is_finite()).then_some([near, far]),
+            min_support: (self.min_support > 0).then_some(self.min_support),
+        }
+    }
+
     /// The reusable buffers (still good after a panic elsewhere: every use overwrites them).
     fn scratch(&self) -> std::sync::MutexGuard<'_, Scratch> {
         self.scratch

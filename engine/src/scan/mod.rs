@@ -5,6 +5,7 @@
 
 mod pipeline;
 mod place;
+mod record;
 mod refine;
 mod report;
 
@@ -25,6 +26,7 @@ pub use pipeline::{
     PipelineResult, PipelineSeconds,
 };
 pub use place::{Placement, RecordedPlacer, StagePlacer, ViewPlacer};
+pub use record::{refuse, view_points, FusedView, ScanRecord, SCAN_RECORD_FILE};
 pub use refine::{apply_corrections, fuse_placed, register_placed, ScanRegistrationOptions};
 
 /// A flag another thread (a viewer's button, a server's `$/cancelRequest`) raises to stop a
@@ -61,14 +63,17 @@ pub use report::{
 };
 
 /// What the pipeline has done, for a progress display.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Progress {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Progress<'a> {
     /// `done` of `of` views are reconstructed and placed.
     Views {
         /// Views finished.
         done: usize,
         /// Views in all.
         of: usize,
+        /// The view just finished: its points where it was placed (arch frame, mm), for a
+        /// display that shows each view as it comes.
+        points: &'a [CloudPoint],
     },
 }
 
@@ -95,7 +100,7 @@ pub fn reconstruct_views(
     manifests: &[PathBuf],
     placer: &dyn ViewPlacer,
     threads: usize,
-    (progress, cancel): (&mut dyn FnMut(Progress), &Cancel),
+    (progress, cancel): (&mut dyn FnMut(Progress<'_>), &Cancel),
 ) -> Result<PlacedViews> {
     let mut out = PlacedViews::default();
     for (k, path) in manifests.iter().enumerate() {
@@ -130,6 +135,7 @@ pub fn reconstruct_views(
         progress(Progress::Views {
             done: k + 1,
             of: manifests.len(),
+            points: &out.points[view_start..],
         });
     }
     Ok(out)

@@ -40,10 +40,10 @@ impl Default for PipelineOptions {
 }
 
 /// What the pipeline is doing, for a progress display.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PipelineProgress {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PipelineProgress<'a> {
     /// Reconstructing and placing views.
-    Views(Progress),
+    Views(Progress<'a>),
     /// Registering them.
     Registration(GraphProgress),
     /// Fusing them.
@@ -87,7 +87,7 @@ pub fn run_pipeline(
     manifests: &[PathBuf],
     placer: &dyn ViewPlacer,
     options: &PipelineOptions,
-    (progress, cancel): (&mut dyn FnMut(PipelineProgress), &Cancel),
+    (progress, cancel): (&mut dyn FnMut(PipelineProgress<'_>), &Cancel),
 ) -> Result<PipelineResult> {
     if manifests.is_empty() {
         return Err(Error::Usage("no views to fuse".into()));

@@ -25,7 +25,7 @@ const STAGE_SQUARE_MM: f64 = 1.5;
 
 /// What [`scan_to_mesh`] is doing.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum LiveProgress {
+pub enum LiveProgress<'a> {
     /// The stage's marked board captured at `done` of `of` positions.
     StageTarget {
         /// Positions captured.
@@ -38,7 +38,7 @@ pub enum LiveProgress {
     /// The scan's capture.
     Capture(SimProgress),
     /// The engine's pipeline.
-    Pipeline(PipelineProgress),
+    Pipeline(PipelineProgress<'a>),
 }
 
 /// A scan to run.
@@ -103,11 +103,12 @@ pub fn calibrate_sim_stage(
 }
 
 /// Runs `scan` on `compute`: the stage calibrated (unless given), the views captured, the
-/// pipeline run and the mesh written as STL, PLY and GLB into `scan.output`.
+/// pipeline run and the mesh written as STL, PLY and GLB into `scan.output` with its record
+/// (`scan.json`, [`scan::ScanRecord`]).
 pub fn scan_to_mesh(
     scan: &LiveScan,
     compute: Compute,
-    progress: &mut dyn FnMut(LiveProgress),
+    progress: &mut dyn FnMut(LiveProgress<'_>),
     cancel: &Cancel,
 ) -> Result<LiveResult> {
     let threads = scan.pipeline.threads.max(1);
@@ -163,6 +164,13 @@ pub fn scan_to_mesh(
     for path in &meshes {
         scan::write_mesh(path, &result.surface, &VertexColours::Quality, &metadata)?;
     }
+    scan::ScanRecord::of(
+        &sim.rig_path,
+        &reconstructor,
+        &scan.pipeline.fuse,
+        &result.placed,
+    )
+    .write(&scan.output)?;
     Ok(LiveResult {
         sim,
         stage_fit,
