@@ -29,6 +29,7 @@ pub mod register;
 pub mod report;
 pub mod rig;
 pub mod robot;
+pub mod rpc;
 pub mod scan;
 pub mod solve;
 pub mod stage;

@@ -10,10 +10,7 @@ use std::sync::mpsc::{channel, Receiver};
 
 use arch3d_engine::device::DepthCue;
 use arch3d_engine::guide::{Deviations, GuideProgress, TrialRecord};
-use arch3d_engine::mesh::TriangleMesh;
-use arch3d_plugins::sim::arch::{generate, ArchParams};
-use arch3d_plugins::sim::files::SimRecord;
-use arch3d_plugins::sim::guide::{draw_case, guided_trial, TrialErrors};
+use arch3d_plugins::sim::guide::guide_on_scan;
 
 /// The accuracy the guidance is held to (the means: entry 0.3 mm, apex 0.35 mm, angle
 /// 0.5°): a bar is full there and turns red beyond.
@@ -269,20 +266,8 @@ fn deviation_bars(ui: &mut egui::Ui, d: &Deviations) {
 
 /// The case of the scan in `folder` guided on the simulated robot (as `arch3d demo` does).
 fn run(folder: &Path, progress: &mut dyn FnMut(GuideProgress)) -> Result<TrialRecord, String> {
-    let record: SimRecord =
-        arch3d_engine::formats::read(&folder.join("sim.json")).map_err(|e| e.to_string())?;
-    let arch = generate(&ArchParams {
-        grid_mm: record.grid_mm,
-        ..ArchParams::new(record.jaw, record.seed)
-    });
-    let scan = TriangleMesh::load(&folder.join("arch.stl")).map_err(|e| e.to_string())?;
-    let errors = TrialErrors::default();
-    let case = draw_case((0, record.seed), (&arch, record.jaw, scan), &errors)
-        .map_err(|e| e.to_string())?;
     let compute =
         arch3d_engine::kernels::Compute::select(arch3d_engine::kernels::ComputeMode::Auto)
             .map_err(|e| e.to_string())?;
-    guided_trial((0, record.seed), &case, &errors, &compute, progress)
-        .map(|t| t.record)
-        .map_err(|e| e.to_string())
+    guide_on_scan(folder, &compute, progress).map_err(|e| e.to_string())
 }

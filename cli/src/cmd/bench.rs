@@ -10,7 +10,7 @@ use arch3d_engine::reconstruct::{self, Reconstructor};
 use arch3d_engine::{bench, formats, Error, Result};
 use clap::{Args, Subcommand};
 
-use super::{board_arg, load_inputs, parse_size, threads};
+use super::{board_arg, parse_size, threads};
 
 #[derive(Subcommand, Debug)]
 pub(crate) enum BenchCommand {
@@ -163,7 +163,11 @@ pub(crate) struct BenchCalibrateArgs {
 }
 
 fn bench_reconstruct(a: BenchArgs) -> Result<()> {
-    let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let reconstruct::CaptureInputs {
+        manifest,
+        rig,
+        cameras: cams,
+    } = reconstruct::load_capture_inputs(&a.capture, &a.rig, a.projector_size)?;
     let cam = manifest
         .cameras
         .first()

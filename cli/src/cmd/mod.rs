@@ -12,15 +12,13 @@ mod reconstruct;
 mod register;
 mod report;
 mod robot;
+mod serve;
 mod sim;
 mod sim_robot;
 
 use std::path::Path;
 
-use arch3d_engine::capture::{shared_root, CaptureManifest};
 use arch3d_engine::kernels::{Compute, ComputeMode};
-use arch3d_engine::opencv::SizeOverrides;
-use arch3d_engine::reconstruct as engine_reconstruct;
 use arch3d_engine::{Error, Result};
 use clap::{Parser, Subcommand};
 
@@ -71,6 +69,9 @@ enum Command {
     /// Guide an implant drill on the robot to a planned implant, or run trials of random
     /// plans on simulated arches (--trials).
     Guide(guide::GuideArgs),
+    /// Serve the engine to a CAD host: JSON-RPC 2.0 over standard input and output, framed as
+    /// the Language Server Protocol frames it (docs/protocol.md).
+    Serve(serve::ServeArgs),
     /// The simulated scanner.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -95,6 +96,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plan(c) => plan::run(c),
         Command::Robot(c) => robot::run(c),
         Command::Guide(a) => guide::guide_command(a),
+        Command::Serve(a) => serve::serve(a),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),
     }
@@ -143,23 +145,6 @@ pub(crate) fn compute_from(flag: Option<&str>) -> Result<Compute> {
         None => ComputeMode::from_env()?,
     };
     Ok(Compute::select(mode)?)
-}
-
-/// A capture manifest, its rig (with the projector size the manifest declares unless
-/// `projector_size` overrides it) and the rig camera of each of its cameras.
-pub(crate) fn load_inputs(
-    capture: &Path,
-    rig_path: &Path,
-    projector_size: Option<(u32, u32)>,
-) -> Result<(CaptureManifest, arch3d_engine::rig::Rig, Vec<usize>)> {
-    let manifest = CaptureManifest::load(capture, &shared_root())?;
-    let sizes = SizeOverrides {
-        camera: None,
-        projector: Some(projector_size.unwrap_or(manifest.projector_size)),
-    };
-    let rig = engine_reconstruct::load_rig(rig_path, sizes)?;
-    let cams = engine_reconstruct::match_cameras(&manifest, rig_path, &rig)?;
-    Ok((manifest, rig, cams))
 }
 
 /// Worker threads: every core.

@@ -3,13 +3,13 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use arch3d_engine::capture::FrameStack;
 use arch3d_engine::opencv::{self, FileStorage, SizeOverrides};
-use arch3d_engine::reconstruct::{self, Reconstructor, StageTimes};
+use arch3d_engine::reconstruct::{self, CaptureCloud, CaptureStep, Reconstructor};
+use arch3d_engine::scan::Cancel;
 use arch3d_engine::{formats, fsutil, ply, Error, Result};
 use clap::{Args, Subcommand};
 
-use super::{compute_from, load_inputs, parse_size, threads};
+use super::{compute_from, parse_size, threads};
 
 #[derive(Args, Debug)]
 pub(crate) struct ReconstructArgs {
@@ -69,7 +69,8 @@ pub(crate) struct RigImportArgs {
 pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     // All outputs or none: a bad --report path must not leave the cloud behind.
     fsutil::check_writable(std::iter::once(a.output.as_path()).chain(a.report.as_deref()))?;
-    let (manifest, rig, cams) = load_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let inputs = reconstruct::load_capture_inputs(&a.capture, &a.rig, a.projector_size)?;
+    let (manifest, rig) = (&inputs.manifest, &inputs.rig);
     let compute = compute_from(a.compute.as_deref())?;
     // The filters the manifest's scanner calls for (a simulated scan's working volume).
     let rec = Reconstructor::new(compute)?.with_filters(&manifest.filters);
@@ -87,24 +88,28 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     };
     let bar = indicatif::ProgressBar::new_spinner();
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
-    let mut points = Vec::new();
-    let mut counts = Vec::new();
-    let mut total = StageTimes::default();
-    let mut load_s = 0.0;
-    for (cam_frames, &rig_index) in manifest.cameras.iter().zip(&cams) {
-        bar.set_message(format!("{}: loading frames", cam_frames.name));
-        let t = Instant::now();
-        reconstruct::check_frame_size(&cam_frames.files, &a.rig, &rig, rig_index)?;
-        let stack = FrameStack::load(&cam_frames.files, manifest.bit_depth, threads())?;
-        load_s += t.elapsed().as_secs_f64();
-        bar.set_message(format!("{}: decoding and triangulating", cam_frames.name));
-        let (c, times) =
-            rec.reconstruct_camera_into(&rig, rig_index, &stack, &manifest, &mut points)?;
-        counts.push(c);
-        total.decode_s += times.decode_s;
-        total.triangulate_s += times.triangulate_s;
-        total.normals_s += times.normals_s;
-    }
+    let names: Vec<&str> = manifest.cameras.iter().map(|c| c.name.as_str()).collect();
+    let CaptureCloud {
+        mut points,
+        counts,
+        times: total,
+        load_s,
+    } = reconstruct::reconstruct_capture(
+        &rec,
+        (&inputs, &a.rig),
+        threads(),
+        (
+            &mut |step| match step {
+                CaptureStep::Loading { camera, .. } => {
+                    bar.set_message(format!("{}: loading frames", names[camera]))
+                }
+                CaptureStep::Decoding { camera, .. } => {
+                    bar.set_message(format!("{}: decoding and triangulating", names[camera]))
+                }
+            },
+            &Cancel::new(),
+        ),
+    )?;
     bar.set_message("writing");
     let t = Instant::now();
     if let Some(t_arch_scanner) = &placement {
@@ -125,7 +130,7 @@ pub(crate) fn reconstruct(a: ReconstructArgs) -> Result<()> {
     bar.finish_and_clear();
     if let Some(r) = &a.report {
         let report = reconstruct::ReconstructReport::new(
-            &manifest,
+            manifest,
             &a.rig,
             rec.compute(),
             &counts,

@@ -376,10 +376,15 @@ pub(crate) fn calibrate_sim_stage(
         .iter()
         .product::<usize>();
     let bar = stage_target_bar(positions);
-    let fit =
-        arch3d_plugins::sim::live::calibrate_sim_stage(&config, dir, threads, &mut |done, _| {
-            bar.set_position(done as u64)
-        });
+    let fit = arch3d_plugins::sim::live::calibrate_sim_stage(
+        &config,
+        dir,
+        threads,
+        (
+            &mut |done, _| bar.set_position(done as u64),
+            &scan::Cancel::new(),
+        ),
+    );
     bar.finish_and_clear();
     let fit = fit?;
     print_stage_fit(&fit, dir);

@@ -21,12 +21,16 @@ use crate::ply::CloudPoint;
 use crate::rig::Rig;
 
 mod bands;
+mod capture;
 mod inputs;
 mod maps;
 mod packing;
 mod report;
 
 use bands::{begin_pass, par_bands, workers, BandInput, BandState, BandWorker};
+pub use capture::{
+    load_capture_inputs, reconstruct_capture, CaptureCloud, CaptureInputs, CaptureStep,
+};
 pub(crate) use inputs::axes_and_plans;
 pub use inputs::{check_frame_size, load_rig, match_cameras, setup_for};
 use inputs::{decoded_input, no_columns};

@@ -51,7 +51,7 @@ impl Cancel {
     }
 
     /// [`crate::Error::Cancelled`] once the flag is raised.
-    pub(crate) fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         if self.is_cancelled() {
             return Err(crate::Error::Cancelled);
         }

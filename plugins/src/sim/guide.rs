@@ -480,3 +480,23 @@ mod tests {
         assert!(s.ct_registration_mm.max < 0.1, "{s:?}");
     }
 }
+
+/// The simulated scan in `folder` (`sim.json` and its fused `arch.stl`: `arch3d demo`,
+/// `arch3d scan --plugin sim`) with an implant planned on its arch's simulated CT and guided
+/// onto the scan by the simulated robot, as `arch3d demo`'s last step does; `progress` hears
+/// the guidance. The viewer's guidance screen and the server's `guide.run` call it.
+pub fn guide_on_scan(
+    folder: &std::path::Path,
+    compute: &Compute,
+    progress: &mut dyn FnMut(GuideProgress),
+) -> Result<TrialRecord> {
+    let record: super::files::SimRecord = arch3d_engine::formats::read(&folder.join("sim.json"))?;
+    let arch = generate(&ArchParams {
+        grid_mm: record.grid_mm,
+        ..ArchParams::new(record.jaw, record.seed)
+    });
+    let scan = TriangleMesh::load(&folder.join("arch.stl"))?;
+    let errors = TrialErrors::default();
+    let case = draw_case((0, record.seed), (&arch, record.jaw, scan), &errors)?;
+    guided_trial((0, record.seed), &case, &errors, compute, progress).map(|t| t.record)
+}

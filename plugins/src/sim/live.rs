@@ -17,7 +17,7 @@ use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{formats, Result};
 
 use super::scan::{sim_filters, simulate_scan_until, SimProgress, SimScanConfig, SimScanOutput};
-use super::target::{simulate_stage_target, StageTargetConfig};
+use super::target::{simulate_stage_target_until, StageTargetConfig};
 
 /// Positions of the marked board the stage is calibrated from, and its square side, mm.
 pub const STAGE_GRID: [usize; 2] = [5, 4];
@@ -84,16 +84,17 @@ pub fn stage_target_config(
 
 /// Calibrates the simulated stage for `config`'s scan: the marked board captured into
 /// `dir/stage_target/` (`progress(done, of)` per position), the stage solved from it into
-/// `dir/stage_calibrated.json` and its report beside the captures.
+/// `dir/stage_calibrated.json` and its report beside the captures; `cancel` stops it at the
+/// next position.
 pub fn calibrate_sim_stage(
     config: &SimScanConfig,
     dir: &Path,
     threads: usize,
-    progress: &mut dyn FnMut(usize, usize),
+    (progress, cancel): (&mut dyn FnMut(usize, usize), &Cancel),
 ) -> Result<StageFit> {
     let target_dir = dir.join("stage_target");
     let target = stage_target_config(config, STAGE_GRID, STAGE_SQUARE_MM);
-    let out = simulate_stage_target(&target, &target_dir, threads, progress)?;
+    let out = simulate_stage_target_until(&target, &target_dir, threads, progress, cancel)?;
     let rig = arch3d_engine::rig::Rig::load(&out.rig_path)?;
     let (target, observations) = detect_stage_target(&out.manifest, &rig, threads)?;
     let fit = calibrate_stage(&rig, &target, &observations)?;
@@ -115,9 +116,15 @@ pub fn scan_to_mesh(
     let (calibration, stage_fit) = match &scan.stage {
         Some(c) => (c.clone(), None),
         None => {
-            let fit = calibrate_sim_stage(&scan.config, &scan.output, threads, &mut |done, of| {
-                progress(LiveProgress::StageTarget { done, of })
-            })?;
+            let fit = calibrate_sim_stage(
+                &scan.config,
+                &scan.output,
+                threads,
+                (
+                    &mut |done, of| progress(LiveProgress::StageTarget { done, of }),
+                    cancel,
+                ),
+            )?;
             progress(LiveProgress::StageSolve);
             (fit.calibration.clone(), Some(fit))
         }

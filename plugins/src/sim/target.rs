@@ -14,6 +14,7 @@ use arch3d_engine::calib::marked::MarkedBoard;
 use arch3d_engine::calib::stage::{StageTargetCapture, StageTargetFile};
 use arch3d_engine::device::{move_to, Plate, Stage};
 use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
+use arch3d_engine::scan::Cancel;
 use arch3d_engine::stage::StageCalibration;
 use arch3d_engine::{Error, Result};
 use nalgebra::{Isometry3, Point2, Vector3};
@@ -97,6 +98,18 @@ pub fn simulate_stage_target(
     threads: usize,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<StageTargetOutput> {
+    simulate_stage_target_until(config, out_dir, threads, progress, &Cancel::new())
+}
+
+/// As [`simulate_stage_target`], stopping with [`Error::Cancelled`] at the next position once
+/// `cancel` is raised (what was written stays: the caller owns `out_dir`).
+pub fn simulate_stage_target_until(
+    config: &StageTargetConfig,
+    out_dir: &Path,
+    threads: usize,
+    progress: &mut dyn FnMut(usize, usize),
+    cancel: &Cancel,
+) -> Result<StageTargetOutput> {
     if config.grid.iter().any(|&n| n < 2) {
         return Err(Error::Usage(format!(
             "a {}x{} grid: the stage calibration needs at least 2x2 positions",
@@ -156,6 +169,7 @@ pub fn simulate_stage_target(
     let positions = config.grid[0] * config.grid[1];
     let mut captures = Vec::with_capacity(positions);
     for k in 0..positions {
+        cancel.check()?;
         let (i, j) = (k % config.grid[0], k / config.grid[0]);
         let at = |lo: f64, hi: f64, n: usize, m: usize| lo + (hi - lo) * m as f64 / (n - 1) as f64;
         let target = [at(x0, x1, config.grid[0], i), at(y0, y1, config.grid[1], j)];
