@@ -7,6 +7,9 @@ cd "$(dirname "$0")/.."
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
+# The interpreter of the Python suites run by the Rust tests (the server's protocol suite).
+ARCH3D_PYTHON=$(bash scripts/pyenv.sh)
+export ARCH3D_PYTHON
 cargo test --workspace --release --locked --no-fail-fast --lib --bins --tests -- --test-threads 2 2>&1 | tee "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i) ~ /^passed/) p += $(i-1); if ($(i) ~ /^failed/) f += $(i-1) } }
      END { printf "%d passed, %d failed\n", p, f }' "$log"

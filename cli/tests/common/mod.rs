@@ -31,3 +31,28 @@ pub fn arch3d(args: &[&str]) -> Run {
         stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
     }
 }
+
+/// The workspace's root.
+pub fn workspace() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the cli crate lies in the workspace")
+        .to_path_buf()
+}
+
+/// The Python the Python suites run on (`ARCH3D_PYTHON`, else `scripts/pyenv.sh`'s venv in
+/// `target/pyenv`), or `None` outside CI when there is none (the test then says it is skipped;
+/// in CI a missing interpreter fails it).
+pub fn python(test: &str) -> Option<std::path::PathBuf> {
+    let python = std::env::var_os("ARCH3D_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"));
+    if python.is_file() {
+        return Some(python);
+    }
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("{test}: no Python at {} (run scripts/pyenv.sh)", python.display());
+    }
+    eprintln!("{test}: skipped, no Python at {} (run scripts/pyenv.sh)", python.display());
+    None
+}

@@ -115,21 +115,22 @@ pub fn read_frame<R: BufRead>(reader: &mut R, limit: usize) -> Result<Frame, Fra
             }
         }
     }
-    if let Some(p) = problem {
-        return Err(FrameError::Header(p));
-    }
     let declared = match length {
-        None => return Err(FrameError::Header("no Content-Length".into())),
+        None => return Err(FrameError::Header(problem.unwrap_or_else(|| "no Content-Length".into()))),
         Some(Err(m)) => return Err(FrameError::Header(m)),
         Some(Ok(n)) => n,
     };
-    if declared > limit as u64 {
+    if problem.is_some() || declared > limit as u64 {
+        // The block said how long its body is: read it through, so the next frame is in step.
         let skipped = std::io::copy(&mut reader.by_ref().take(declared), &mut std::io::sink())
             .map_err(FrameError::Io)?;
         if skipped < declared {
             return Err(FrameError::Truncated);
         }
-        return Err(FrameError::TooLarge { declared, limit });
+        return Err(match problem {
+            Some(p) => FrameError::Header(p),
+            None => FrameError::TooLarge { declared, limit },
+        });
     }
     let mut body = vec![0; declared as usize];
     reader.read_exact(&mut body).map_err(|e| match e.kind() {
@@ -223,6 +224,7 @@ mod tests {
         stream.extend_from_slice(b"Content-Length: 40\r\n\r\n");
         stream.extend_from_slice(&[b'x'; 40]);
         stream.extend_from_slice(b"\nContent-Length: 2\ncontent-type: y\n\n{}");
+        stream.extend_from_slice(b"no colon\r\nContent-Length: 2\r\n\r\n[]");
         stream.extend_from_slice(b"Content-Length: 9\r\n\r\n{\"tr");
         let frames = read_all(&stream, 32);
         assert_eq!(frames[0], r#"{"a":1}"#);
@@ -234,8 +236,9 @@ mod tests {
         );
         assert!(frames[3].contains("over the limit of 32"), "{}", frames[3]);
         assert_eq!(frames[4], "{}");
-        assert!(frames[5].contains("ended inside a frame"), "{}", frames[5]);
-        assert_eq!(frames.len(), 6);
+        assert!(frames[5].contains("'no colon' is not"), "{}", frames[5]);
+        assert!(frames[6].contains("ended inside a frame"), "{}", frames[6]);
+        assert_eq!(frames.len(), 7);
     }
 
     #[test]

@@ -193,14 +193,16 @@ pub enum Casting {
     Traversal,
 }
 
-/// Casts every sub-pixel ray of `camera` with the projector at `projector`.
+/// Casts every sub-pixel ray of `camera` with the projector at `projector`, band by band;
+/// once `cancel` is raised the bands left are not cast and the geometry is incomplete (the
+/// caller discards it).
 pub fn camera_geometry(
     scene: &Scene,
     camera: &PlacedDevice,
     projector: &PlacedDevice,
     effects: &Effects,
-    casting: Casting,
-    threads: usize,
+    (casting, threads): (Casting, usize),
+    cancel: &arch3d_engine::scan::Cancel,
 ) -> CameraGeometry {
     let (w, h) = (camera.model.width as usize, camera.model.height as usize);
     let ss = effects.supersampling.max(1) as usize;
@@ -371,6 +373,9 @@ pub fn camera_geometry(
     };
     let mut rows: Vec<Option<Row>> = (0..h).map(|_| None).collect();
     for y0 in (0..h).step_by(BAND_ROWS) {
+        if cancel.is_cancelled() {
+            break;
+        }
         let y1 = (y0 + BAND_ROWS).min(h);
         let band = cast_band(y0, y1);
         par_rows(&mut rows[y0..y1], 1, threads, |first, part| {

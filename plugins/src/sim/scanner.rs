@@ -129,8 +129,8 @@ impl<'s> SimScanner<'s> {
                         &placed,
                         &projector,
                         &self.effects,
-                        self.casting,
-                        self.threads,
+                        (self.casting, self.threads),
+                        &self.cancel,
                     )
                 })
                 .collect();
@@ -214,6 +214,11 @@ impl Cameras for SimScanner<'_> {
             return Err(Error::Cancelled);
         }
         self.geometry();
+        // A cancel during the casting leaves it incomplete: not to be used.
+        if self.cancel.is_cancelled() {
+            self.geometry = None;
+            return Err(Error::Cancelled);
+        }
         let (Some(planes), Some((_, cams))) = (&self.planes, &self.geometry) else {
             return Err(Error::Device(
                 "capture before any projector frame was shown".into(),

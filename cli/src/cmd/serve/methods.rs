@@ -175,6 +175,7 @@ fn remove_partial(dir: &Path, made: bool) {
 }
 
 fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &Cancel) -> Answer {
+    use arch3d_engine::device::CaptureProgress;
     use arch3d_plugins::sim::arch::Jaw;
     use arch3d_plugins::sim::live::{scan_to_mesh, LiveProgress, LiveScan};
     use arch3d_plugins::sim::rig::Preset;
@@ -210,6 +211,7 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
             ..Default::default()
         },
     };
+    let mut at_view = 0;
     let result = scan_to_mesh(
         &live,
         session.compute()?,
@@ -218,13 +220,20 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
                 progress.report("calibrating the stage", Some(0.1 * done as f64 / of as f64))
             }
             LiveProgress::StageSolve => progress.report("solving the stage", Some(0.1)),
-            LiveProgress::Capture(SimProgress::Capture(
-                arch3d_engine::device::CaptureProgress::Moving { view, views },
-            )) => progress.report(
-                &format!("capturing view {} of {views}", view + 1),
-                Some(0.1 + 0.4 * view as f64 / views as f64),
-            ),
-            LiveProgress::Capture(_) => progress.report("capturing", None),
+            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Moving { view, .. })) => {
+                at_view = view;
+                progress.report(
+                    &format!("capturing view {} of {views}", view + 1),
+                    Some(0.1 + 0.4 * view as f64 / views as f64),
+                )
+            }
+            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Frame { frame, frames })) => {
+                progress.report(
+                    &format!("capturing view {} of {views}, frame {frame} of {frames}", at_view + 1),
+                    Some(0.1 + 0.4 * (at_view as f64 + f64::from(frame) / f64::from(frames)) / views as f64),
+                )
+            }
+            LiveProgress::Capture(SimProgress::Scene) => progress.report("building the arch", Some(0.1)),
             LiveProgress::Pipeline(p) => pipeline_progress(progress, p, 0.5),
         },
         cancel,
@@ -385,6 +394,10 @@ fn register(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
         Some("m") => Units::Metres,
         _ => Units::Millimetres,
     };
+    let mut options = IcpOptions::default();
+    if let Some(schedule) = p.opt_positive_list("schedule_mm")? {
+        options.schedule_mm = schedule;
+    }
     p.done()?;
     if let Some(o) = &output {
         fsutil::check_writable([o.as_path()]).map_err(engine)?;
@@ -394,7 +407,7 @@ fn register(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
         (&source, &target),
         init.as_deref(),
         units,
-        &IcpOptions::default(),
+        &options,
         (
             &mut |step: IcpProgress| progress.report(&format!("{step:?}"), None),
             cancel,

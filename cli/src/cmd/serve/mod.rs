@@ -14,7 +14,6 @@ use std::collections::HashMap;
 use std::io::{BufReader, Write};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
 
 use arch3d_engine::rpc::{
     codes, error_message, read_frame, request_message, result_message, write_frame, Frame,
@@ -32,8 +31,6 @@ pub(crate) const PROTOCOL_VERSION: u32 = 1;
 /// whatever a host sends).
 const QUEUE: usize = 64;
 
-/// Least time between two `$/progress` reports of one request (the last one is always sent).
-const PROGRESS_INTERVAL: Duration = Duration::from_millis(100);
 
 /// `arch3d serve`.
 #[derive(Args, Debug)]
@@ -62,12 +59,12 @@ impl Out {
     }
 }
 
-/// Sends a request's `$/progress` notifications: `begin` when it starts, `report` as it goes
-/// (at most every [`PROGRESS_INTERVAL`]), `end` when it is answered.
+/// Sends a request's `$/progress` notifications: `begin` when it starts, `report` whenever its
+/// message or percentage changes (a repeat is not sent), `end` when it is answered.
 pub(crate) struct Reporter {
     out: Out,
     token: Value,
-    last: Option<Instant>,
+    last: Option<Value>,
 }
 
 impl Reporter {
@@ -86,14 +83,14 @@ impl Reporter {
 
     /// Reports `message` and, when known, the share of the work done (0 to 1).
     pub(crate) fn report(&mut self, message: &str, share: Option<f64>) {
-        if self.last.is_some_and(|t| t.elapsed() < PROGRESS_INTERVAL) {
-            return;
-        }
-        self.last = Some(Instant::now());
         let mut value = json!({"kind": "report", "message": message});
         if let Some(s) = share {
             value["percentage"] = json!((100.0 * s.clamp(0.0, 1.0)).round() as u32);
         }
+        if self.last.as_ref() == Some(&value) {
+            return;
+        }
+        self.last = Some(value.clone());
         self.out.send(&request_message(
             None,
             "$/progress",

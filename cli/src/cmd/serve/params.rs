@@ -151,6 +151,26 @@ impl Params {
         }
     }
 
+    /// An optional non-empty list of positive finite numbers.
+    pub(crate) fn opt_positive_list(&mut self, key: &str) -> Got<Option<Vec<f64>>> {
+        let Some(v) = self.take(key).cloned() else {
+            return Ok(None);
+        };
+        let list: Option<Vec<f64>> = v.as_array().and_then(|items| {
+            items
+                .iter()
+                .map(|x| x.as_f64().filter(|x| x.is_finite() && *x > 0.0))
+                .collect()
+        });
+        match list {
+            Some(l) if !l.is_empty() => Ok(Some(l)),
+            _ => Err(RpcError::invalid_params(
+                key,
+                format!("expected a list of positive numbers, found {}", found(&v)),
+            )),
+        }
+    }
+
     /// An optional boolean.
     pub(crate) fn opt_bool(&mut self, key: &str) -> Got<Option<bool>> {
         match self.take(key).cloned() {
