@@ -274,3 +274,57 @@ mod tests {
         );
     }
 }
+
+/// A folder one job writes into: made when missing, else it must be empty, so that a job that
+/// fails can remove everything it wrote ([`JobFolder::discard`]) and nothing half written is
+/// left to be taken for a result.
+#[derive(Debug)]
+pub struct JobFolder {
+    /// The folder.
+    pub path: std::path::PathBuf,
+    made: bool,
+}
+
+impl JobFolder {
+    /// Makes `path`, or takes it when it exists and is empty; refused otherwise.
+    pub fn new(path: &Path) -> Result<Self> {
+        if path.exists() {
+            let empty = std::fs::read_dir(path)
+                .map_err(|e| Error::io(path, e))?
+                .next()
+                .is_none();
+            if !empty {
+                return Err(Error::Usage(format!(
+                    "{} exists and is not empty: a scan is written into a new or empty folder",
+                    path.display()
+                )));
+            }
+            return Ok(Self {
+                path: path.to_path_buf(),
+                made: false,
+            });
+        }
+        std::fs::create_dir_all(path).map_err(|e| Error::io(path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            made: true,
+        })
+    }
+
+    /// Removes what the job wrote: the folder when it was made for the job, else its contents
+    /// (it was empty before).
+    pub fn discard(self) {
+        if self.made {
+            let _ = std::fs::remove_dir_all(&self.path);
+        } else if let Ok(entries) = std::fs::read_dir(&self.path) {
+            for e in entries.flatten() {
+                let p = e.path();
+                let _ = if p.is_dir() {
+                    std::fs::remove_dir_all(&p)
+                } else {
+                    std::fs::remove_file(&p)
+                };
+            }
+        }
+    }
+}

@@ -74,9 +74,22 @@ pub(crate) struct FuseArgs {
 /// `arch3d scan`.
 #[derive(Args, Debug)]
 pub(crate) struct ScanArgs {
-    /// The scanner: `sim` (the simulator).
+    /// The scanner: `sim` (the simulator), or `exec:PROGRAM`, a driver process spoken to over
+    /// its standard input and output (docs/protocol.md; PROGRAM is a shell command line).
     #[arg(long)]
     plugin: String,
+    /// With exec: the rig the driver's cameras and projector are calibrated in (arch3d-rig/1
+    /// or an OpenCV calibration).
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    /// With exec: a stage position to capture a view at, motor steps X,Y (repeat for more
+    /// views); without, a driver with no stage captures one view where it stands.
+    #[arg(long = "steps", value_parser = parse_steps)]
+    steps: Vec<[i64; 2]>,
+    /// With exec: seconds the driver may take to answer a request (a capture: three times
+    /// this).
+    #[arg(long, default_value_t = 10.0)]
+    driver_timeout_s: f64,
     /// Which arch: lower or upper.
     #[arg(long, default_value = "lower")]
     arch: String,
@@ -95,6 +108,18 @@ pub(crate) struct ScanArgs {
     /// arch.stl, arch.ply and arch.glb.
     #[arg(short, long)]
     output: PathBuf,
+}
+
+fn parse_steps(s: &str) -> std::result::Result<[i64; 2], String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected X,Y motor steps, found '{s}'"))?;
+    let n = |v: &str| {
+        v.trim()
+            .parse::<i64>()
+            .map_err(|_| format!("bad step count in '{s}'"))
+    };
+    Ok([n(x)?, n(y)?])
 }
 
 fn parse_plate(s: &str) -> Result<Plate> {
@@ -126,9 +151,22 @@ pub(crate) fn fuse(a: FuseArgs) -> Result<()> {
 /// `arch3d scan`: captures with the plugin scanner, then runs the pipeline to a mesh (the
 /// plugins' library call, with a progress bar).
 pub(crate) fn scan_command(a: ScanArgs) -> Result<()> {
+    if let Some(program) = a.plugin.strip_prefix("exec:") {
+        return super::external::scan_exec(
+            program,
+            super::external::ExecScan {
+                rig: a.rig.as_deref(),
+                steps: &a.steps,
+                stage: a.stage.as_deref(),
+                timeout_s: a.driver_timeout_s,
+                compute: a.pipeline.compute.as_deref(),
+                output: &a.output,
+            },
+        );
+    }
     if a.plugin != "sim" {
         return Err(Error::Usage(format!(
-            "--plugin '{}': the scanners known are: sim",
+            "--plugin '{}': the scanners known are sim and exec:PROGRAM",
             a.plugin
         )));
     }

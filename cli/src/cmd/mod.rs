@@ -4,6 +4,7 @@
 
 mod bench;
 mod calibrate;
+mod external;
 mod fuse;
 mod guide;
 mod patterns;

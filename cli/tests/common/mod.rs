@@ -51,8 +51,14 @@ pub fn python(test: &str) -> Option<std::path::PathBuf> {
         return Some(python);
     }
     if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("{test}: no Python at {} (run scripts/pyenv.sh)", python.display());
+        panic!(
+            "{test}: no Python at {} (run scripts/pyenv.sh)",
+            python.display()
+        );
     }
-    eprintln!("{test}: skipped, no Python at {} (run scripts/pyenv.sh)", python.display());
+    eprintln!(
+        "{test}: skipped, no Python at {} (run scripts/pyenv.sh)",
+        python.display()
+    );
     None
 }

@@ -6,12 +6,14 @@
 //! move command at once and reports its progress when asked.
 
 mod capture_loop;
+mod external;
 mod robot;
 
 pub use capture_loop::{
     capture_views, move_to, CaptureProgress, ScanPlan, StageMotion, ViewCapture,
 };
 
+pub use external::{DriverInfo, DriverTimeouts, ExternalScanner};
 pub use robot::{DepthCue, ImplantRobot, RobotStatus, RobotTarget};
 
 use crate::error::Result;

@@ -116,7 +116,11 @@ pub fn read_frame<R: BufRead>(reader: &mut R, limit: usize) -> Result<Frame, Fra
         }
     }
     let declared = match length {
-        None => return Err(FrameError::Header(problem.unwrap_or_else(|| "no Content-Length".into()))),
+        None => {
+            return Err(FrameError::Header(
+                problem.unwrap_or_else(|| "no Content-Length".into()),
+            ))
+        }
         Some(Err(m)) => return Err(FrameError::Header(m)),
         Some(Ok(n)) => n,
     };

@@ -137,43 +137,6 @@ fn capture_open(mut p: Params) -> Answer {
     }))
 }
 
-/// Makes `dir` ready to be written: it must not exist or be empty. Whether it was made here (so
-/// that a failed job removes it, and not a folder the host made).
-fn fresh_output_dir(key: &str, dir: &Path) -> Result<bool, RpcError> {
-    if dir.exists() {
-        let empty = std::fs::read_dir(dir)
-            .map_err(|e| engine(arch3d_engine::Error::io(dir, e)))?
-            .next()
-            .is_none();
-        if !empty {
-            return Err(RpcError::invalid_params(
-                key,
-                format!("{} exists and is not empty", dir.display()),
-            ));
-        }
-        return Ok(false);
-    }
-    std::fs::create_dir_all(dir).map_err(|e| engine(arch3d_engine::Error::io(dir, e)))?;
-    Ok(true)
-}
-
-/// Removes what a failed job wrote into `dir`: the folder itself when it was made for the
-/// job, else everything in it (it was empty before).
-fn remove_partial(dir: &Path, made: bool) {
-    if made {
-        let _ = std::fs::remove_dir_all(dir);
-    } else if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let p = e.path();
-            let _ = if p.is_dir() {
-                std::fs::remove_dir_all(&p)
-            } else {
-                std::fs::remove_file(&p)
-            };
-        }
-    }
-}
-
 fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &Cancel) -> Answer {
     use arch3d_engine::device::CaptureProgress;
     use arch3d_plugins::sim::arch::Jaw;
@@ -198,7 +161,8 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
     };
     let output = p.path("output")?;
     p.done()?;
-    let made = fresh_output_dir("output", &output)?;
+    let folder =
+        fsutil::JobFolder::new(&output).map_err(|e| RpcError::invalid_params("output", e))?;
     let live = LiveScan {
         config: SimScanConfig {
             preset,
@@ -220,20 +184,31 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
                 progress.report("calibrating the stage", Some(0.1 * done as f64 / of as f64))
             }
             LiveProgress::StageSolve => progress.report("solving the stage", Some(0.1)),
-            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Moving { view, .. })) => {
+            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Moving {
+                view, ..
+            })) => {
                 at_view = view;
                 progress.report(
                     &format!("capturing view {} of {views}", view + 1),
                     Some(0.1 + 0.4 * view as f64 / views as f64),
                 )
             }
-            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Frame { frame, frames })) => {
-                progress.report(
-                    &format!("capturing view {} of {views}, frame {frame} of {frames}", at_view + 1),
-                    Some(0.1 + 0.4 * (at_view as f64 + f64::from(frame) / f64::from(frames)) / views as f64),
-                )
+            LiveProgress::Capture(SimProgress::Capture(CaptureProgress::Frame {
+                frame,
+                frames,
+            })) => progress.report(
+                &format!(
+                    "capturing view {} of {views}, frame {frame} of {frames}",
+                    at_view + 1
+                ),
+                Some(
+                    0.1 + 0.4 * (at_view as f64 + f64::from(frame) / f64::from(frames))
+                        / views as f64,
+                ),
+            ),
+            LiveProgress::Capture(SimProgress::Scene) => {
+                progress.report("building the arch", Some(0.1))
             }
-            LiveProgress::Capture(SimProgress::Scene) => progress.report("building the arch", Some(0.1)),
             LiveProgress::Pipeline(p) => pipeline_progress(progress, p, 0.5),
         },
         cancel,
@@ -241,7 +216,7 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
     let out = match result {
         Ok(out) => out,
         Err(e) => {
-            remove_partial(&output, made);
+            folder.discard();
             return Err(engine(e));
         }
     };

@@ -31,7 +31,6 @@ pub(crate) const PROTOCOL_VERSION: u32 = 1;
 /// whatever a host sends).
 const QUEUE: usize = 64;
 
-
 /// `arch3d serve`.
 #[derive(Args, Debug)]
 pub(crate) struct ServeArgs {
