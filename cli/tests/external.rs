@@ -125,7 +125,7 @@ fn a_faulty_driver_is_a_clear_error_in_time_and_leaves_nothing() {
         ),
         (
             driver(" --fault garbage"),
-            "closed its output during `capture`",
+            "answered out of turn: what is not a frame (frame header: 'this is not a frame' is not a 'Name: value' header)",
             10.0,
         ),
         (

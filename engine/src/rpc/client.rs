@@ -18,6 +18,9 @@ use super::message::{request_message, Incoming, RpcError};
 /// Lines of a driver's standard error kept for its error messages.
 const STDERR_LINES: usize = 8;
 
+/// What the reader says when the driver's output ends.
+const CLOSED: &str = "closed its output";
+
 /// Why a call to a driver failed.
 #[derive(Debug)]
 pub enum ClientError {
@@ -67,7 +70,7 @@ impl Client {
             loop {
                 let message = match read_frame(&mut reader, MAX_FRAME_BYTES) {
                     Ok(Frame::Body(b)) => Ok(Incoming::parse(&b)),
-                    Ok(Frame::Eof) => Err("closed its output".to_string()),
+                    Ok(Frame::Eof) => Err(CLOSED.to_string()),
                     Err(e) => Err(e.to_string()),
                 };
                 let last = message.is_err();
@@ -157,6 +160,9 @@ impl Client {
                         "something that is not an answer to `{method}`: {}",
                         error.message
                     )))
+                }
+                Ok(Err(why)) if why != CLOSED => {
+                    return Err(self.out_of_turn(format!("what is not a frame ({why})")))
                 }
                 Ok(Err(_)) | Err(RecvTimeoutError::Disconnected) => return Err(self.exited()),
                 Err(RecvTimeoutError::Timeout) => {
