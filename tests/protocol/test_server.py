@@ -25,8 +25,9 @@ from pathlib import Path
 import jsonschema
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "plugins" / "blender"))
-from arch3d_blender.rpc import RpcError, Server, frame  # noqa: E402
+# The add-on's client, imported on its own (its package needs Blender's bpy).
+sys.path.insert(0, str(ROOT / "plugins" / "blender" / "arch3d_blender"))
+from rpc import RpcError, Server, frame  # noqa: E402
 
 SCHEMA = json.loads((ROOT / "docs" / "protocol.schema.json").read_text())
 CODES = {"parse": -32700, "invalid_request": -32600, "no_method": -32601,

@@ -159,11 +159,12 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
         Some("arch3d-paper") => Preset::Arch3dPaper,
         _ => Preset::Modern,
     };
+    let voxel_um = p.opt_f64("voxel_um", 10.0..=1000.0)?;
     let output = p.path("output")?;
     p.done()?;
     let folder =
         fsutil::JobFolder::new(&output).map_err(|e| RpcError::invalid_params("output", e))?;
-    let live = LiveScan {
+    let mut live = LiveScan {
         config: SimScanConfig {
             preset,
             ..SimScanConfig::new(jaw, views, seed)
@@ -175,6 +176,9 @@ fn scan_run(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &
             ..Default::default()
         },
     };
+    if let Some(v) = voxel_um {
+        live.pipeline.fuse.voxel_um = v;
+    }
     let mut at_view = 0;
     let result = scan_to_mesh(
         &live,
