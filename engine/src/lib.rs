@@ -4,6 +4,7 @@
 
 #![warn(missing_docs)]
 
+pub mod attitude;
 pub mod bench;
 pub mod calib;
 pub mod camera;

@@ -1,0 +1,66 @@
+//! Attitude from a gyroscope, an accelerometer and a magnetometer (Tele-3D §2: the handheld
+//! scanner's inertial and magnetic sensor): [`AttitudeFilter`] integrates the gyro, estimates its
+//! bias, and corrects towards gravity and, for heading only, the magnetic field, trusting each
+//! only while it looks undisturbed. Logs are read from the BROAD benchmark's MAT files
+//! ([`broad`]) and x-io's CSV ([`xio`]); [`errors`] is BROAD's error metric.
+
+pub mod broad;
+mod filter;
+pub mod mat;
+mod metric;
+pub mod xio;
+
+pub use filter::{AttitudeFilter, FilterParams, FilterState};
+pub use metric::{errors, OrientationErrors};
+
+/// One sample of a 9-axis IMU, in its own body axes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Angular rate, rad/s.
+    pub gyro_rad_s: [f64; 3],
+    /// Specific force (up at rest), any unit: only its direction and its size relative to the
+    /// log's gravity are used.
+    pub acc: [f64; 3],
+    /// Magnetic field, µT.
+    pub mag_ut: [f64; 3],
+}
+
+/// A log's samples, in time order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImuLog {
+    /// The samples.
+    pub samples: Vec<ImuSample>,
+    /// The accelerometer's reading of gravity in the log's unit (9.81 for m/s², 1 for g).
+    pub gravity: f64,
+}
+
+/// Refuses a log whose clock is not increasing or has a gap of more than `max_gap_s`, naming
+/// `path` and the sample.
+pub fn check_clock(path: &std::path::Path, log: &ImuLog, max_gap_s: f64) -> crate::Result<()> {
+    for (k, w) in log.samples.windows(2).enumerate() {
+        let dt = w[1].t_s - w[0].t_s;
+        if !(dt > 0.0) {
+            return Err(crate::Error::invalid(
+                path,
+                format!("sample {}", k + 1),
+                format!(
+                    "time {} s does not follow {} s: the clock is not increasing",
+                    w[1].t_s, w[0].t_s
+                ),
+            ));
+        }
+        if dt > max_gap_s {
+            return Err(crate::Error::invalid(
+                path,
+                format!("sample {}", k + 1),
+                format!(
+                    "a gap of {:.3} s after {} s (at most {max_gap_s} s): samples are missing",
+                    dt, w[0].t_s
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
