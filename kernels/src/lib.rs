@@ -11,6 +11,7 @@ pub mod contract;
 pub mod decode;
 mod gpu;
 pub mod icp;
+pub mod laser_line;
 mod math;
 pub mod nn;
 pub mod normals;
