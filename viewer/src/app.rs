@@ -6,10 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use arch3d_engine::io::{deviation_colour, ViewerSettings};
+use arch3d_engine::io::ViewerSettings;
 
 use crate::camera::{OrbitCamera, Preset};
-use crate::colour::{colours, ColourMode, Histogram};
+use crate::colour::{colours, ColourMode};
 use crate::guidance::GuidancePanel;
 use crate::live::{ScanOutcome, ScanPanel};
 use crate::render::{Frame, GpuModel, Renderer, Segment};
@@ -31,9 +31,6 @@ const RECENT: usize = 8;
 
 /// Deviation range offered by the slider, µm.
 const RANGE_UM: std::ops::RangeInclusive<f32> = 5.0..=500.0;
-
-/// Bins of the deviation histogram.
-const HISTOGRAM_BINS: usize = 40;
 
 /// What the 3D view holds on the device.
 struct ViewGpu {
@@ -335,7 +332,9 @@ impl Viewer {
                 .resizable(true)
                 .min_size(160.0)
                 .default_size(180.0)
-                .show(ui, |ui| self.deviation_panel(ui));
+                .show(ui, |ui| {
+                    crate::deviation::panel(ui, &self.scene.visible_deviations(), self.range_um)
+                });
         }
         if !self.scene.views.is_empty() {
             let refused = egui::Panel::right("views")
@@ -550,44 +549,6 @@ impl Viewer {
         }
     }
 
-    fn deviation_panel(&mut self, ui: &mut egui::Ui) {
-        let range = self.range_um;
-        let size = ui.available_size();
-        ui.allocate_ui_with_layout(size, egui::Layout::left_to_right(egui::Align::Min), |ui| {
-            colour_bar(ui, range, size.y);
-            let values: Vec<f32> = self
-                .scene
-                .visible_deviations()
-                .iter()
-                .map(|d| 1e3 * d)
-                .collect();
-            let h = Histogram::of(&values, -range, range, HISTOGRAM_BINS);
-            let width = 2.0 * range / HISTOGRAM_BINS as f32;
-            let bars: Vec<egui_plot::Bar> = h
-                .counts
-                .iter()
-                .enumerate()
-                .map(|(k, &c)| {
-                    let centre = h.centre(k);
-                    let rgb = crate::colour::rgba8(deviation_colour(centre, range));
-                    egui_plot::Bar::new(f64::from(centre), f64::from(c))
-                        .width(f64::from(width))
-                        .fill(egui::Color32::from_rgb(rgb[0], rgb[1], rgb[2]))
-                })
-                .collect();
-            egui_plot::Plot::new("histogram")
-                .height(size.y)
-                .x_axis_label("signed deviation, µm")
-                .y_axis_label("points")
-                .allow_drag(false)
-                .allow_zoom(false)
-                .allow_scroll(false)
-                .show(ui, |plot| {
-                    plot.bar_chart(egui_plot::BarChart::new("deviation", bars))
-                });
-        });
-    }
-
     fn messages_panel(&mut self, ui: &mut egui::Ui) {
         let mut clear = false;
         ui.horizontal(|ui| {
@@ -762,50 +723,4 @@ fn default_mode(v: &Viewer) -> ColourMode {
     .into_iter()
     .find(|m| v.mode_available(*m))
     .unwrap_or(ColourMode::View)
-}
-
-/// A vertical colour bar `height` points tall of the deviation map from −`range_um` to
-/// +`range_um`, labelled in µm.
-fn colour_bar(ui: &mut egui::Ui, range_um: f32, height: f32) {
-    let height = height.max(60.0);
-    let (rect, response) = ui.allocate_exact_size(egui::vec2(70.0, height), egui::Sense::hover());
-    // Named for screen readers (and the UI tests).
-    response.widget_info(|| {
-        egui::WidgetInfo::labeled(
-            egui::Role::Label,
-            true,
-            format!("deviation colour bar, -{range_um:.0} to +{range_um:.0} µm"),
-        )
-    });
-    let bar = egui::Rect::from_min_size(
-        rect.min + egui::vec2(4.0, 6.0),
-        egui::vec2(18.0, height - 12.0),
-    );
-    let steps = 64;
-    let painter = ui.painter();
-    for s in 0..steps {
-        // Top is +range.
-        let t = 1.0 - (s as f32 + 0.5) / steps as f32;
-        let rgb = crate::colour::rgba8(deviation_colour((2.0 * t - 1.0) * range_um, range_um));
-        let y0 = bar.top() + bar.height() * s as f32 / steps as f32;
-        let y1 = bar.top() + bar.height() * (s + 1) as f32 / steps as f32;
-        painter.rect_filled(
-            egui::Rect::from_min_max(
-                egui::pos2(bar.left(), y0),
-                egui::pos2(bar.right(), y1 + 0.5),
-            ),
-            0.0,
-            egui::Color32::from_rgb(rgb[0], rgb[1], rgb[2]),
-        );
-    }
-    let text = ui.visuals().text_color();
-    for (frac, value) in [(0.0, range_um), (0.5, 0.0), (1.0, -range_um)] {
-        painter.text(
-            egui::pos2(bar.right() + 4.0, bar.top() + frac * bar.height()),
-            egui::Align2::LEFT_CENTER,
-            format!("{value:+.0} µm"),
-            egui::FontId::proportional(11.0),
-            text,
-        );
-    }
 }

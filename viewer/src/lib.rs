@@ -6,6 +6,7 @@
 pub mod app;
 pub mod camera;
 pub mod colour;
+pub mod deviation;
 pub mod guidance;
 pub mod live;
 pub mod offscreen;

@@ -4,10 +4,11 @@
 //! done. A cancelled or failed scan's folder is removed: nothing half written
 //! is left to be mistaken for a scan.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::mpsc::{channel, Receiver};
 
 use arch3d_engine::device::CaptureProgress;
+use arch3d_engine::fsutil::JobFolder;
 use arch3d_engine::io::Model;
 use arch3d_engine::register::GraphProgress;
 use arch3d_engine::scan::{self, Cancel, PipelineOptions, PipelineProgress};
@@ -29,7 +30,8 @@ pub const STAGES: [&str; 5] = [
 struct Job {
     events: Receiver<Event>,
     cancel: Cancel,
-    output: PathBuf,
+    /// The scan's folder, made for it (removed when the scan does not finish).
+    folder: JobFolder,
     /// Share done of each of [`STAGES`].
     done: [f32; 5],
 }
@@ -105,7 +107,7 @@ impl ScanPanel {
             .map(|k| parent.join(format!("scan_{k:03}")))
             .find(|p| !p.exists())
             .ok_or_else(|| format!("{}: no free scan_NNN folder", parent.display()))?;
-        std::fs::create_dir(&output).map_err(|e| format!("{}: {e}", output.display()))?;
+        let folder = JobFolder::new(&output).map_err(|e| e.to_string())?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let live = LiveScan {
             config: SimScanConfig {
@@ -155,7 +157,7 @@ impl ScanPanel {
         self.job = Some(Job {
             events,
             cancel,
-            output,
+            folder,
             done: [0.0; 5],
         });
         Ok(())
@@ -190,13 +192,15 @@ impl ScanPanel {
         let Some(result) = finished else {
             return ScanOutcome::Running;
         };
-        let output = job.output.clone();
-        self.job = None;
+        let Some(job) = self.job.take() else {
+            return ScanOutcome::Running;
+        };
         match result {
-            Ok(()) => ScanOutcome::Open(output),
+            Ok(()) => ScanOutcome::Open(job.folder.path),
             Err(e) => {
-                remove_partial(&output);
-                ScanOutcome::Stopped(format!("scan into {} stopped: {e}", output.display()))
+                let message = format!("scan into {} stopped: {e}", job.folder.path.display());
+                job.folder.discard();
+                ScanOutcome::Stopped(message)
             }
         }
     }
@@ -279,17 +283,5 @@ fn advance(done: &mut [f32; 5], p: LiveProgress<'_>) {
             done[3] = 1.0;
             done[4] = (done[4] + 0.25).min(0.95);
         }
-    }
-}
-
-/// Removes a scan folder this panel made, when the scan did not finish.
-fn remove_partial(output: &Path) {
-    // Only a scan_NNN folder the panel created: never a folder a person named.
-    let ours = output
-        .file_name()
-        .and_then(|n| n.to_str())
-        .is_some_and(|n| n.starts_with("scan_"));
-    if ours {
-        let _ = std::fs::remove_dir_all(output);
     }
 }

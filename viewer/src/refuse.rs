@@ -121,18 +121,7 @@ fn write_refused(
         })?;
     std::fs::create_dir(&out).map_err(|e| arch3d_engine::Error::io(&out, e))?;
     let kept = record.keeping(keep);
-    let metadata = ScanMetadata {
-        units: "mm".into(),
-        frame: "arch".into(),
-        captures: kept
-            .manifests()
-            .iter()
-            .map(|m| m.display().to_string())
-            .collect(),
-        trueness_rms_mm: None,
-        voxel_um: record.fuse.voxel_um,
-        colours: "decoding quality and fusion weight: dark weak, white strong".into(),
-    };
+    let metadata = ScanMetadata::fused_quality(&kept.manifests(), record.fuse.voxel_um);
     let written = (|| {
         for name in ["arch.stl", "arch.ply"] {
             scan::write_mesh(

@@ -32,6 +32,8 @@ pub struct ViewsPanel {
     pub fused: Vec<bool>,
     /// The scan folder and its record, when it has one.
     record: Option<(PathBuf, ScanRecord)>,
+    /// Per view of the panel, its index in the record (matched once, when the folder opens).
+    record_of: Vec<Option<usize>>,
     /// The highlighted view's points (arch frame, mm), as (view, points).
     highlight: Option<(usize, Vec<[f32; 3]>)>,
     refusing: Option<Refusing>,
@@ -68,9 +70,14 @@ impl ViewsPanel {
         } else {
             None
         };
+        let record_of = match &record {
+            Some((_, r)) => views.iter().map(|v| record_index(r, &v.manifest)).collect(),
+            None => Vec::new(),
+        };
         Self {
             fused: vec![true; views.len()],
             record,
+            record_of,
             ..Self::default()
         }
     }
@@ -96,19 +103,14 @@ impl ViewsPanel {
         ui.heading("Views");
         self.fused.resize(views.len(), true);
         self.table(ui, views);
-        let refused = self.refuse_ui(ui, views, messages);
+        let refused = self.refuse_ui(ui, messages);
         along_the_arch(ui, views);
         self.ui_selected(ui, views, messages);
         refused
     }
 
     /// The fuse-again button and its progress; the new mesh once done.
-    fn refuse_ui(
-        &mut self,
-        ui: &mut egui::Ui,
-        views: &[ViewEntry],
-        messages: &mut Vec<String>,
-    ) -> Option<PathBuf> {
+    fn refuse_ui(&mut self, ui: &mut egui::Ui, messages: &mut Vec<String>) -> Option<PathBuf> {
         let Some((folder, record)) = self.record.as_ref() else {
             return None;
         };
@@ -133,11 +135,12 @@ impl ViewsPanel {
                 }
             };
         }
-        let keep: Vec<usize> = views
+        let keep: Vec<usize> = self
+            .record_of
             .iter()
             .zip(&self.fused)
             .filter(|(_, f)| **f)
-            .filter_map(|(v, _)| record_index(record, &v.manifest))
+            .filter_map(|(k, _)| *k)
             .collect();
         let left_out = self.fused.iter().filter(|f| !**f).count();
         let can = left_out > 0 && !keep.is_empty();
@@ -272,7 +275,7 @@ impl ViewsPanel {
         if self.highlight.as_ref().map(|h| h.0) != Some(view) {
             self.highlight = None;
             if let Some((_, record)) = &self.record {
-                if let Some(k) = record_index(record, manifest_path) {
+                if let Some(k) = self.record_of.get(view).copied().flatten() {
                     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
                     let points = arch3d_engine::scan::view_points(
                         record,

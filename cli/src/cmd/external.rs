@@ -122,14 +122,8 @@ fn run(
             &options,
             (&mut |_| {}, &Cancel::new()),
         )?;
-        let metadata = arch3d_engine::io::ScanMetadata {
-            units: "mm".into(),
-            frame: "arch".into(),
-            captures: manifests.iter().map(|m| m.display().to_string()).collect(),
-            trueness_rms_mm: None,
-            voxel_um: options.fuse.voxel_um,
-            colours: "decoding quality and fusion weight: dark weak, white strong".into(),
-        };
+        let metadata =
+            arch3d_engine::io::ScanMetadata::fused_quality(&manifests, options.fuse.voxel_um);
         for name in ["arch.stl", "arch.ply", "arch.glb"] {
             let path = out.join(name);
             scan::write_mesh(

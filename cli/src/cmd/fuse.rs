@@ -328,19 +328,13 @@ fn print_summary(
 }
 
 fn write_outputs(outputs: &[PathBuf], result: &PipelineResult, a: &PipelineArgs) -> Result<()> {
-    let metadata = ScanMetadata {
-        units: "mm".into(),
-        frame: "arch".into(),
-        captures: result
-            .placed
-            .views
-            .iter()
-            .map(|v| v.manifest.display().to_string())
-            .collect(),
-        trueness_rms_mm: None,
-        voxel_um: a.voxel_um,
-        colours: "decoding quality and fusion weight: dark weak, white strong".into(),
-    };
+    let manifests: Vec<PathBuf> = result
+        .placed
+        .views
+        .iter()
+        .map(|v| v.manifest.clone())
+        .collect();
+    let metadata = ScanMetadata::fused_quality(&manifests, a.voxel_um);
     for path in outputs {
         scan::write_mesh(path, &result.surface, &VertexColours::Quality, &metadata)?;
         println!("-> {}", path.display());

@@ -48,6 +48,21 @@ pub struct ScanMetadata {
     pub colours: String,
 }
 
+impl ScanMetadata {
+    /// A mesh fused from the views of `captures` at `voxel_um`, in the arch frame (mm), its
+    /// colours the decoding quality and fusion weight.
+    pub fn fused_quality(captures: &[std::path::PathBuf], voxel_um: f64) -> Self {
+        Self {
+            units: "mm".into(),
+            frame: "arch".into(),
+            captures: captures.iter().map(|m| m.display().to_string()).collect(),
+            trueness_rms_mm: None,
+            voxel_um,
+            colours: "decoding quality and fusion weight: dark weak, white strong".into(),
+        }
+    }
+}
+
 /// Grey from dark (quality 0) to white (quality 1).
 pub fn quality_colour(q: f32) -> [f32; 3] {
     let v = 0.25 + 0.75 * q.clamp(0.0, 1.0);

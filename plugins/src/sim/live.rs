@@ -156,14 +156,7 @@ pub fn scan_to_mesh(
         &scan.pipeline,
         (&mut |p| progress(LiveProgress::Pipeline(p)), cancel),
     )?;
-    let metadata = ScanMetadata {
-        units: "mm".into(),
-        frame: "arch".into(),
-        captures: manifests.iter().map(|m| m.display().to_string()).collect(),
-        trueness_rms_mm: None,
-        voxel_um: scan.pipeline.fuse.voxel_um,
-        colours: "decoding quality and fusion weight: dark weak, white strong".into(),
-    };
+    let metadata = ScanMetadata::fused_quality(&manifests, scan.pipeline.fuse.voxel_um);
     let meshes: Vec<PathBuf> = ["arch.stl", "arch.ply", "arch.glb"]
         .iter()
         .map(|n| scan.output.join(n))

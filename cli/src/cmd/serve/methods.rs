@@ -435,14 +435,7 @@ fn fuse(session: &Session, mut p: Params, progress: &mut Reporter, cancel: &Canc
         (&mut |s| pipeline_progress(progress, s, 0.0), cancel),
     )
     .map_err(engine)?;
-    let metadata = ScanMetadata {
-        units: "mm".into(),
-        frame: "arch".into(),
-        captures: manifests.iter().map(|m| path_str(m)).collect(),
-        trueness_rms_mm: None,
-        voxel_um: options.fuse.voxel_um,
-        colours: "decoding quality and fusion weight: dark weak, white strong".into(),
-    };
+    let metadata = ScanMetadata::fused_quality(&manifests, options.fuse.voxel_um);
     for o in &outputs {
         scan::write_mesh(o, &result.surface, &VertexColours::Quality, &metadata).map_err(engine)?;
     }
