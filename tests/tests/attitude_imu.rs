@@ -42,17 +42,11 @@ fn broad_trials_against_the_published_madgwick_errors() {
         assert!(e.samples > 25_000);
         results.push((e.total_deg, published, ahrs));
     }
-    // Every trial at or below the independent Madgwick run on the same data; trials 07 and 30
-    // below the published figures too. Trial 02 is not yet below its published 1.497° (see the
-    // closing note): asserted where it stands, within 0.15° of it.
-    for (ours, _, ahrs) in &results {
-        assert!(ours <= ahrs, "{results:?}");
+    // Every trial below the published C Madgwick figures and the independent Madgwick run on
+    // the same data (the task's bar; one parameter set for all three).
+    for (ours, published, ahrs) in &results {
+        assert!(ours < published && ours <= ahrs, "{results:?}");
     }
-    assert!(
-        results[1].0 < results[1].1 && results[2].0 < results[2].1,
-        "{results:?}"
-    );
-    assert!(results[0].0 < results[0].1 + 0.15, "{results:?}");
 }
 
 /// x-io's log: the magnet held near from about 100 to 115 s while the sensor rests. The

@@ -11,6 +11,9 @@
 //! - the magnetometer by how near the field's magnitude and dip are to the undisturbed field
 //!   learned at the start; outside those bounds the field is disturbed (metal, a magnet) and the
 //!   compass is not used until it returns — the gyro, its bias held, carries the heading.
+//!
+//! While the sensor rests (rate and specific force steady for a second) the gyro reads its bias
+//! alone, and the bias follows it directly instead of through the slow integral term.
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 
@@ -28,12 +31,22 @@ pub struct FilterParams {
     /// The accelerometer is trusted fully at gravity's magnitude and not at all this share
     /// away from it.
     pub acc_tolerance: f64,
+    /// … and trusted half as much when its direction is this far from the estimated up, rad.
+    pub acc_angle_scale_rad: f64,
     /// The field is disturbed when its magnitude is this share away from the undisturbed one.
     pub mag_norm_tolerance: f64,
     /// … or its dip this far from the undisturbed dip, radians.
     pub mag_dip_tolerance_rad: f64,
     /// Seconds at the start over which the undisturbed field is learned (the sensor still).
     pub learn_s: f64,
+    /// The sensor is at rest while its rate stays below this, rad/s …
+    pub rest_gyro_rad_s: f64,
+    /// … and its specific force within this share of gravity …
+    pub rest_acc_tolerance: f64,
+    /// … for this long, s; at rest the gyro reads its bias alone.
+    pub rest_s: f64,
+    /// Time constant of the bias's low-pass at rest, s.
+    pub rest_bias_tau_s: f64,
 }
 
 impl Default for FilterParams {
@@ -53,9 +66,14 @@ impl Default for FilterParams {
             kp_heading: 0.15,
             ki: 0.02,
             acc_tolerance: 0.15,
+            acc_angle_scale_rad: 20f64.to_radians(),
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 5f64.to_radians(),
             learn_s: 1.0,
+            rest_gyro_rad_s: 0.03,
+            rest_acc_tolerance: 0.05,
+            rest_s: 1.0,
+            rest_bias_tau_s: 2.0,
         }
     }
 }
@@ -84,6 +102,8 @@ pub struct AttitudeFilter {
     started_t: f64,
     /// The undisturbed field: magnitude (µT) and dip (rad), summed while learning.
     field: FieldReference,
+    /// Since when the sensor has looked at rest, s.
+    rest_since: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -112,6 +132,7 @@ impl AttitudeFilter {
             last_t: 0.0,
             started_t: 0.0,
             field: FieldReference::default(),
+            rest_since: None,
         }
     }
 
@@ -162,6 +183,11 @@ impl AttitudeFilter {
             (1.0 - ((acc_norm / self.gravity) - 1.0).abs() / p.acc_tolerance).clamp(0.0, 1.0);
         if acc_norm > 0.0 && trust_acc > 0.0 {
             let up_est = q.inverse_transform_vector(&Vector3::z());
+            // A Cauchy weight on the angle between the measured and the estimated up: a hand's
+            // acceleration tilts the specific force far from gravity, and the gyro is then the
+            // better witness; it never falls to zero, so a drifted estimate is still pulled back.
+            let angle = (acc / acc_norm).dot(&up_est).clamp(-1.0, 1.0).acos();
+            let trust_acc = trust_acc / (1.0 + (angle / p.acc_angle_scale_rad).powi(2));
             correction += trust_acc * p.kp_gravity * (acc / acc_norm).cross(&up_est);
         }
 
@@ -194,9 +220,24 @@ impl AttitudeFilter {
                 correction += p.kp_heading * q.inverse_transform_vector(&heading_error);
             }
         }
+        let gyro = Vector3::from(sample.gyro_rad_s);
+        let still = gyro.norm() < p.rest_gyro_rad_s
+            && ((acc_norm / self.gravity) - 1.0).abs() < p.rest_acc_tolerance;
+        self.rest_since = if still {
+            self.rest_since.or(Some(sample.t_s))
+        } else {
+            None
+        };
+        let at_rest = self
+            .rest_since
+            .is_some_and(|since| sample.t_s - since >= p.rest_s);
         let mut bias = state.gyro_bias_rad_s;
-        bias -= p.ki * correction * dt;
-        let omega = Vector3::from(sample.gyro_rad_s) - bias + correction;
+        if at_rest {
+            bias += (gyro - bias) * (dt / p.rest_bias_tau_s).min(1.0);
+        } else {
+            bias -= p.ki * correction * dt;
+        }
+        let omega = gyro - bias + correction;
         let orientation = q * UnitQuaternion::from_scaled_axis(omega * dt);
         let s = FilterState {
             orientation,
