@@ -1,4 +1,4 @@
-//! `arch3d bench reconstruct|calibrate|register|sim-cast`: speed, side by side with a baseline
+//! `arch3d bench reconstruct|calibrate|register|sim-cast|attitude`: speed, side by side with a baseline
 //! in one run.
 
 use std::path::PathBuf;
@@ -25,6 +25,9 @@ pub(crate) enum BenchCommand {
     /// The simulator's ray casting on one view of an arch: fans beside one ray at a time
     /// through the hierarchy, and whether the two saw the same.
     SimCast(BenchSimCastArgs),
+    /// The attitude filter on an IMU log (BROAD .mat or x-io .csv): samples per second with
+    /// and without the compass, and the error where the log has a reference.
+    Attitude(super::bench_attitude::BenchAttitudeArgs),
 }
 
 #[derive(Args, Debug)]
@@ -297,5 +300,6 @@ pub(crate) fn run(command: BenchCommand) -> Result<()> {
         BenchCommand::Calibrate(a) => bench_calibrate(a),
         BenchCommand::Register(a) => bench_register(a),
         BenchCommand::SimCast(a) => bench_sim_cast(a),
+        BenchCommand::Attitude(a) => super::bench_attitude::bench_attitude(a),
     }
 }

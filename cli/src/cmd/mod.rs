@@ -3,6 +3,7 @@
 //! argument helpers every family uses.
 
 mod bench;
+mod bench_attitude;
 mod calibrate;
 mod external;
 mod fuse;

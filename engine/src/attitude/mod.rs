@@ -4,6 +4,7 @@
 //! only while it looks undisturbed. Logs are read from the BROAD benchmark's MAT files
 //! ([`broad`]) and x-io's CSV ([`xio`]); [`errors`] is BROAD's error metric.
 
+pub mod bench;
 pub mod broad;
 mod filter;
 pub mod mat;
@@ -63,4 +64,21 @@ pub fn check_clock(path: &std::path::Path, log: &ImuLog, max_gap_s: f64) -> crat
         }
     }
     Ok(())
+}
+
+/// Reads an IMU log by its extension: a BROAD trial (`.mat`, with its reference) or an x-io CSV
+/// (`.csv`, without).
+pub fn read_log(path: &std::path::Path) -> crate::Result<(ImuLog, Option<broad::BroadTrial>)> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("mat") => {
+            let trial = broad::read_trial(path)?;
+            Ok((trial.log.clone(), Some(trial)))
+        }
+        Some("csv") => Ok((xio::read_log(path)?, None)),
+        _ => Err(crate::Error::invalid(
+            path,
+            "extension",
+            "an IMU log is a BROAD trial (.mat) or an x-io CSV (.csv)",
+        )),
+    }
 }
