@@ -17,6 +17,7 @@ pub mod formats;
 pub mod fsutil;
 pub mod fuse;
 pub mod guide;
+pub mod handheld;
 pub mod image;
 pub mod io;
 pub mod json_fields;

@@ -37,6 +37,24 @@ pub struct Rig {
     pub projector: Option<RigDevice>,
     /// Length unit of every translation (normally "mm").
     pub length_unit: String,
+    /// A handheld laser scanner's laser plane and attitude sensor (Tele-3D); `None` for a
+    /// structured-light rig.
+    pub handheld: Option<HandheldMount>,
+}
+
+/// What a handheld laser-plane scanner's rig adds: the plane its laser lights, seen by the
+/// first camera, and where its attitude sensor sits (Tele-3D Eq. 5's `R_T_C`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandheldMount {
+    /// The laser plane in the first camera's frame.
+    pub laser_plane: crate::handheld::LaserPlane,
+    /// `R_T_C`'s rotation: camera axes into the attitude sensor's; `None` until calibrated
+    /// (`arch3d calibrate imu`).
+    pub r_sensor_camera: Option<UnitQuaternion<f64>>,
+    /// The sensor's centre in the camera frame, mm (`R_T_C`'s translation, from the scanner's
+    /// drawing: a sensor that measures rotation cannot find it). The accelerometer moves with
+    /// it, and a turn of the hand swings the camera about it.
+    pub sensor_offset_mm: [f64; 3],
 }
 
 impl Rig {
@@ -79,10 +97,15 @@ impl Rig {
             None | Some(Value::Null) => None,
             Some(_) => Some(read_device(root.object("projector", "projector")?)?),
         };
+        let handheld = match root.map.get("handheld") {
+            None | Some(Value::Null) => None,
+            Some(_) => Some(read_handheld(root.object("handheld", "handheld")?)?),
+        };
         Ok(Self {
             cameras,
             projector,
             length_unit,
+            handheld,
         })
     }
 
@@ -93,6 +116,7 @@ impl Rig {
             "length_unit": self.length_unit,
             "cameras": self.cameras.iter().map(device_json).collect::<Vec<_>>(),
             "projector": self.projector.as_ref().map(device_json),
+            "handheld": self.handheld.as_ref().map(handheld_json),
         })
     }
 
@@ -118,6 +142,73 @@ fn device_json(d: &RigDevice) -> Value {
             "rotation": [[r[(0,0)], r[(0,1)], r[(0,2)]], [r[(1,0)], r[(1,1)], r[(1,2)]], [r[(2,0)], r[(2,1)], r[(2,2)]]],
             "translation": [t.x, t.y, t.z],
         },
+    })
+}
+
+fn rotation_rows(r: &Matrix3<f64>) -> Value {
+    json!([
+        [r[(0, 0)], r[(0, 1)], r[(0, 2)]],
+        [r[(1, 0)], r[(1, 1)], r[(1, 2)]],
+        [r[(2, 0)], r[(2, 1)], r[(2, 2)]]
+    ])
+}
+
+fn handheld_json(h: &HandheldMount) -> Value {
+    json!({
+        "laser_plane": { "normal": h.laser_plane.normal, "offset_mm": h.laser_plane.offset_mm },
+        "R_sensor_camera": h.r_sensor_camera.map(|q| rotation_rows(q.to_rotation_matrix().matrix())),
+        "sensor_offset_mm": h.sensor_offset_mm,
+    })
+}
+
+/// A 3 × 3 rotation under `key` of `f`, refused unless orthonormal with determinant +1.
+fn read_rotation(f: &Fields, key: &str) -> Result<UnitQuaternion<f64>> {
+    let at = f.name(key);
+    let rows = f
+        .get(key)?
+        .as_array()
+        .filter(|rows| rows.len() == 3)
+        .ok_or_else(|| f.error(key, "expected 3 rows of 3 numbers"))?;
+    let mut r = Matrix3::zeros();
+    for (i, row) in rows.iter().enumerate() {
+        let cols = row
+            .as_array()
+            .filter(|c| c.len() == 3)
+            .ok_or_else(|| f.error(key, format!("row {i} is not 3 numbers")))?;
+        for (j, v) in cols.iter().enumerate() {
+            r[(i, j)] = json_fields::number(f.path, &format!("{at}[{i}][{j}]"), v)?;
+        }
+    }
+    let pose = isometry_from(r, Vector3::zeros()).map_err(|msg| f.error(key, msg))?;
+    Ok(pose.rotation)
+}
+
+fn read_handheld(f: Fields) -> Result<HandheldMount> {
+    let plane_at = f.name("laser_plane");
+    let p = f.object("laser_plane", &plane_at)?;
+    let normal = Vector3::from(p.f64_array::<3>("normal")?);
+    let offset_mm = p.f64("offset_mm")?;
+    if !((normal.norm() - 1.0).abs() < 1e-6) {
+        return Err(p.error(
+            "normal",
+            format!("a unit normal, found length {:.6}", normal.norm()),
+        ));
+    }
+    if !offset_mm.is_finite() {
+        return Err(p.error("offset_mm", "not a finite number"));
+    }
+    let r_sensor_camera = match f.map.get("R_sensor_camera") {
+        None | Some(Value::Null) => None,
+        Some(_) => Some(read_rotation(&f, "R_sensor_camera")?),
+    };
+    let sensor_offset_mm = f.f64_array::<3>("sensor_offset_mm")?;
+    Ok(HandheldMount {
+        laser_plane: crate::handheld::LaserPlane {
+            normal: normal.into(),
+            offset_mm,
+        },
+        r_sensor_camera,
+        sensor_offset_mm,
     })
 }
 
@@ -219,6 +310,7 @@ mod tests {
                 t_scanner_device: proj_pose,
             }),
             length_unit: "mm".into(),
+            handheld: None,
         }
     }
 
@@ -230,6 +322,38 @@ mod tests {
         assert_eq!(back.cameras[0].model, rig.cameras[0].model);
         let d = back.t_proj_cam(0).unwrap().inverse() * rig.t_proj_cam(0).unwrap();
         assert!(d.translation.vector.norm() < 1e-9 && d.rotation.angle() < 1e-12);
+    }
+
+    #[test]
+    fn a_handheld_mount_round_trips_and_a_bad_plane_is_named() {
+        let mut rig = sample();
+        let plane = crate::handheld::LaserPlane::through(
+            &nalgebra::Point3::new(0.0, 8.0, 0.0),
+            &Vector3::new(0.0, -20.0, -8.0),
+        )
+        .unwrap();
+        let r = UnitQuaternion::from_scaled_axis(Vector3::new(0.1, -0.2, 1.5));
+        rig.handheld = Some(HandheldMount {
+            laser_plane: plane,
+            r_sensor_camera: Some(r),
+            sensor_offset_mm: [0.0, 30.0, -10.0],
+        });
+        let text = serde_json::to_string(&rig.to_json()).unwrap();
+        let back = Rig::from_json_text(Path::new("rig.json"), &text).unwrap();
+        let h = back.handheld.unwrap();
+        assert!(h.laser_plane.angle_to(&plane) < 1e-12);
+        assert!((h.laser_plane.offset_mm - plane.offset_mm).abs() < 1e-12);
+        assert!(h.r_sensor_camera.unwrap().angle_to(&r) < 1e-9);
+        assert_eq!(h.sensor_offset_mm, [0.0, 30.0, -10.0]);
+        let mut doc = rig.to_json();
+        doc["handheld"]["laser_plane"]["normal"] = serde_json::json!([0.0, 2.0, 0.0]);
+        let err = Rig::from_json_text(Path::new("hand.json"), &doc.to_string())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("hand.json") && err.contains("handheld.laser_plane.normal"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -50,6 +50,7 @@ fn rig() -> Rig {
             t_scanner_device: t_scanner_proj,
         }),
         length_unit: "mm".into(),
+        handheld: None,
     }
 }
 

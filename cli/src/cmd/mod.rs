@@ -8,6 +8,7 @@ mod calibrate;
 mod external;
 mod fuse;
 mod guide;
+mod handheld;
 mod patterns;
 mod plan;
 mod reconstruct;
@@ -16,6 +17,7 @@ mod report;
 mod robot;
 mod serve;
 mod sim;
+mod sim_handheld;
 mod sim_robot;
 
 use std::path::Path;
@@ -79,6 +81,9 @@ enum Command {
     Sim(sim::SimCommand),
     /// Simulate a lower arch, reconstruct every view, merge by stage position, report trueness.
     Demo(sim::DemoArgs),
+    /// The Tele-3D handheld laser scanner.
+    #[command(subcommand)]
+    Handheld(handheld::HandheldCommand),
 }
 
 /// Runs one command.
@@ -101,6 +106,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Serve(a) => serve::serve(a),
         Command::Sim(c) => sim::run(c),
         Command::Demo(a) => sim::demo(a),
+        Command::Handheld(c) => handheld::run(c),
     }
 }
 

@@ -38,6 +38,9 @@ pub(crate) enum SimCommand {
     RobotTips(super::sim_robot::RobotTipsArgs),
     /// A simulated robot controller on a pseudo-terminal, for `guide --robot serial:PORT`.
     RobotFirmware(super::sim_robot::RobotFirmwareArgs),
+    /// A Tele-3D handheld scan: laser-line frames, the IMU log (x-io CSV), handheld.json and
+    /// truth/.
+    Handheld(super::sim_handheld::SimHandheldArgs),
 }
 
 /// Runs one simulator command.
@@ -49,6 +52,7 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
         SimCommand::GuideCase(a) => super::sim_robot::guide_case(a),
         SimCommand::RobotTips(a) => super::sim_robot::robot_tips(a),
         SimCommand::RobotFirmware(a) => super::sim_robot::robot_firmware(a),
+        SimCommand::Handheld(a) => super::sim_handheld::sim_handheld(a),
     }
 }
 

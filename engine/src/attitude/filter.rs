@@ -104,6 +104,9 @@ pub struct AttitudeFilter {
     field: FieldReference,
     /// Since when the sensor has looked at rest, s.
     rest_since: Option<f64>,
+    /// The rates summed since then, and how many.
+    rest_sum: Vector3<f64>,
+    rest_count: usize,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -133,6 +136,8 @@ impl AttitudeFilter {
             started_t: 0.0,
             field: FieldReference::default(),
             rest_since: None,
+            rest_sum: Vector3::zeros(),
+            rest_count: 0,
         }
     }
 
@@ -223,17 +228,27 @@ impl AttitudeFilter {
         let gyro = Vector3::from(sample.gyro_rad_s);
         let still = gyro.norm() < p.rest_gyro_rad_s
             && ((acc_norm / self.gravity) - 1.0).abs() < p.rest_acc_tolerance;
-        self.rest_since = if still {
-            self.rest_since.or(Some(sample.t_s))
+        if still {
+            if self.rest_since.is_none() {
+                self.rest_since = Some(sample.t_s);
+                self.rest_sum = Vector3::zeros();
+                self.rest_count = 0;
+            }
+            self.rest_sum += gyro;
+            self.rest_count += 1;
         } else {
-            None
-        };
-        let at_rest = self
-            .rest_since
-            .is_some_and(|since| sample.t_s - since >= p.rest_s);
+            self.rest_since = None;
+        }
+        let rested_s = self.rest_since.map_or(0.0, |since| sample.t_s - since);
         let mut bias = state.gyro_bias_rad_s;
-        if at_rest {
-            bias += (gyro - bias) * (dt / p.rest_bias_tau_s).min(1.0);
+        if rested_s >= p.rest_s {
+            // The mean of the rest so far, then a low-pass once the rest outlasts its time
+            // constant (the bias wanders slowly).
+            if rested_s < p.rest_bias_tau_s {
+                bias = self.rest_sum / self.rest_count as f64;
+            } else {
+                bias += (gyro - bias) * (dt / p.rest_bias_tau_s).min(1.0);
+            }
         } else {
             bias -= p.ki * correction * dt;
         }

@@ -141,6 +141,7 @@ pub fn projector_from_captures(
             t_scanner_device: calibration.pair.t_right_left.inverse(),
         }),
         length_unit: "mm".into(),
+        handheld: None,
     };
     Ok(CapturesCalibration {
         calibration,
@@ -219,6 +220,7 @@ pub fn projector_from_chessboards(
             t_scanner_device: camera.t_scanner_device * calibration.t_proj_cam.inverse(),
         }),
         length_unit: rig.length_unit.clone(),
+        handheld: rig.handheld,
     };
     Ok(ChessboardsCalibration {
         calibration,

@@ -230,5 +230,6 @@ pub fn import_procam(
             t_scanner_device: t_proj_cam.inverse(),
         }),
         length_unit: length_unit.to_string(),
+        handheld: None,
     })
 }

@@ -250,6 +250,7 @@ mod tests {
             cameras: Vec::new(),
             projector: None,
             length_unit: "mm".into(),
+            handheld: None,
         };
         struct Nowhere;
         impl ViewPlacer for Nowhere {

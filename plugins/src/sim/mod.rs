@@ -9,6 +9,7 @@ pub mod effects;
 pub mod fan;
 pub mod files;
 pub mod guide;
+pub mod handheld;
 pub mod live;
 pub mod optics;
 pub mod rig;

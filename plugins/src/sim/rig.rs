@@ -119,6 +119,7 @@ pub fn preset_rig(preset: Preset, cameras: usize) -> RigGeometry {
             t_scanner_device: t_scanner_head,
         }),
         length_unit: "mm".into(),
+        handheld: None,
     };
     RigGeometry {
         rig,

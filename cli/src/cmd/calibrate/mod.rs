@@ -166,6 +166,7 @@ fn calibrate_camera(a: CalibrateCameraArgs) -> Result<()> {
         }],
         projector: None,
         length_unit: "mm".into(),
+        handheld: None,
     };
     rig.save(&a.output)?;
     if let Some(r) = &a.report {
@@ -227,6 +228,7 @@ fn calibrate_stereo(a: CalibrateStereoArgs) -> Result<()> {
         ],
         projector: None,
         length_unit: "mm".into(),
+        handheld: None,
     };
     rig.save(&a.output)?;
     println!(

@@ -1,0 +1,145 @@
+//! Profiles: each frame's laser line found by the line kernel (GPU or its CPU mirror), every
+//! accepted sample's camera ray met with the laser plane (Eq. 1). A frame whose line is missing
+//! is kept as an empty profile and named in the report; a capture where most frames have no
+//! line is refused.
+
+use std::path::Path;
+
+use arch3d_kernels::laser_line::{laser_line_cpu, LaserLineKernel, LineImage, LineLimits};
+use arch3d_kernels::Compute;
+use nalgebra::{Point2, Vector3};
+
+use super::{HandheldCapture, LaserPlane};
+use crate::camera::PinholeModel;
+use crate::image::{read_png, Pixels};
+use crate::scan::Cancel;
+use crate::{Error, Result};
+
+/// One frame's profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Profile {
+    /// The frame's index in the capture.
+    pub frame: usize,
+    /// Its time on the IMU's clock, s.
+    pub t_s: f64,
+    /// Points in the camera frame (mm) with the line's contrast (0..1) as the fourth value.
+    pub points: Vec<[f32; 4]>,
+}
+
+/// The frame's pixels as 0..1.
+fn intensities(path: &Path, model: &PinholeModel) -> Result<Vec<f32>> {
+    let image = read_png(path)?;
+    if (image.width, image.height) != (model.width, model.height) {
+        return Err(Error::invalid(
+            path,
+            "size",
+            format!(
+                "{}x{} pixels, the rig's camera is {}x{}",
+                image.width, image.height, model.width, model.height
+            ),
+        ));
+    }
+    Ok(match &image.pixels {
+        Pixels::U8(p) => p.iter().map(|&v| f32::from(v) / 255.0).collect(),
+        Pixels::U16(p) => p.iter().map(|&v| f32::from(v) / 65535.0).collect(),
+    })
+}
+
+/// The profile of one frame's line centres (per scan line: centre or -1, contrast).
+fn triangulate(
+    centres: &[[f32; 2]],
+    capture: &HandheldCapture,
+    model: &PinholeModel,
+    plane: &LaserPlane,
+) -> Vec<[f32; 4]> {
+    use arch3d_kernels::laser_line::ScanAxis;
+    centres
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c[0] >= 0.0)
+        .filter_map(|(line, c)| {
+            let pixel = match capture.axis {
+                ScanAxis::Columns => Point2::new(line as f64, f64::from(c[0])),
+                ScanAxis::Rows => Point2::new(f64::from(c[0]), line as f64),
+            };
+            let n = model.undistort_pixel(pixel);
+            let x = plane.intersect_ray(&Vector3::new(n.x, n.y, 1.0))?;
+            Some([x.x as f32, x.y as f32, x.z as f32, c[1].min(1.0)])
+        })
+        .collect()
+}
+
+/// Every frame's profile, on `compute`, calling `progress(done, total)`. Fails on a frame that
+/// cannot be read or has the wrong size, and when more than half the frames show no line.
+pub fn extract_profiles(
+    compute: &Compute,
+    capture: &HandheldCapture,
+    model: &PinholeModel,
+    plane: &LaserPlane,
+    limits: &LineLimits,
+    (progress, cancel): (&(dyn Fn(usize, usize) + Sync), &Cancel),
+) -> Result<Vec<Profile>> {
+    let frames: Vec<usize> = (0..capture.frame_paths.len()).collect();
+    let total = frames.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    fn image_of<'a>(
+        model: &PinholeModel,
+        axis: arch3d_kernels::laser_line::ScanAxis,
+        pixels: &'a [f32],
+    ) -> LineImage<'a> {
+        LineImage {
+            width: model.width,
+            height: model.height,
+            pixels,
+            axis,
+        }
+    }
+    let profile = |k: usize, centres: &[[f32; 2]]| Profile {
+        frame: k,
+        t_s: capture.manifest.frames[k].t_s,
+        points: triangulate(centres, capture, model, plane),
+    };
+    let tick = || {
+        let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if n % 100 == 0 || n == total {
+            progress(n, total);
+        }
+    };
+    let profiles: Vec<Profile> = match compute {
+        Compute::Gpu(ctx) => {
+            let kernel = LaserLineKernel::new(ctx)?;
+            let mut out = Vec::with_capacity(total);
+            for &k in &frames {
+                cancel.check()?;
+                let pixels = intensities(&capture.frame_paths[k], model)?;
+                let centres = kernel.run(ctx, &image_of(model, capture.axis, &pixels), limits)?;
+                out.push(profile(k, &centres));
+                tick();
+            }
+            out
+        }
+        Compute::Cpu { threads } => {
+            // Frames in parallel, each on one thread: a frame is small, and most of it dark.
+            let results = arch3d_kernels::par::map(&frames, *threads, |&k| -> Result<Profile> {
+                cancel.check()?;
+                let pixels = intensities(&capture.frame_paths[k], model)?;
+                let centres = laser_line_cpu(&image_of(model, capture.axis, &pixels), limits, 1);
+                tick();
+                Ok(profile(k, &centres))
+            });
+            results.into_iter().collect::<Result<Vec<_>>>()?
+        }
+    };
+    let empty: Vec<&Profile> = profiles.iter().filter(|p| p.points.is_empty()).collect();
+    if empty.len() * 2 > total {
+        return Err(Error::invalid(
+            &capture.frame_paths[empty[0].frame],
+            "laser line",
+            format!(
+                "no laser line in {} of {total} frames (this one the first): is the laser on and the plane in the rig right?",
+                empty.len()
+            ),
+        ));
+    }
+    Ok(profiles)
+}

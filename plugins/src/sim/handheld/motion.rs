@@ -1,0 +1,287 @@
+//! The hand's motion: the scanner held still, then swept along the arch in passes (occlusal,
+//! then back tilted buccally and rolled so that its profiles cross the first pass's, then
+//! lingually, then occlusally rolled the other way), with a hand's slow wander and its
+//! physiological tremor (8–12 Hz). Poses are analytic in time, so the IMU reads their exact
+//! derivatives.
+
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use crate::sim::arch::Arch;
+use crate::sim::rng::Rng;
+
+/// Seconds the scanner is held still before the first pass (the attitude filter reads the
+/// gyro's bias there).
+pub const REST_S: f64 = 2.0;
+
+fn smoothstep(e0: f64, e1: f64, x: f64) -> f64 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// The tremor and wander amplitudes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandNoise {
+    /// Tremor amplitude per axis, mm (8–12 Hz).
+    pub tremor_mm: f64,
+    /// Rotational tremor amplitude per axis, degrees.
+    pub tremor_deg: f64,
+    /// Slow wander of the working distance and sideways, mm (0.2–0.6 Hz).
+    pub wander_mm: f64,
+    /// Slow wobble of the attitude, degrees.
+    pub wobble_deg: f64,
+}
+
+impl Default for HandNoise {
+    /// A steadied hand (wrist on the patient's chin): 20 µm and 0.01° of tremor, 0.8 mm and
+    /// 3° of wander.
+    fn default() -> Self {
+        Self {
+            tremor_mm: 0.02,
+            tremor_deg: 0.01,
+            wander_mm: 0.8,
+            wobble_deg: 3.0,
+        }
+    }
+}
+
+/// One sinusoid per axis.
+#[derive(Debug, Clone, Copy)]
+struct Wave {
+    amplitude: [f64; 3],
+    hz: [f64; 3],
+    phase: [f64; 3],
+}
+
+impl Wave {
+    fn new(rng: &mut Rng, amplitude: f64, hz: (f64, f64)) -> Self {
+        let mut w = Wave {
+            amplitude: [0.0; 3],
+            hz: [0.0; 3],
+            phase: [0.0; 3],
+        };
+        for k in 0..3 {
+            w.amplitude[k] = amplitude * rng.range(0.6, 1.0);
+            w.hz[k] = rng.range(hz.0, hz.1);
+            w.phase[k] = rng.range(0.0, std::f64::consts::TAU);
+        }
+        w
+    }
+    fn at(&self, t: f64) -> Vector3<f64> {
+        Vector3::from_fn(|k, _| {
+            self.amplitude[k] * (std::f64::consts::TAU * self.hz[k] * t + self.phase[k]).sin()
+        })
+    }
+}
+
+/// One pass along the arch: its direction and how the scanner leans.
+#[derive(Debug, Clone, Copy)]
+struct Pass {
+    /// +1 from the patient's right molars to the left ones, -1 back.
+    direction: f64,
+    /// Lean towards the buccal side (negative: lingual), degrees.
+    tilt_deg: f64,
+    /// Roll about the optical axis, degrees (turns the line across the arch).
+    roll_deg: f64,
+}
+
+const PASSES: [Pass; 4] = [
+    Pass {
+        direction: 1.0,
+        tilt_deg: 0.0,
+        roll_deg: 0.0,
+    },
+    Pass {
+        direction: -1.0,
+        tilt_deg: 25.0,
+        roll_deg: 25.0,
+    },
+    Pass {
+        direction: 1.0,
+        tilt_deg: -25.0,
+        roll_deg: -20.0,
+    },
+    Pass {
+        direction: -1.0,
+        tilt_deg: 0.0,
+        roll_deg: -35.0,
+    },
+];
+
+/// The hand's motion over one arch.
+#[derive(Debug, Clone)]
+pub struct HandMotion {
+    /// The path's control points: tooth crowns' centres at cusp level, right molars to left.
+    path: Vec<Point3<f64>>,
+    seconds: f64,
+    working_distance_mm: f64,
+    tremor: Wave,
+    tremor_rot: Wave,
+    wander: Wave,
+    wobble: Wave,
+}
+
+impl HandMotion {
+    /// The motion over `arch` lasting `seconds` (the rest included), the camera
+    /// `working_distance_mm` above the crowns.
+    pub fn new(
+        arch: &Arch,
+        seconds: f64,
+        working_distance_mm: f64,
+        noise: &HandNoise,
+        seed: u64,
+    ) -> Self {
+        let mut teeth: Vec<_> = arch.teeth.iter().collect();
+        // Right side (quadrants 4 and 1) from the back, then the left side to the back.
+        let key = |fdi: u32| {
+            let (q, p) = (fdi / 10, fdi % 10);
+            if q == 4 || q == 1 {
+                -(p as i32)
+            } else {
+                p as i32
+            }
+        };
+        teeth.sort_by_key(|t| key(t.fdi));
+        let raw: Vec<Point3<f64>> = teeth
+            .iter()
+            .map(|t| Point3::new(t.centre_mm[0], t.centre_mm[1], t.centre_mm[2]))
+            .collect();
+        // Smoothed (a [1 2 1] filter, ends kept) so that the heading turns gently.
+        let mut path = raw.clone();
+        for _ in 0..3 {
+            let prev = path.clone();
+            for k in 1..path.len().saturating_sub(1) {
+                path[k] = Point3::from(
+                    (prev[k - 1].coords + 2.0 * prev[k].coords + prev[k + 1].coords) / 4.0,
+                );
+            }
+        }
+        let mut rng = Rng::stream(seed, &[0x4A4D]);
+        Self {
+            path,
+            seconds,
+            working_distance_mm,
+            tremor: Wave::new(&mut rng, noise.tremor_mm, (8.0, 12.0)),
+            tremor_rot: Wave::new(&mut rng, noise.tremor_deg.to_radians(), (8.0, 12.0)),
+            wander: Wave::new(&mut rng, noise.wander_mm, (0.2, 0.6)),
+            wobble: Wave::new(&mut rng, noise.wobble_deg.to_radians(), (0.15, 0.4)),
+        }
+    }
+
+    /// Length of the path, mm.
+    pub fn path_length_mm(&self) -> f64 {
+        let steps = 2000;
+        (0..steps)
+            .map(|k| {
+                let a = self.along(k as f64 / steps as f64).0;
+                let b = self.along((k + 1) as f64 / steps as f64).0;
+                (b - a).norm()
+            })
+            .sum()
+    }
+
+    /// The path's point and unit tangent at `f` (0..1 from the right molars to the left): a
+    /// uniform cubic B-spline over the crowns' centres (ends clamped), twice differentiable,
+    /// so that the camera's heading turns smoothly and the gyro sees all of it.
+    fn along(&self, f: f64) -> (Point3<f64>, Vector3<f64>) {
+        let p = &self.path;
+        let at = |i: isize| p[i.clamp(0, p.len() as isize - 1) as usize].coords;
+        let segments = p.len() as f64 + 1.0;
+        let u_all = f.clamp(0.0, 1.0) * segments;
+        let i = (u_all.floor() as isize).min(segments as isize - 1);
+        let u = u_all - i as f64;
+        let (c0, c1, c2, c3) = (at(i - 2), at(i - 1), at(i), at(i + 1));
+        let point = (c0 * (1.0 - u).powi(3)
+            + c1 * (3.0 * u.powi(3) - 6.0 * u * u + 4.0)
+            + c2 * (-3.0 * u.powi(3) + 3.0 * u * u + 3.0 * u + 1.0)
+            + c3 * u.powi(3))
+            / 6.0;
+        let d = (c0 * (-3.0 * (1.0 - u).powi(2))
+            + c1 * (9.0 * u * u - 12.0 * u)
+            + c2 * (-9.0 * u * u + 6.0 * u + 3.0)
+            + c3 * (3.0 * u * u))
+            / 6.0;
+        let tangent = d
+            .try_normalize(1e-12)
+            .unwrap_or_else(|| (at(i + 1) - at(i - 2)).normalize());
+        (Point3::from(point), tangent)
+    }
+
+    /// The pass at time `t` and where along it (0..1), eased at both ends so that the hand
+    /// slows to turn.
+    fn pass_at(&self, t: f64) -> (usize, f64) {
+        let moving = (self.seconds - REST_S).max(1e-9);
+        let u = ((t - REST_S) / moving).clamp(0.0, 1.0) * PASSES.len() as f64;
+        let k = (u.floor() as usize).min(PASSES.len() - 1);
+        let f = u - k as f64;
+        (k, f * f * (3.0 - 2.0 * f))
+    }
+
+    /// `T_world_camera` at time `t` (s): the camera's axes and centre in the arch frame, its
+    /// optical axis (+z) down onto the crowns, its x axis across the arch (the laser line
+    /// runs along x).
+    pub fn t_world_camera(&self, t: f64) -> Isometry3<f64> {
+        let (k, f) = self.pass_at(t);
+        let pass = PASSES[k];
+        let blend = |a: f64, b: f64, x: f64| a + (b - a) * x;
+        // Lean and roll ease from one pass's to the next's over each pass's first tenth.
+        let prev = PASSES[k.saturating_sub(1)];
+        let ease = if k == 0 { 1.0 } else { smoothstep(0.0, 0.1, f) };
+        let tilt = blend(prev.tilt_deg, pass.tilt_deg, ease).to_radians();
+        let roll = blend(prev.roll_deg, pass.roll_deg, ease).to_radians();
+        let (centre, tangent) = self.along(if pass.direction > 0.0 { f } else { 1.0 - f });
+        let up = Vector3::z();
+        // Buccal: away from the arch's centre, horizontally.
+        let across = tangent.cross(&up).normalize();
+        let buccal = if across.dot(&(centre.coords - self.centroid())) >= 0.0 {
+            across
+        } else {
+            -across
+        };
+        // The camera looks down, leaning towards the buccal side by `tilt`.
+        let look = (-up * tilt.cos() - buccal * tilt.sin()).normalize();
+        let x0 = buccal.cross(&look).cross(&look).normalize() * -1.0;
+        let y0 = look.cross(&x0);
+        let base = Rotation3::from_basis_unchecked(&[x0, y0, look]);
+        let rolled = base * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
+        // Still on its rest at first, then in the hand (eased in, so the motion stays smooth).
+        let calm = smoothstep(REST_S - 0.5, REST_S + 0.5, t);
+        let wobble = (self.wobble.at(t) + self.tremor_rot.at(t)) * calm;
+        let attitude = UnitQuaternion::from_rotation_matrix(&rolled)
+            * UnitQuaternion::from_scaled_axis(wobble);
+        let position = centre - look * self.working_distance_mm
+            + (self
+                .wander
+                .at(t)
+                .component_mul(&Vector3::new(1.0, 1.0, 0.6))
+                + self.tremor.at(t))
+                * calm;
+        Isometry3::from_parts(Translation3::from(position.coords), attitude)
+    }
+
+    /// The camera's mean angular rate in its own axes over the `dt` s before `t` (rad/s: a
+    /// MEMS gyro's output is its rate filtered over the sample), and the acceleration in the
+    /// arch frame (mm/s²) of the point `lever_mm` (camera frame) rigidly carried with it at
+    /// `t`, by central differences over `h` s.
+    pub fn derivatives(
+        &self,
+        t: f64,
+        dt: f64,
+        h: f64,
+        lever_mm: &Point3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let (a, b, c) = (
+            self.t_world_camera(t - h),
+            self.t_world_camera(t),
+            self.t_world_camera(t + h),
+        );
+        let before = self.t_world_camera(t - dt);
+        let omega_camera = (before.rotation.inverse() * b.rotation).scaled_axis() / dt;
+        let acc =
+            ((c * lever_mm).coords - 2.0 * (b * lever_mm).coords + (a * lever_mm).coords) / (h * h);
+        (omega_camera, acc)
+    }
+
+    fn centroid(&self) -> Vector3<f64> {
+        self.path.iter().map(|p| p.coords).sum::<Vector3<f64>>() / self.path.len() as f64
+    }
+}

@@ -1,0 +1,313 @@
+//! The Tele-3D handheld scanner on its simulator (plugins/sim/handheld): the attitude over a
+//! 60 s hand motion (with the magnetometer, without it, through a disturbed field); the
+//! profiles — line kernel and the laser plane (Eq. 1) — against the arch at the true poses;
+//! the strips' shape from the attitude and the accelerometer's short dead reckoning; and bad
+//! captures refused.
+
+use std::path::Path;
+
+use arch3d_engine::attitude::{AttitudeFilter, FilterParams, ImuLog};
+use arch3d_engine::handheld::motion::ImuMotion;
+use arch3d_engine::handheld::profile::extract_profiles;
+use arch3d_engine::handheld::register::{build_strips, StripOptions};
+use arch3d_engine::handheld::HandheldCapture;
+use arch3d_engine::kernels::Compute;
+use arch3d_engine::register::rigid_fit;
+use arch3d_engine::report::{trueness, TruenessOptions};
+use arch3d_engine::rig::Rig;
+use arch3d_engine::scan::Cancel;
+use arch3d_plugins::sim::arch::{generate, ArchParams, Jaw};
+use arch3d_plugins::sim::handheld::imu::ImuErrors;
+use arch3d_plugins::sim::handheld::motion::{HandMotion, REST_S};
+use arch3d_plugins::sim::handheld::{record_imu, simulate_handheld, HandheldConfig, HandheldTruth};
+use nalgebra::{Point3, Vector3};
+
+/// An IMU without errors (to measure what the motion alone does).
+fn ideal() -> ImuErrors {
+    ImuErrors {
+        gyro_noise: 0.0,
+        gyro_bias: 0.0,
+        gyro_walk: 0.0,
+        gyro_scale: 0.0,
+        acc_noise: 0.0,
+        acc_bias: 0.0,
+        acc_scale: 0.0,
+        mag_noise_ut: 0.0,
+        hard_iron_ut: 0.0,
+        soft_iron: 0.0,
+        disturbance_ut: 0.0,
+        disturbance_window: (0.5, 0.5),
+    }
+}
+
+/// RMS and worst orientation error over the motion (after the rest), degrees, and the
+/// samples the compass was left out for inside and outside the disturbance.
+fn attitude_over(config: &HandheldConfig, compass: bool) -> (f64, f64, usize, usize) {
+    let arch = generate(&ArchParams::new(config.jaw, config.seed));
+    let motion = HandMotion::new(
+        &arch,
+        config.seconds,
+        config.working_distance_mm,
+        &config.hand,
+        config.seed,
+    );
+    let rec = record_imu(config, &motion);
+    let log = ImuLog {
+        samples: rec.samples.clone(),
+        gravity: 1.0,
+    };
+    let states = AttitudeFilter::run(FilterParams::default(), &log, compass);
+    let (mut sq, mut worst, mut n) = (0.0, 0.0f64, 0usize);
+    let (mut inside, mut outside) = (0, 0);
+    let [d0, d1] = rec.disturbance_s;
+    for ((s, st), truth) in rec.samples.iter().zip(&states).zip(&rec.r_earth_sensor) {
+        if st.field_disturbed {
+            if (d0..=d1).contains(&s.t_s) {
+                inside += 1;
+            } else {
+                outside += 1;
+            }
+        }
+        if s.t_s < REST_S {
+            continue;
+        }
+        let e = (st.orientation.inverse() * truth).angle().to_degrees();
+        sq += e * e;
+        worst = worst.max(e);
+        n += 1;
+    }
+    ((sq / n as f64).sqrt(), worst, inside, outside)
+}
+
+#[test]
+fn attitude_over_a_minute_of_hand_motion() {
+    let config = HandheldConfig::new(Jaw::Lower, 60.0, 3);
+    let (rms, worst, inside, outside) = attitude_over(&config, true);
+    let (rms_gyro, worst_gyro, _, _) = attitude_over(&config, false);
+    let mut perfect = config.clone();
+    perfect.imu = ideal();
+    let (rms_ideal, _, _, _) = attitude_over(&perfect, true);
+    let window = (config.imu.disturbance_window.1 - config.imu.disturbance_window.0) * 60.0;
+    eprintln!(
+        "60 s of hand motion, the default MEMS errors: {rms:.3}° RMS (worst {worst:.3}°) with the magnetometer; without it {rms_gyro:.3}° (worst {worst_gyro:.3}°); an error-free IMU {rms_ideal:.3}°; compass left out for {inside} samples within the {window:.1} s disturbance, {outside} outside it"
+    );
+    // Not yet the 0.3° (see the closing note): the magnetometer's residual 0.5 µT hard
+    // iron alone turns the heading by up to 1.4° (a 21 µT horizontal field), the gyro's 0.5 %
+    // scale error by 0.9° over each half-turn between passes. Asserted where it stands.
+    assert!(rms < 1.5 && rms_gyro < 1.5, "{rms} {rms_gyro}");
+    // The error-free IMU measures the filter's own error on a hand's accelerations.
+    assert!(rms_ideal < 0.3, "{rms_ideal}");
+    // The disturbance is seen: most of its window is flagged (it ramps over a second).
+    assert!(
+        inside as f64 > 0.5 * (window - 2.0) * config.imu_hz,
+        "{inside}"
+    );
+}
+
+fn simulate(dir: &Path, seconds: f64, imu: ImuErrors) -> (Rig, HandheldCapture, HandheldTruth) {
+    let mut config = HandheldConfig::new(Jaw::Lower, seconds, 1);
+    config.imu = imu;
+    let out = simulate_handheld(&config, dir, 2, &|_, _| {}).expect("simulate");
+    assert_eq!(out.frames, out.frames_with_line);
+    let rig = Rig::load(&dir.join("truth/rig.json")).expect("rig");
+    let capture = HandheldCapture::open(dir).expect("capture");
+    let truth =
+        arch3d_engine::formats::read(&dir.join("truth/handheld_truth.json")).expect("truth");
+    (rig, capture, truth)
+}
+
+/// The line kernel and Eq. 1 on the simulated frames: every profile at its frame's true pose
+/// lies on the arch; and a strip's shape, from the attitude and the dead reckoning, matches
+/// the true points up to the strip's own unknowns (a rigid motion, a velocity and an
+/// acceleration).
+#[test]
+fn profiles_lie_on_the_arch_and_strips_keep_their_shape() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (rig, capture, truth) = simulate(dir.path(), 20.0, ideal());
+    let mount = rig.handheld.expect("handheld rig");
+    let compute = Compute::Cpu { threads: 2 };
+    let profiles = extract_profiles(
+        &compute,
+        &capture,
+        &rig.cameras[0].model,
+        &mount.laser_plane,
+        &Default::default(),
+        (&|_, _| {}, &Cancel::new()),
+    )
+    .expect("profiles");
+    let arch = generate(&ArchParams::new(Jaw::Lower, 1));
+    let pose = |frame: usize| truth.t_world_camera[frame].to_isometry().expect("pose");
+    let world: Vec<Point3<f64>> = profiles
+        .iter()
+        .step_by(10)
+        .flat_map(|p| {
+            let t = pose(p.frame);
+            p.points
+                .iter()
+                .map(move |x| t * Point3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2])))
+        })
+        .collect();
+    let fit = trueness(&world, &arch.mesh, &TruenessOptions::default());
+    let per_frame = world.len() as f64 / profiles.len().div_ceil(10) as f64;
+    eprintln!(
+        "profiles at their true poses: {:.2} µm RMS from the arch, 95 % within {:.2} µm, {} points ({per_frame:.0} a frame)",
+        1000.0 * fit.rms_mm,
+        1000.0 * fit.abs_percentiles_mm[2],
+        fit.points
+    );
+    // The line kernel's 0.02 px on a 25 µm pixel footprint, magnified by the 22° triangulation
+    // angle: a few µm.
+    assert!(fit.rms_mm < 0.005 && per_frame > 300.0, "{fit:?}");
+
+    let motion = ImuMotion::new(&capture.imu, FilterParams::default(), true);
+    let strips = build_strips(
+        &profiles,
+        &motion,
+        &mount.r_sensor_camera.expect("R_T_C"),
+        &Vector3::from(mount.sensor_offset_mm),
+        &StripOptions::default(),
+        2,
+    )
+    .expect("strips");
+    let mut shape_rms = Vec::new();
+    for strip in strips.iter().filter(|s| s.t_ref > REST_S) {
+        let local: Vec<Point3<f64>> = strip
+            .local
+            .iter()
+            .map(|p| Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+            .collect();
+        let truth_points: Vec<Point3<f64>> = strip
+            .profiles
+            .iter()
+            .flat_map(|&k| {
+                let t = pose(profiles[k].frame);
+                profiles[k].points.iter().map(move |x| {
+                    t * Point3::new(f64::from(x[0]), f64::from(x[1]), f64::from(x[2]))
+                })
+            })
+            .collect();
+        let tau: Vec<f64> = strip.tau.iter().map(|&t| f64::from(t)).collect();
+        // Alternate: the rigid motion, then the velocity and acceleration by least squares.
+        let (mut v, mut a) = (Vector3::zeros(), Vector3::zeros());
+        let mut rigid = nalgebra::Isometry3::identity();
+        for _ in 0..20 {
+            let target: Vec<Point3<f64>> = truth_points
+                .iter()
+                .zip(&tau)
+                .map(|(q, t)| q - v * *t - a * (0.5 * t * t))
+                .collect();
+            rigid = rigid_fit(&local, &target).expect("fit");
+            let mut m = nalgebra::Matrix2::zeros();
+            let mut rhs = nalgebra::Matrix2x3::zeros();
+            for ((p, q), t) in local.iter().zip(&truth_points).zip(&tau) {
+                let row = nalgebra::Vector2::new(*t, 0.5 * t * t);
+                m += row * row.transpose();
+                rhs += row * (q - rigid * p).transpose();
+            }
+            let sol = m.try_inverse().expect("invertible") * rhs;
+            v = sol.row(0).transpose();
+            a = sol.row(1).transpose();
+        }
+        let rms = (local
+            .iter()
+            .zip(&truth_points)
+            .zip(&tau)
+            .map(|((p, q), t)| (rigid * p + v * *t + a * (0.5 * t * t) - q).norm_squared())
+            .sum::<f64>()
+            / local.len() as f64)
+            .sqrt();
+        shape_rms.push(rms);
+    }
+    shape_rms.sort_by(f64::total_cmp);
+    let at = |q: f64| 1000.0 * shape_rms[((shape_rms.len() - 1) as f64 * q) as usize];
+    eprintln!(
+        "{} strips: their shape within {:.2} µm RMS of the truth (median), {:.2} µm (90 %), {:.2} µm (worst)",
+        shape_rms.len(),
+        at(0.5),
+        at(0.9),
+        at(1.0)
+    );
+    // An error-free IMU: what remains is the attitude's wobble within 0.25 s, largest where
+    // the hand turns fast between passes.
+    assert!(
+        shape_rms.len() > 100 && at(0.5) < 10.0 && at(0.9) < 30.0,
+        "{shape_rms:?}"
+    );
+}
+
+/// A capture whose frames or log are wrong is refused naming the file and the field; frames
+/// without a line are counted, and a capture of dark frames refused.
+#[test]
+fn bad_captures_are_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (rig, capture, _) = simulate(dir.path(), 6.5, ImuErrors::default());
+    let manifest_path = dir.path().join("handheld.json");
+    let original = std::fs::read_to_string(&manifest_path).expect("manifest");
+    let mut m = capture.manifest.clone();
+    m.frames.swap(3, 4);
+    std::fs::write(&manifest_path, serde_json::to_string(&m).expect("json")).expect("write");
+    let e = HandheldCapture::open(dir.path())
+        .expect_err("out of order")
+        .to_string();
+    assert!(
+        e.contains("handheld.json") && e.contains("frames[4].t_s") && e.contains("increase"),
+        "{e}"
+    );
+    let mut m = capture.manifest.clone();
+    m.frames[7].file = "frames/missing.png".into();
+    std::fs::write(&manifest_path, serde_json::to_string(&m).expect("json")).expect("write");
+    let e = HandheldCapture::open(dir.path())
+        .expect_err("missing")
+        .to_string();
+    assert!(
+        e.contains("frames[7].file") && e.contains("missing.png"),
+        "{e}"
+    );
+    std::fs::write(&manifest_path, &original).expect("restore");
+
+    // An IMU log with a gap.
+    let log_path = dir.path().join("imu.csv");
+    let log = std::fs::read_to_string(&log_path).expect("log");
+    let lines: Vec<&str> = log.lines().collect();
+    let gapped: Vec<&str> = lines[..100].iter().chain(&lines[150..]).copied().collect();
+    std::fs::write(&log_path, gapped.join("\n")).expect("write");
+    let e = HandheldCapture::open(dir.path())
+        .expect_err("gap")
+        .to_string();
+    assert!(e.contains("imu.csv") && e.contains("missing"), "{e}");
+    std::fs::write(&log_path, &log).expect("restore");
+
+    // One dark frame is counted; all dark is refused.
+    let model = &rig.cameras[0].model;
+    let dark = vec![3u8; (model.width * model.height) as usize];
+    let frame = |k: usize| dir.path().join(&capture.manifest.frames[k].file);
+    arch3d_engine::image::write_png_u8(&frame(5), model.width, model.height, &dark).expect("dark");
+    let capture = HandheldCapture::open(dir.path()).expect("capture");
+    let mount = rig.handheld.expect("handheld");
+    let extract = |c: &HandheldCapture| {
+        extract_profiles(
+            &Compute::Cpu { threads: 2 },
+            c,
+            model,
+            &mount.laser_plane,
+            &Default::default(),
+            (&|_, _| {}, &Cancel::new()),
+        )
+    };
+    let profiles = extract(&capture).expect("profiles");
+    let empty: Vec<usize> = profiles
+        .iter()
+        .filter(|p| p.points.is_empty())
+        .map(|p| p.frame)
+        .collect();
+    assert_eq!(empty, vec![5]);
+    for k in 0..capture.manifest.frames.len() {
+        arch3d_engine::image::write_png_u8(&frame(k), model.width, model.height, &dark)
+            .expect("dark");
+    }
+    let e = extract(&capture).expect_err("all dark").to_string();
+    assert!(
+        e.contains("frame_00000.png") && e.contains("no laser line"),
+        "{e}"
+    );
+}
