@@ -18,8 +18,10 @@ use arch3d_engine::rig::Rig;
 use arch3d_engine::scan::Cancel;
 use arch3d_plugins::sim::arch::{generate, ArchParams, Jaw};
 use arch3d_plugins::sim::handheld::imu::ImuErrors;
-use arch3d_plugins::sim::handheld::motion::{HandMotion, REST_S};
-use arch3d_plugins::sim::handheld::{record_imu, simulate_handheld, HandheldConfig, HandheldTruth};
+use arch3d_plugins::sim::handheld::motion::REST_S;
+use arch3d_plugins::sim::handheld::{
+    hand_motion, record_imu, simulate_handheld, HandheldConfig, HandheldTruth,
+};
 use nalgebra::{Point3, Vector3};
 
 /// An IMU without errors (to measure what the motion alone does).
@@ -44,13 +46,7 @@ fn ideal() -> ImuErrors {
 /// samples the compass was left out for inside and outside the disturbance.
 fn attitude_over(config: &HandheldConfig, compass: bool) -> (f64, f64, usize, usize) {
     let arch = generate(&ArchParams::new(config.jaw, config.seed));
-    let motion = HandMotion::new(
-        &arch,
-        config.seconds,
-        config.working_distance_mm,
-        &config.hand,
-        config.seed,
-    );
+    let motion = hand_motion(&arch, config);
     let rec = record_imu(config, &motion);
     let log = ImuLog {
         samples: rec.samples.clone(),

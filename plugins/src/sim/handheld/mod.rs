@@ -160,6 +160,17 @@ impl Versioned for HandheldTruth {
     const FORMAT: &'static str = "arch3d-handheld-truth/1";
 }
 
+/// The hand's motion over `arch` that `config` describes.
+pub fn hand_motion(arch: &arch::Arch, config: &HandheldConfig) -> HandMotion {
+    HandMotion::new(
+        arch,
+        config.seconds,
+        config.working_distance_mm,
+        &config.hand,
+        config.seed,
+    )
+}
+
 /// The IMU's recording of a hand's motion.
 #[derive(Debug, Clone)]
 pub struct ImuRecording {
@@ -233,13 +244,7 @@ pub fn simulate_handheld(
     config.validate()?;
     let arch = arch::generate(&ArchParams::new(config.jaw, config.seed));
     let bvh = Bvh::new(&arch.mesh);
-    let motion = HandMotion::new(
-        &arch,
-        config.seconds,
-        config.working_distance_mm,
-        &config.hand,
-        config.seed,
-    );
+    let motion = hand_motion(&arch, config);
     let rig = true_rig(config);
     let plane = config.optics.plane(config.working_distance_mm);
     let model = camera_model();
