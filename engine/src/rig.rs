@@ -139,7 +139,7 @@ fn device_json(d: &RigDevice) -> Value {
             "dist": m.dist,
         },
         "T_scanner_device": {
-            "rotation": [[r[(0,0)], r[(0,1)], r[(0,2)]], [r[(1,0)], r[(1,1)], r[(1,2)]], [r[(2,0)], r[(2,1)], r[(2,2)]]],
+            "rotation": rotation_rows(r),
             "translation": [t.x, t.y, t.z],
         },
     })
@@ -161,8 +161,8 @@ fn handheld_json(h: &HandheldMount) -> Value {
     })
 }
 
-/// A 3 × 3 rotation under `key` of `f`, refused unless orthonormal with determinant +1.
-fn read_rotation(f: &Fields, key: &str) -> Result<UnitQuaternion<f64>> {
+/// A 3 × 3 matrix under `key` of `f`, row after row.
+fn read_rows(f: &Fields, key: &str) -> Result<Matrix3<f64>> {
     let at = f.name(key);
     let rows = f
         .get(key)?
@@ -179,7 +179,13 @@ fn read_rotation(f: &Fields, key: &str) -> Result<UnitQuaternion<f64>> {
             r[(i, j)] = json_fields::number(f.path, &format!("{at}[{i}][{j}]"), v)?;
         }
     }
-    let pose = isometry_from(r, Vector3::zeros()).map_err(|msg| f.error(key, msg))?;
+    Ok(r)
+}
+
+/// A 3 × 3 rotation under `key` of `f`, refused unless orthonormal with determinant +1.
+fn read_rotation(f: &Fields, key: &str) -> Result<UnitQuaternion<f64>> {
+    let pose =
+        isometry_from(read_rows(f, key)?, Vector3::zeros()).map_err(|msg| f.error(key, msg))?;
     Ok(pose.rotation)
 }
 
@@ -228,23 +234,7 @@ fn read_device(f: Fields) -> Result<RigDevice> {
     validate_model(&m, &model)?;
     let pose_at = f.name("T_scanner_device");
     let p = f.object("T_scanner_device", &pose_at)?;
-    let rows = p
-        .get("rotation")?
-        .as_array()
-        .ok_or_else(|| p.error("rotation", "expected 3 rows"))?;
-    if rows.len() != 3 {
-        return Err(p.error("rotation", "expected 3 rows of 3 numbers"));
-    }
-    let mut r = Matrix3::zeros();
-    for (i, row) in rows.iter().enumerate() {
-        let cols = row
-            .as_array()
-            .filter(|c| c.len() == 3)
-            .ok_or_else(|| p.error("rotation", format!("row {i} is not 3 numbers")))?;
-        for (j, v) in cols.iter().enumerate() {
-            r[(i, j)] = json_fields::number(p.path, &format!("{}.rotation[{i}][{j}]", pose_at), v)?;
-        }
-    }
+    let r = read_rows(&p, "rotation")?;
     let t = p.f64_array::<3>("translation")?;
     let pose = isometry_from(r, Vector3::from(t)).map_err(|msg| p.error("rotation", msg))?;
     Ok(RigDevice {

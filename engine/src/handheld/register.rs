@@ -148,10 +148,18 @@ impl StripState {
 impl Strip {
     /// A point `i` in the world at the strip's state.
     pub fn world(&self, i: usize) -> Vector3<f64> {
-        let s = &self.state;
         let p = self.local[i];
-        let tau = f64::from(self.tau[i]);
-        s.correction * Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+        self.place(
+            &Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
+            f64::from(self.tau[i]),
+        )
+    }
+
+    /// Where the state puts a point `about_centroid` (strip frame, about the centroid) seen
+    /// `tau` s from `t_ref`.
+    fn place(&self, about_centroid: &Vector3<f64>, tau: f64) -> Vector3<f64> {
+        let s = &self.state;
+        s.correction * about_centroid
             + self.centroid
             + s.origin_mm
             + s.velocity_mm_s * tau
@@ -175,13 +183,10 @@ impl Strip {
         let tau = t - self.t_ref;
         let d =
             motion.displacement(t, self.t_ref) - self.camera_rotations[k] * self.sensor_offset_mm;
-        let s = &self.state;
-        let centre = s.correction * (d - self.centroid)
-            + self.centroid
-            + s.origin_mm
-            + s.velocity_mm_s * tau
-            + s.acc_error_total() * (0.5 * tau * tau);
-        (s.correction * self.camera_rotations[k], centre)
+        (
+            self.state.correction * self.camera_rotations[k],
+            self.place(&(d - self.centroid), tau),
+        )
     }
 }
 
