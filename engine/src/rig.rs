@@ -55,6 +55,11 @@ pub struct HandheldMount {
     /// drawing: a sensor that measures rotation cannot find it). The accelerometer moves with
     /// it, and a turn of the hand swings the camera about it.
     pub sensor_offset_mm: [f64; 3],
+    /// The magnetometer's hard- and soft-iron correction; `None` until calibrated (`arch3d
+    /// calibrate imu`): the readings are then used as they come.
+    pub magnetometer: Option<crate::attitude::magnetometer::MagnetometerCalibration>,
+    /// The accelerometer's scale and bias; `None` until calibrated (`arch3d calibrate imu`).
+    pub accelerometer: Option<crate::attitude::accelerometer::AccelerometerCalibration>,
 }
 
 impl Rig {
@@ -158,6 +163,11 @@ fn handheld_json(h: &HandheldMount) -> Value {
         "laser_plane": { "normal": h.laser_plane.normal, "offset_mm": h.laser_plane.offset_mm },
         "R_sensor_camera": h.r_sensor_camera.map(|q| rotation_rows(q.to_rotation_matrix().matrix())),
         "sensor_offset_mm": h.sensor_offset_mm,
+        "magnetometer": h.magnetometer.map(|m| json!({
+            "hard_iron_ut": m.hard_iron_ut,
+            "soft_iron": rotation_rows(&m.matrix()),
+        })),
+        "accelerometer": h.accelerometer.map(|a| json!({ "scale": a.scale, "bias": a.bias })),
     })
 }
 
@@ -208,6 +218,41 @@ fn read_handheld(f: Fields) -> Result<HandheldMount> {
         Some(_) => Some(read_rotation(&f, "R_sensor_camera")?),
     };
     let sensor_offset_mm = f.f64_array::<3>("sensor_offset_mm")?;
+    let magnetometer = match f.map.get("magnetometer") {
+        None | Some(Value::Null) => None,
+        Some(_) => {
+            let at = f.name("magnetometer");
+            let m = f.object("magnetometer", &at)?;
+            let hard_iron_ut = m.f64_array::<3>("hard_iron_ut")?;
+            let soft = read_rows(&m, "soft_iron")?;
+            if !((soft - soft.transpose()).norm() < 1e-6 * soft.norm() && soft.determinant() > 0.0)
+            {
+                return Err(m.error(
+                    "soft_iron",
+                    "a symmetric matrix with a positive determinant (what calibrate imu writes)",
+                ));
+            }
+            Some(crate::attitude::magnetometer::MagnetometerCalibration {
+                hard_iron_ut,
+                soft_iron_row_major: std::array::from_fn(|k| soft[(k / 3, k % 3)]),
+            })
+        }
+    };
+    let accelerometer = match f.map.get("accelerometer") {
+        None | Some(Value::Null) => None,
+        Some(_) => {
+            let at = f.name("accelerometer");
+            let a = f.object("accelerometer", &at)?;
+            let scale = a.f64_array::<3>("scale")?;
+            if !scale.iter().all(|s| *s > 0.5 && *s < 2.0) {
+                return Err(a.error("scale", "each axis's scale within 0.5..2"));
+            }
+            Some(crate::attitude::accelerometer::AccelerometerCalibration {
+                scale,
+                bias: a.f64_array::<3>("bias")?,
+            })
+        }
+    };
     Ok(HandheldMount {
         laser_plane: crate::handheld::LaserPlane {
             normal: normal.into(),
@@ -215,6 +260,8 @@ fn read_handheld(f: Fields) -> Result<HandheldMount> {
         },
         r_sensor_camera,
         sensor_offset_mm,
+        magnetometer,
+        accelerometer,
     })
 }
 
@@ -327,6 +374,14 @@ mod tests {
             laser_plane: plane,
             r_sensor_camera: Some(r),
             sensor_offset_mm: [0.0, 30.0, -10.0],
+            magnetometer: Some(crate::attitude::magnetometer::MagnetometerCalibration {
+                hard_iron_ut: [3.0, -4.0, 5.0],
+                soft_iron_row_major: [1.02, 0.01, 0.0, 0.01, 0.98, 0.02, 0.0, 0.02, 1.0],
+            }),
+            accelerometer: Some(crate::attitude::accelerometer::AccelerometerCalibration {
+                scale: [1.001, 0.998, 1.003],
+                bias: [0.002, -0.001, 0.0005],
+            }),
         });
         let text = serde_json::to_string(&rig.to_json()).unwrap();
         let back = Rig::from_json_text(Path::new("rig.json"), &text).unwrap();
@@ -335,6 +390,17 @@ mod tests {
         assert!((h.laser_plane.offset_mm - plane.offset_mm).abs() < 1e-12);
         assert!(h.r_sensor_camera.unwrap().angle_to(&r) < 1e-9);
         assert_eq!(h.sensor_offset_mm, [0.0, 30.0, -10.0]);
+        assert_eq!(h.magnetometer, rig.handheld.as_ref().unwrap().magnetometer);
+        assert_eq!(
+            h.accelerometer,
+            rig.handheld.as_ref().unwrap().accelerometer
+        );
+        let mut doc = rig.to_json();
+        doc["handheld"]["magnetometer"]["soft_iron"][0][1] = serde_json::json!(0.5);
+        let err = Rig::from_json_text(Path::new("hand.json"), &doc.to_string())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("handheld.magnetometer.soft_iron"), "{err}");
         let mut doc = rig.to_json();
         doc["handheld"]["laser_plane"]["normal"] = serde_json::json!([0.0, 2.0, 0.0]);
         let err = Rig::from_json_text(Path::new("hand.json"), &doc.to_string())

@@ -6,6 +6,8 @@
 
 use std::path::Path;
 
+use arch3d_engine::attitude::accelerometer::fit_accelerometer;
+use arch3d_engine::attitude::magnetometer::fit_magnetometer;
 use arch3d_engine::attitude::{AttitudeFilter, FilterParams, ImuLog};
 use arch3d_engine::handheld::motion::ImuMotion;
 use arch3d_engine::handheld::profile::extract_profiles;
@@ -17,6 +19,7 @@ use arch3d_engine::report::{trueness, TruenessOptions};
 use arch3d_engine::rig::Rig;
 use arch3d_engine::scan::Cancel;
 use arch3d_plugins::sim::arch::{generate, ArchParams, Jaw};
+use arch3d_plugins::sim::handheld::calib::{record_calib_imu, CalibConfig, CalibMotion};
 use arch3d_plugins::sim::handheld::imu::ImuErrors;
 use arch3d_plugins::sim::handheld::motion::REST_S;
 use arch3d_plugins::sim::handheld::{
@@ -42,17 +45,39 @@ fn ideal() -> ImuErrors {
     }
 }
 
+/// The log corrected by the magnetometer's and the accelerometer's calibrations fitted to the
+/// same scanner's calibration session (the same seed draws the same sensor): what `arch3d
+/// calibrate imu` puts in the rig and the pipeline applies.
+fn calibrated(config: &HandheldConfig, log: &ImuLog) -> ImuLog {
+    let mut session = CalibConfig::new(config.seed);
+    session.imu = ImuErrors {
+        disturbance_ut: 0.0,
+        ..config.imu
+    };
+    let rec = record_calib_imu(&session, &CalibMotion::new(&session));
+    let session_log = ImuLog {
+        samples: rec.samples,
+        gravity: 1.0,
+    };
+    let mag = fit_magnetometer(&session_log).expect("magnetometer fit");
+    let acc = fit_accelerometer(&session_log).expect("accelerometer fit");
+    acc.calibration.apply_log(&mag.calibration.apply_log(log))
+}
+
 /// RMS and worst orientation error over the motion (after the rest), degrees, and the
 /// samples the compass was left out for inside and outside the disturbance.
 fn attitude_over(config: &HandheldConfig, compass: bool) -> (f64, f64, usize, usize) {
     let arch = generate(&ArchParams::new(config.jaw, config.seed));
     let motion = hand_motion(&arch, config);
     let rec = record_imu(config, &motion);
-    let log = ImuLog {
-        samples: rec.samples.clone(),
-        gravity: 1.0,
-    };
-    let states = AttitudeFilter::run(FilterParams::default(), &log, compass);
+    let log = calibrated(
+        config,
+        &ImuLog {
+            samples: rec.samples.clone(),
+            gravity: 1.0,
+        },
+    );
+    let states = AttitudeFilter::run(FilterParams::calibrated_magnetometer(), &log, compass);
     let (mut sq, mut worst, mut n) = (0.0, 0.0f64, 0usize);
     let (mut inside, mut outside) = (0, 0);
     let [d0, d1] = rec.disturbance_s;
@@ -85,12 +110,13 @@ fn attitude_over_a_minute_of_hand_motion() {
     let (rms_ideal, _, _, _) = attitude_over(&perfect, true);
     let window = (config.imu.disturbance_window.1 - config.imu.disturbance_window.0) * 60.0;
     eprintln!(
-        "60 s of hand motion, the default MEMS errors: {rms:.3}° RMS (worst {worst:.3}°) with the magnetometer; without it {rms_gyro:.3}° (worst {worst_gyro:.3}°); an error-free IMU {rms_ideal:.3}°; compass left out for {inside} samples within the {window:.1} s disturbance, {outside} outside it"
+        "60 s of hand motion, the default MEMS errors: {rms:.3}° RMS (worst {worst:.3}°) with the magnetometer calibrated; without it {rms_gyro:.3}° (worst {worst_gyro:.3}°); an error-free IMU {rms_ideal:.3}°; compass left out for {inside} samples within the {window:.1} s disturbance, {outside} outside it"
     );
-    // Not yet the 0.3° (see the closing note): the magnetometer's residual 0.5 µT hard
-    // iron alone turns the heading by up to 1.4° (a 21 µT horizontal field), the gyro's 0.5 %
-    // scale error by 0.9° over each half-turn between passes. Asserted where it stands.
-    assert!(rms < 1.5 && rms_gyro < 1.5, "{rms} {rms_gyro}");
+    // The bar: 0.3° RMS with the magnetometer, the IMU calibrated as `calibrate imu`
+    // does it (0.203° here; the error-free IMU's 0.184° is the filter's own error on a hand's
+    // accelerations). Without the compass the heading drifts with the gyro's 0.5 % scale error
+    // over the half-turns between passes: stated, and held under 1.5°.
+    assert!(rms < 0.3 && rms_gyro < 1.5, "{rms} {rms_gyro}");
     // The error-free IMU measures the filter's own error on a hand's accelerations.
     assert!(rms_ideal < 0.3, "{rms_ideal}");
     // The disturbance is seen: most of its window is flagged (it ramps over a second).

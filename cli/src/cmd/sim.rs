@@ -41,6 +41,10 @@ pub(crate) enum SimCommand {
     /// A Tele-3D handheld scan: laser-line frames, the IMU log (x-io CSV), handheld.json and
     /// truth/.
     Handheld(super::sim_handheld::SimHandheldArgs),
+    /// The handheld scanner's calibration session: chessboard stations (board and laser-line
+    /// images), the IMU log with a tumble for the magnetometer, handheld_calib.json, rig.json
+    /// and truth/.
+    HandheldCalib(super::sim_handheld::SimHandheldCalibArgs),
 }
 
 /// Runs one simulator command.
@@ -53,6 +57,7 @@ pub(crate) fn run(command: SimCommand) -> Result<()> {
         SimCommand::RobotTips(a) => super::sim_robot::robot_tips(a),
         SimCommand::RobotFirmware(a) => super::sim_robot::robot_firmware(a),
         SimCommand::Handheld(a) => super::sim_handheld::sim_handheld(a),
+        SimCommand::HandheldCalib(a) => super::sim_handheld::sim_handheld_calib(a),
     }
 }
 

@@ -37,6 +37,15 @@ pub struct FilterParams {
     pub mag_norm_tolerance: f64,
     /// … or its dip this far from the undisturbed dip, radians.
     pub mag_dip_tolerance_rad: f64,
+    /// For a calibrated magnetometer (whose field direction is then known to a fraction of a
+    /// degree), the compass is trusted half as much when its heading is this far from the
+    /// estimate, rad …; `None` for a magnetometer of unknown calibration, whose heading errs by
+    /// degrees with the orientation and cannot be told from a disturbance this way.
+    pub mag_heading_scale_rad: Option<f64>,
+    /// … a scale that widens by this much a second while the compass is not trusted, rad/s …
+    pub mag_heading_growth_rad_s: f64,
+    /// … and the field is disturbed when the heading is this many scales from the estimate.
+    pub mag_heading_gate: f64,
     /// Seconds at the start over which the undisturbed field is learned (the sensor still).
     pub learn_s: f64,
     /// The sensor is at rest while its rate stays below this, rad/s …
@@ -59,7 +68,8 @@ impl Default for FilterParams {
     /// trusted within 15 % of gravity;
     /// the field within 10 % of its magnitude and 5° of its dip (Earth's field varies by less
     /// indoors away from metal; a magnet or a steel tool changes either by more); learned over
-    /// the first second.
+    /// the first second. The compass's heading is not checked against the gyro's (see
+    /// [`FilterParams::calibrated_magnetometer`]).
     fn default() -> Self {
         Self {
             kp_gravity: 0.3,
@@ -69,11 +79,28 @@ impl Default for FilterParams {
             acc_angle_scale_rad: 20f64.to_radians(),
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 5f64.to_radians(),
+            mag_heading_scale_rad: None,
+            mag_heading_growth_rad_s: 0.5f64.to_radians(),
+            mag_heading_gate: 3.0,
             learn_s: 1.0,
             rest_gyro_rad_s: 0.03,
             rest_acc_tolerance: 0.05,
             rest_s: 1.0,
             rest_bias_tau_s: 2.0,
+        }
+    }
+}
+
+impl FilterParams {
+    /// The defaults for a magnetometer calibrated for hard and soft iron (`arch3d calibrate
+    /// imu`): the compass's heading also checked against the gyro's, trusted half at 3° off,
+    /// the scale widening by 0.5°/s while it is not, refused beyond three scales. A disturbance
+    /// across the horizontal field (iron beside the sensor) changes the field's magnitude and
+    /// dip only to second order, but its heading to first.
+    pub fn calibrated_magnetometer() -> Self {
+        Self {
+            mag_heading_scale_rad: Some(3f64.to_radians()),
+            ..Self::default()
         }
     }
 }
@@ -107,6 +134,8 @@ pub struct AttitudeFilter {
     /// The rates summed since then, and how many.
     rest_sum: Vector3<f64>,
     rest_count: usize,
+    /// When the compass's heading last agreed with the estimate (weight at least a half), s.
+    heading_trusted_t: f64,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -138,6 +167,7 @@ impl AttitudeFilter {
             rest_since: None,
             rest_sum: Vector3::zeros(),
             rest_count: 0,
+            heading_trusted_t: 0.0,
         }
     }
 
@@ -174,6 +204,7 @@ impl AttitudeFilter {
             self.state = Some(s);
             self.last_t = sample.t_s;
             self.started_t = sample.t_s;
+            self.heading_trusted_t = sample.t_s;
             self.learn(&mag, &acc);
             return s;
         };
@@ -216,14 +247,30 @@ impl AttitudeFilter {
             }
             None => false,
         };
-        let compass_used = self.use_compass && !disturbed && norm > 0.0;
+        // The compass's heading against the estimate: a field turned by iron near the sensor
+        // may keep its magnitude and dip (a disturbance across the horizontal field changes
+        // both only to second order), but not its heading, which the gyro holds to a fraction
+        // of a degree over seconds.
+        let m_earth = q.transform_vector(&mag);
+        let h = (m_earth.x.powi(2) + m_earth.y.powi(2)).sqrt();
+        let innovation = m_earth.x.atan2(m_earth.y);
+        // The gyro's heading grows less certain while the compass is not trusted: the scale
+        // widens with the time since it last was, so a true drift is taken back in the end.
+        let scale = p.mag_heading_scale_rad.map(|base| {
+            base + p.mag_heading_growth_rad_s * (sample.t_s - self.heading_trusted_t).max(0.0)
+        });
+        let off_heading =
+            scale.is_some_and(|s| h > 1e-9 && innovation.abs() > p.mag_heading_gate * s);
+        let disturbed = disturbed || off_heading;
+        let compass_used = self.use_compass && !disturbed && norm > 0.0 && h > 1e-9;
         if compass_used {
-            let m_earth = q.transform_vector(&mag);
-            let h = (m_earth.x.powi(2) + m_earth.y.powi(2)).sqrt();
-            if h > 1e-9 {
-                let heading_error = Vector3::new(0.0, 0.0, m_earth.x / h);
-                correction += p.kp_heading * q.inverse_transform_vector(&heading_error);
+            // A Cauchy weight on the heading's innovation, as on the accelerometer's angle.
+            let weight = scale.map_or(1.0, |s| 1.0 / (1.0 + (innovation / s).powi(2)));
+            if weight >= 0.5 {
+                self.heading_trusted_t = sample.t_s;
             }
+            let heading_error = Vector3::new(0.0, 0.0, m_earth.x / h);
+            correction += weight * p.kp_heading * q.inverse_transform_vector(&heading_error);
         }
         let gyro = Vector3::from(sample.gyro_rad_s);
         let still = gyro.norm() < p.rest_gyro_rad_s

@@ -4,9 +4,11 @@
 //! only while it looks undisturbed. Logs are read from the BROAD benchmark's MAT files
 //! ([`broad`]) and x-io's CSV ([`xio`]); [`errors`] is BROAD's error metric.
 
+pub mod accelerometer;
 pub mod bench;
 pub mod broad;
 mod filter;
+pub mod magnetometer;
 pub mod mat;
 mod metric;
 pub mod xio;

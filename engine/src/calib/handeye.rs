@@ -57,11 +57,13 @@ fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
     r
 }
 
-/// The closed-form start from pose pairs (A_i, B_i).
-pub fn closed_form(
-    a: &[Isometry3<f64>],
-    b: &[Isometry3<f64>],
-) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
+/// The rotations of the closed-form start, `R_A R_X = R_Z R_B`, from the rotations of pose
+/// pairs (A_i, B_i): `(R_X, R_Z)`. Alone it is the rotation-only hand–eye of a sensor that
+/// measures orientation (Tele-3D's attitude sensor).
+pub fn closed_form_rotations(
+    a: &[UnitQuaternion<f64>],
+    b: &[UnitQuaternion<f64>],
+) -> Result<(Matrix3<f64>, Matrix3<f64>)> {
     if a.len() != b.len() || a.len() < 3 {
         return Err(Error::solve(format!(
             "hand–eye needs at least 3 pose pairs, given {} and {}",
@@ -73,8 +75,8 @@ pub fn closed_form(
     let n = a.len();
     let mut k = DMatrix::<f64>::zeros(9 * n, 18);
     for i in 0..n {
-        let ra = a[i].rotation.to_rotation_matrix().into_inner();
-        let rb = b[i].rotation.to_rotation_matrix().into_inner();
+        let ra = a[i].to_rotation_matrix().into_inner();
+        let rb = b[i].to_rotation_matrix().into_inner();
         for bc in 0..3 {
             for br in 0..3 {
                 for r in 0..3 {
@@ -97,7 +99,17 @@ pub fn closed_form(
     let mz = Matrix3::from_column_slice(&v.as_slice()[9..18]);
     // The null vector has an arbitrary scale and sign: fix them so that R_X is a rotation.
     let s = mx.determinant().signum() / mx.determinant().abs().cbrt();
-    let (rx, rz) = (nearest_rotation(&(mx * s)), nearest_rotation(&(mz * s)));
+    Ok((nearest_rotation(&(mx * s)), nearest_rotation(&(mz * s))))
+}
+
+/// The closed-form start from pose pairs (A_i, B_i).
+pub fn closed_form(
+    a: &[Isometry3<f64>],
+    b: &[Isometry3<f64>],
+) -> Result<(Isometry3<f64>, Isometry3<f64>)> {
+    let rotations = |poses: &[Isometry3<f64>]| poses.iter().map(|p| p.rotation).collect::<Vec<_>>();
+    let (rx, rz) = closed_form_rotations(&rotations(a), &rotations(b))?;
+    let n = a.len();
     // R_A t_X − t_Z = R_Z t_B − t_A.
     let mut m = DMatrix::<f64>::zeros(3 * n, 6);
     let mut rhs = nalgebra::DVector::zeros(3 * n);

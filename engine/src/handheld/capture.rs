@@ -77,16 +77,7 @@ impl HandheldCapture {
         if manifest.frames.is_empty() {
             return Err(Error::invalid(&path, "frames", "no frames"));
         }
-        let imu_path = dir.join(&manifest.imu_log);
-        let imu = attitude::xio::read_log(&imu_path)?;
-        if imu.samples.len() < 2 {
-            return Err(Error::invalid(
-                &imu_path,
-                "samples",
-                "fewer than two samples",
-            ));
-        }
-        let (t0, t1) = (imu.samples[0].t_s, imu.samples[imu.samples.len() - 1].t_s);
+        let (imu, (t0, t1)) = open_imu_log(&dir.join(&manifest.imu_log))?;
         let mut frame_paths = Vec::with_capacity(manifest.frames.len());
         let mut last = f64::NEG_INFINITY;
         for (k, f) in manifest.frames.iter().enumerate() {
@@ -127,4 +118,14 @@ impl HandheldCapture {
             axis,
         })
     }
+}
+
+/// Reads an x-io IMU log (its clock checked by [`attitude::xio::read_log`]) and its time span.
+pub(crate) fn open_imu_log(path: &Path) -> Result<(ImuLog, (f64, f64))> {
+    let imu = attitude::xio::read_log(path)?;
+    if imu.samples.len() < 2 {
+        return Err(Error::invalid(path, "samples", "fewer than two samples"));
+    }
+    let span = (imu.samples[0].t_s, imu.samples[imu.samples.len() - 1].t_s);
+    Ok((imu, span))
 }

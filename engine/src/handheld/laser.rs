@@ -81,6 +81,19 @@ impl LaserPlane {
         }
     }
 
+    /// The same plane with its normal turned away from the camera centre (offset ≥ 0): a
+    /// plane's normal has two signs, and fits and truths are compared in this form.
+    pub fn canonical(&self) -> Self {
+        if self.offset_mm < 0.0 {
+            Self {
+                normal: (-self.n()).into(),
+                offset_mm: -self.offset_mm,
+            }
+        } else {
+            *self
+        }
+    }
+
     /// Angle between two planes' normals, radians.
     pub fn angle_to(&self, other: &LaserPlane) -> f64 {
         self.n().dot(&other.n()).clamp(-1.0, 1.0).acos()

@@ -2,8 +2,11 @@
 //! plane on one rigid body with an attitude sensor. [`LaserPlane`] is its triangulation (Eq. 1)
 //! and the laser's frame (Eq. 6).
 
+pub mod calib_capture;
 pub mod capture;
+pub mod imu_calib;
 mod laser;
+pub mod laser_calib;
 pub mod motion;
 pub mod pipeline;
 pub mod profile;

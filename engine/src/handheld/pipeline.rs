@@ -29,8 +29,9 @@ use crate::{formats, Error, Result};
 pub struct HandheldOptions {
     /// The line kernel's limits.
     pub line: LineLimits,
-    /// The attitude filter.
-    pub filter: FilterParams,
+    /// The attitude filter; `None`: [`FilterParams::calibrated_magnetometer`] when the rig
+    /// carries the magnetometer's calibration, else the defaults.
+    pub filter: Option<FilterParams>,
     /// Whether the filter uses the magnetometer.
     pub use_compass: bool,
     /// Strips and their registration (`rotation_prior_deg: None` registers without the
@@ -45,7 +46,7 @@ impl Default for HandheldOptions {
     fn default() -> Self {
         Self {
             line: LineLimits::default(),
-            filter: FilterParams::default(),
+            filter: None,
             use_compass: true,
             strips: StripOptions::default(),
             fuse: FuseOptions::default(),
@@ -222,17 +223,31 @@ pub fn reconstruct_handheld(
 
     let started = Instant::now();
     // Without the attitude prior the strips turn with the gyro alone (no gravity, no compass).
+    let chosen = options.filter.unwrap_or_else(|| match mount.magnetometer {
+        Some(_) => FilterParams::calibrated_magnetometer(),
+        None => FilterParams::default(),
+    });
     let filter = if options.strips.rotation_prior_deg.is_some() {
-        options.filter
+        chosen
     } else {
         FilterParams {
             kp_gravity: 0.0,
             kp_heading: 0.0,
             ki: 0.0,
-            ..options.filter
+            ..chosen
         }
     };
-    let motion = ImuMotion::new(&capture.imu, filter, options.use_compass);
+    // The magnetometer's hard and soft iron and the accelerometer's scale and bias taken out
+    // before the filter sees them.
+    let imu = match &mount.magnetometer {
+        Some(m) => m.apply_log(&capture.imu),
+        None => capture.imu.clone(),
+    };
+    let imu = match &mount.accelerometer {
+        Some(a) => a.apply_log(&imu),
+        None => imu,
+    };
+    let motion = ImuMotion::new(&imu, filter, options.use_compass);
     let threads = compute.host_threads();
     let mut strips = build_strips(
         &profiles,

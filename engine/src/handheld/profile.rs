@@ -26,8 +26,8 @@ pub struct Profile {
     pub points: Vec<[f32; 4]>,
 }
 
-/// The frame's pixels as 0..1.
-fn intensities(path: &Path, model: &PinholeModel) -> Result<Vec<f32>> {
+/// The frame's pixels as 0..1, refused unless the camera's size.
+pub(crate) fn intensities(path: &Path, model: &PinholeModel) -> Result<Vec<f32>> {
     let image = read_png(path)?;
     if (image.width, image.height) != (model.width, model.height) {
         return Err(Error::invalid(

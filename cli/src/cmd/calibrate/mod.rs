@@ -1,5 +1,6 @@
-//! `arch3d calibrate camera|stereo|handeye|projector|stage`.
+//! `arch3d calibrate camera|stereo|handeye|projector|stage|laser|imu`.
 
+mod handheld;
 mod projector;
 mod stage;
 
@@ -26,6 +27,12 @@ pub(crate) enum CalibrateCommand {
     /// The slider stage (axes, mm per step, squareness, pitch, T_head_scanner) from views of
     /// the chessboard with identification marks at a grid of stage positions.
     Stage(stage::CalibrateStageArgs),
+    /// The handheld scanner's laser plane (Eq. 1, Eq. 6's C_T_L) from the chessboard stations
+    /// of a calibration session (arch3d-handheld-calib/1).
+    Laser(handheld::CalibrateLaserArgs),
+    /// The handheld scanner's attitude sensor from the same session: the magnetometer's hard
+    /// and soft iron, and R_T_C by Eq. 5's rotation-only hand–eye.
+    Imu(handheld::CalibrateImuArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -357,5 +364,7 @@ pub(crate) fn run(command: CalibrateCommand) -> Result<()> {
         CalibrateCommand::Stereo(a) => calibrate_stereo(a),
         CalibrateCommand::Projector(c) => projector::run(c),
         CalibrateCommand::Stage(a) => stage::calibrate(a),
+        CalibrateCommand::Laser(a) => handheld::calibrate_laser(a),
+        CalibrateCommand::Imu(a) => handheld::calibrate_imu_cmd(a),
     }
 }

@@ -48,10 +48,9 @@ impl Default for ImuErrors {
     /// A consumer MEMS part (BMI270 / LIS3MDL class): gyro 0.007 °/s/√Hz, bias up to 0.3 °/s
     /// walking 0.002 °/s/√s, 0.5 % scale; accelerometer 160 µg/√Hz, 2 mg bias (what is left
     /// after a six-position calibration; raw parts have ten times more), 0.5 % scale;
-    /// magnetometer 0.15 µT noise, 0.5 µT hard iron and 0.5 % soft iron (what a hard- and
-    /// soft-iron calibration leaves; raw parts have ten times more, and arch3d does not yet fit
-    /// them: see the closing note of session 15); a 25 µT disturbance over 6 % of the
-    /// recording.
+    /// magnetometer 0.15 µT noise, 8 µT hard iron and 4 % soft iron (a raw part on a body with
+    /// a battery and screws: `arch3d calibrate imu` fits them); a 25 µT disturbance over 6 % of
+    /// the recording.
     fn default() -> Self {
         Self {
             gyro_noise: 0.007f64.to_radians(),
@@ -62,8 +61,8 @@ impl Default for ImuErrors {
             acc_bias: 0.002 * G,
             acc_scale: 0.005,
             mag_noise_ut: 0.15,
-            hard_iron_ut: 0.5,
-            soft_iron: 0.005,
+            hard_iron_ut: 8.0,
+            soft_iron: 0.04,
             disturbance_ut: 25.0,
             disturbance_window: (0.55, 0.61),
         }
@@ -127,6 +126,11 @@ impl ImuModel {
     /// The hard-iron offset and soft-iron matrix drawn (what `calibrate imu` should find).
     pub fn magnetometer_errors(&self) -> (Vector3<f64>, Matrix3<f64>) {
         (self.hard_iron, self.soft_iron)
+    }
+
+    /// The accelerometer's per-axis scale error and bias (m/s²).
+    pub fn accelerometer_errors(&self) -> (Vector3<f64>, Vector3<f64>) {
+        (self.acc_scale, self.acc_bias)
     }
 
     /// The gyro bias now, rad/s.

@@ -3,12 +3,15 @@
 //! the engine reads (`handheld.json`, `arch3d-handheld/1`; 8-bit PNG frames; the IMU log as
 //! x-io CSV) and the truth beside it (`truth/handheld_truth.json`, `truth/rig.json`).
 
+pub mod calib;
 pub mod imu;
 pub mod motion;
 pub mod render;
 
 use std::path::Path;
 
+use arch3d_engine::attitude::accelerometer::AccelerometerCalibration;
+use arch3d_engine::attitude::magnetometer::MagnetometerCalibration;
 use arch3d_engine::camera::PinholeModel;
 use arch3d_engine::formats::{self, PoseRowMajor, Versioned};
 use arch3d_engine::handheld::{HandheldFrame, HandheldManifest, LaserPlane};
@@ -125,7 +128,33 @@ pub fn true_rig(config: &HandheldConfig) -> Rig {
             laser_plane: config.optics.plane(config.working_distance_mm),
             r_sensor_camera: Some(r_camera_sensor.inverse()),
             sensor_offset_mm: offset.coords.into(),
+            magnetometer: Some(true_magnetometer_correction(config)),
+            accelerometer: Some(accelerometer_correction(&ImuModel::new(
+                config.imu,
+                config.seed,
+            ))),
         }),
+    }
+}
+
+/// The exact inverse of the sensor's drawn hard and soft iron (its soft iron is symmetric):
+/// what a perfect `calibrate imu` would find.
+pub fn true_magnetometer_correction(config: &HandheldConfig) -> MagnetometerCalibration {
+    let (hard, soft) = ImuModel::new(config.imu, config.seed).magnetometer_errors();
+    let inverse = soft.try_inverse().unwrap_or_else(Matrix3::identity);
+    MagnetometerCalibration {
+        hard_iron_ut: hard.into(),
+        soft_iron_row_major: std::array::from_fn(|k| inverse[(k / 3, k % 3)]),
+    }
+}
+
+/// The exact inverse of the accelerometer's drawn scale and bias, for readings in g.
+pub fn accelerometer_correction(sensor: &ImuModel) -> AccelerometerCalibration {
+    let (scale_error, bias) = sensor.accelerometer_errors();
+    let scale = scale_error.map(|e| 1.0 / (1.0 + e));
+    AccelerometerCalibration {
+        scale: scale.into(),
+        bias: (bias.component_mul(&scale) / G).into(),
     }
 }
 
@@ -188,25 +217,43 @@ pub struct ImuRecording {
 
 /// The IMU's samples over `motion`, sample by sample (its bias walks in order).
 pub fn record_imu(config: &HandheldConfig, motion: &HandMotion) -> ImuRecording {
-    let (r_camera_sensor, lever) = imu_mount();
-    let r_ew = r_earth_world();
-    let mut sensor = ImuModel::new(config.imu, config.seed);
-    let dt = 1.0 / config.imu_hz;
-    let count = (config.seconds * config.imu_hz).floor() as usize + 1;
     let (d0, d1) = config.imu.disturbance_window;
-    let window = [d0 * config.seconds, d1 * config.seconds];
+    let sensor = ImuModel::new(config.imu, config.seed);
+    record_imu_along(
+        &|t| motion.t_world_camera(t),
+        (config.seconds, config.imu_hz),
+        sensor,
+        &r_earth_world(),
+        [d0 * config.seconds, d1 * config.seconds],
+    )
+}
+
+/// The samples of `sensor` (on the scanner's mount, [`imu_mount`]) over `seconds` at `imu_hz`
+/// of the camera's motion `t_world_camera`, the world turned into Earth's frame by
+/// `r_earth_world`, its field disturbed over `window` (s; it rises and falls over a second at
+/// each end).
+pub fn record_imu_along(
+    t_world_camera: &dyn Fn(f64) -> Isometry3<f64>,
+    (seconds, imu_hz): (f64, f64),
+    mut sensor: ImuModel,
+    r_earth_world: &UnitQuaternion<f64>,
+    window: [f64; 2],
+) -> ImuRecording {
+    let (r_camera_sensor, lever) = imu_mount();
+    let dt = 1.0 / imu_hz;
+    let count = (seconds * imu_hz).floor() as usize + 1;
     let gyro_bias_start = sensor.gyro_bias();
     let mut samples = Vec::with_capacity(count);
     let mut truth = Vec::with_capacity(count);
     for k in 0..count {
         let t = k as f64 * dt;
-        let (omega_camera, acc_world_mm) = motion.derivatives(t, dt, 1e-4, &lever);
-        let r_world_camera = motion.t_world_camera(t).rotation;
-        let r_earth_sensor = r_ew * r_world_camera * r_camera_sensor;
+        let (omega_camera, acc_world_mm) =
+            motion::derivatives_of(t_world_camera, t, dt, 1e-4, &lever);
+        let r_world_camera = t_world_camera(t).rotation;
+        let r_earth_sensor = r_earth_world * r_world_camera * r_camera_sensor;
         let omega_sensor = r_camera_sensor.inverse() * omega_camera;
-        let acc_earth = r_ew * (acc_world_mm / 1000.0) + Vector3::z() * G;
+        let acc_earth = r_earth_world * (acc_world_mm / 1000.0) + Vector3::z() * G;
         let force_sensor = r_earth_sensor.inverse() * acc_earth;
-        // The disturbance rises and falls over a second at each end of its window.
         let rise = ((t - window[0]).min(window[1] - t)).clamp(0.0, 1.0);
         samples.push(sensor.sample(t, dt, &omega_sensor, &force_sensor, &r_earth_sensor, rise));
         truth.push(r_earth_sensor);

@@ -258,10 +258,8 @@ impl HandMotion {
         Isometry3::from_parts(Translation3::from(position.coords), attitude)
     }
 
-    /// The camera's mean angular rate in its own axes over the `dt` s before `t` (rad/s: a
-    /// MEMS gyro's output is its rate filtered over the sample), and the acceleration in the
-    /// arch frame (mm/s²) of the point `lever_mm` (camera frame) rigidly carried with it at
-    /// `t`, by central differences over `h` s.
+    /// The camera's mean angular rate and a carried point's acceleration at `t`: see
+    /// [`derivatives_of`].
     pub fn derivatives(
         &self,
         t: f64,
@@ -269,19 +267,33 @@ impl HandMotion {
         h: f64,
         lever_mm: &Point3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let (a, b, c) = (
-            self.t_world_camera(t - h),
-            self.t_world_camera(t),
-            self.t_world_camera(t + h),
-        );
-        let before = self.t_world_camera(t - dt);
-        let omega_camera = (before.rotation.inverse() * b.rotation).scaled_axis() / dt;
-        let acc =
-            ((c * lever_mm).coords - 2.0 * (b * lever_mm).coords + (a * lever_mm).coords) / (h * h);
-        (omega_camera, acc)
+        derivatives_of(&|t| self.t_world_camera(t), t, dt, h, lever_mm)
     }
 
     fn centroid(&self) -> Vector3<f64> {
         self.path.iter().map(|p| p.coords).sum::<Vector3<f64>>() / self.path.len() as f64
     }
+}
+
+/// The camera's mean angular rate in its own axes over the `dt` s before `t` (rad/s: a MEMS
+/// gyro's output is its rate filtered over the sample), and the acceleration in the world frame
+/// (mm/s²) of the point `lever_mm` (camera frame) rigidly carried with it at `t`, by central
+/// differences over `h` s, of the motion `t_world_camera`.
+pub fn derivatives_of(
+    t_world_camera: &dyn Fn(f64) -> Isometry3<f64>,
+    t: f64,
+    dt: f64,
+    h: f64,
+    lever_mm: &Point3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let (a, b, c) = (
+        t_world_camera(t - h),
+        t_world_camera(t),
+        t_world_camera(t + h),
+    );
+    let before = t_world_camera(t - dt);
+    let omega_camera = (before.rotation.inverse() * b.rotation).scaled_axis() / dt;
+    let acc =
+        ((c * lever_mm).coords - 2.0 * (b * lever_mm).coords + (a * lever_mm).coords) / (h * h);
+    (omega_camera, acc)
 }

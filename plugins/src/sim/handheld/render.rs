@@ -197,12 +197,18 @@ pub fn render_frame(
             }
         }
     }
-    let mut pixels = vec![0u8; w * h];
-    for (p, l) in pixels.iter_mut().zip(&light) {
-        let mean = f64::from(*l) * optics.full_well_e;
-        let (n1, n2) = rng.normal_pair();
-        let e = mean + mean.max(0.0).sqrt() * n1 + optics.read_noise_e * n2;
-        *p = (e / optics.full_well_e * 255.0).round().clamp(0.0, 255.0) as u8;
-    }
-    (pixels, truth)
+    (expose(&light, optics, &mut rng), truth)
+}
+
+/// The sensor's reading of `light` (shares of full well): shot and read noise, 8 bits.
+pub(crate) fn expose(light: &[f32], optics: &LaserOptics, rng: &mut Rng) -> Vec<u8> {
+    light
+        .iter()
+        .map(|l| {
+            let mean = f64::from(*l) * optics.full_well_e;
+            let (n1, n2) = rng.normal_pair();
+            let e = mean + mean.max(0.0).sqrt() * n1 + optics.read_noise_e * n2;
+            (e / optics.full_well_e * 255.0).round().clamp(0.0, 255.0) as u8
+        })
+        .collect()
 }
