@@ -456,8 +456,14 @@ pub fn evaluate(
             strips_true += 1;
         }
     }
-    // Attitude: camera rotations by the IMU against the truth, one constant rotation apart.
-    let r_world_earth = to_world.rotation;
+    // Attitude: camera rotations by the IMU against the truth, through the true Earth-to-arch
+    // rotation (the filter's Earth is ENU with magnetic north, as the simulator's).
+    let r_world_earth = truth
+        .r_earth_world
+        .to_isometry()
+        .map_err(|e| Error::invalid(dir.join("truth/handheld_truth.json"), "R_earth_world", e))?
+        .rotation
+        .inverse();
     let mut sq = 0.0;
     for p in &result.profiles {
         let est = r_world_earth * result.motion.orientation(p.t_s) * r_sensor_camera;
