@@ -216,4 +216,33 @@ mod tests {
         assert!((Vector3::from(c.scale) - scale).norm() < 1e-7, "{c:?}");
         assert!((Vector3::from(c.bias) - bias).norm() < 1e-7, "{c:?}");
     }
+
+    #[test]
+    fn rests_that_all_face_one_way_are_refused() {
+        // Twelve rests a few degrees apart, all with z up: the x and y biases cannot be told.
+        let mut samples = Vec::new();
+        let mut t = 0.0;
+        for k in 0..12 {
+            let a = 0.05 * k as f64;
+            let up = Vector3::new(0.05 * a.cos(), 0.05 * a.sin(), 1.0).normalize();
+            for (still, n) in [(true, 100), (false, 20)] {
+                for _ in 0..n {
+                    samples.push(ImuSample {
+                        t_s: t,
+                        gyro_rad_s: if still { [0.0; 3] } else { [1.0, 0.0, 0.0] },
+                        acc: up.into(),
+                        mag_ut: [0.0, 20.0, -40.0],
+                    });
+                    t += 0.01;
+                }
+            }
+        }
+        let err = fit_accelerometer(&ImuLog {
+            samples,
+            gravity: 1.0,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("face too few ways"), "{err}");
+    }
 }

@@ -178,18 +178,20 @@ impl HandheldCalibCapture {
 }
 
 impl HandheldCalibCapture {
-    /// Every station's board corners (found in its board image) and laser line centres (the
-    /// line kernel's CPU mirror on its line image; the line runs along the image's x), on
-    /// `threads` threads. Refuses a board image where the board is not found.
-    pub fn laser_views(
+    /// The IMU log's path.
+    pub fn imu_path(&self) -> PathBuf {
+        self.path.with_file_name(&self.manifest.imu_log)
+    }
+
+    /// Every station's board corners, found in its board image (checked to be `model`'s
+    /// size), on `threads` threads. Refuses a board image where the board is not found.
+    pub fn board_corners(
         &self,
         model: &PinholeModel,
-        limits: &LineLimits,
         threads: usize,
-    ) -> Result<Vec<LaserView>> {
-        let views = arch3d_kernels::par::map(&self.images, threads, |(board_path, line_path)| {
+    ) -> Result<Vec<Vec<Point2<f64>>>> {
+        let found = arch3d_kernels::par::map(&self.images, threads, |(board_path, _)| {
             let img = crate::image::read_image(board_path)?;
-            let gray = gray_u8(&img, board_path)?;
             if (img.width, img.height) != (model.width, model.height) {
                 return Err(Error::invalid(
                     board_path,
@@ -200,7 +202,8 @@ impl HandheldCalibCapture {
                     ),
                 ));
             }
-            let corners = find_chessboard(&gray, &self.board).ok_or_else(|| {
+            let gray = gray_u8(&img, board_path)?;
+            find_chessboard(&gray, &self.board).ok_or_else(|| {
                 Error::invalid(
                     board_path,
                     "chessboard",
@@ -209,26 +212,50 @@ impl HandheldCalibCapture {
                         self.board.cols, self.board.rows
                     ),
                 )
-            })?;
-            let pixels = intensities(line_path, model)?;
-            let image = LineImage {
-                width: model.width,
-                height: model.height,
-                pixels: &pixels,
-                axis: ScanAxis::Columns,
-            };
-            let line = laser_line_cpu(&image, limits, 1)
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| c[0] >= 0.0)
-                .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
-                .collect();
-            Ok(LaserView {
-                name: line_path.display().to_string(),
-                corners,
-                line,
             })
         });
-        views.into_iter().collect()
+        found.into_iter().collect()
+    }
+
+    /// Every station's board corners and laser line centres (the line kernel's CPU mirror on
+    /// its line image; the line runs along the image's x), on `threads` threads.
+    pub fn laser_views(
+        &self,
+        model: &PinholeModel,
+        limits: &LineLimits,
+        threads: usize,
+    ) -> Result<Vec<LaserView>> {
+        let corners = self.board_corners(model, threads)?;
+        let lines = arch3d_kernels::par::map(
+            &self.images,
+            threads,
+            |(_, line_path)| -> Result<Vec<Point2<f64>>> {
+                let pixels = intensities(line_path, model)?;
+                let image = LineImage {
+                    width: model.width,
+                    height: model.height,
+                    pixels: &pixels,
+                    axis: ScanAxis::Columns,
+                };
+                Ok(laser_line_cpu(&image, limits, 1)
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| c[0] >= 0.0)
+                    .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
+                    .collect::<Vec<_>>())
+            },
+        );
+        corners
+            .into_iter()
+            .zip(lines)
+            .zip(&self.images)
+            .map(|((corners, line), (_, line_path))| {
+                Ok(LaserView {
+                    name: line_path.display().to_string(),
+                    corners,
+                    line: line?,
+                })
+            })
+            .collect()
     }
 }

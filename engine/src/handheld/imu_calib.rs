@@ -114,33 +114,15 @@ pub fn calibrate_imu(
     model: &PinholeModel,
     threads: usize,
 ) -> Result<ImuCalibration> {
-    let magnetometer = fit_magnetometer(&capture.imu).map_err(|e| {
-        Error::invalid(
-            &capture.path.with_file_name(&capture.manifest.imu_log),
-            "magnetometer",
-            e.to_string(),
-        )
-    })?;
-    let imu_path = capture.path.with_file_name(&capture.manifest.imu_log);
+    let imu_path = capture.imu_path();
+    let magnetometer = fit_magnetometer(&capture.imu)
+        .map_err(|e| Error::invalid(&imu_path, "magnetometer", e.to_string()))?;
     let accelerometer = fit_accelerometer(&capture.imu)
         .map_err(|e| Error::invalid(&imu_path, "accelerometer", e.to_string()))?;
     let log = accelerometer
         .calibration
         .apply_log(&magnetometer.calibration.apply_log(&capture.imu));
-    let corners = arch3d_kernels::par::map(&capture.images, threads, |(board_path, _)| {
-        let img = crate::image::read_image(board_path)?;
-        let gray = crate::calib::detect::gray_u8(&img, board_path)?;
-        crate::calib::detect::find_chessboard(&gray, &capture.board).ok_or_else(|| {
-            Error::invalid(
-                board_path,
-                "chessboard",
-                format!(
-                    "no {}x{} chessboard found",
-                    capture.board.cols, capture.board.rows
-                ),
-            )
-        })
-    });
+    let corners = capture.board_corners(model, threads)?;
     let mut r_camera_world = Vec::with_capacity(corners.len());
     let mut r_sensor_earth = Vec::with_capacity(corners.len());
     for ((found, (board_path, _)), station) in corners
@@ -148,7 +130,7 @@ pub fn calibrate_imu(
         .zip(&capture.images)
         .zip(&capture.manifest.stations)
     {
-        let (t_cam_board, _) = board_pose(model, &capture.board, &found?)
+        let (t_cam_board, _) = board_pose(model, &capture.board, &found)
             .map_err(|e| Error::invalid(board_path, "board pose", e.to_string()))?;
         r_camera_world.push(t_cam_board.rotation);
         let r_earth_sensor = still_orientation(&log, station.t_s).ok_or_else(|| {

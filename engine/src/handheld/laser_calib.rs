@@ -246,7 +246,7 @@ pub fn calibrate_laser_plane(
         );
         if on_print.len() < options.min_samples {
             return Err(Error::invalid(Path::new(&view.name), "laser line", format!(
-                "the line never crosses the board ({} of {} line samples on its white squares, at least {} needed): aim the line across the board or leave this view out",
+                "the line never crosses the board ({} of {} line samples on its print, at least {} needed): aim the line across the board or leave this view out",
                 on_print.len(),
                 view.line.len(),
                 options.min_samples
