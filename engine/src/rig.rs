@@ -199,6 +199,54 @@ fn read_rotation(f: &Fields, key: &str) -> Result<UnitQuaternion<f64>> {
     Ok(pose.rotation)
 }
 
+/// `read(f, key)`, or `None` where `key` is absent or `null` (a calibration not yet made).
+fn optional<T>(
+    f: &Fields,
+    key: &str,
+    read: impl FnOnce(&Fields, &str) -> Result<T>,
+) -> Result<Option<T>> {
+    match f.map.get(key) {
+        None | Some(Value::Null) => Ok(None),
+        Some(_) => read(f, key).map(Some),
+    }
+}
+
+fn read_magnetometer(
+    f: &Fields,
+    key: &str,
+) -> Result<crate::attitude::magnetometer::MagnetometerCalibration> {
+    let at = f.name(key);
+    let m = f.object(key, &at)?;
+    let hard_iron_ut = m.f64_array::<3>("hard_iron_ut")?;
+    let soft = read_rows(&m, "soft_iron")?;
+    if !((soft - soft.transpose()).norm() < 1e-6 * soft.norm() && soft.determinant() > 0.0) {
+        return Err(m.error(
+            "soft_iron",
+            "a symmetric matrix with a positive determinant (what calibrate imu writes)",
+        ));
+    }
+    Ok(crate::attitude::magnetometer::MagnetometerCalibration {
+        hard_iron_ut,
+        soft_iron_row_major: std::array::from_fn(|k| soft[(k / 3, k % 3)]),
+    })
+}
+
+fn read_accelerometer(
+    f: &Fields,
+    key: &str,
+) -> Result<crate::attitude::accelerometer::AccelerometerCalibration> {
+    let at = f.name(key);
+    let a = f.object(key, &at)?;
+    let scale = a.f64_array::<3>("scale")?;
+    if !scale.iter().all(|s| *s > 0.5 && *s < 2.0) {
+        return Err(a.error("scale", "each axis's scale within 0.5..2"));
+    }
+    Ok(crate::attitude::accelerometer::AccelerometerCalibration {
+        scale,
+        bias: a.f64_array::<3>("bias")?,
+    })
+}
+
 fn read_handheld(f: Fields) -> Result<HandheldMount> {
     let plane_at = f.name("laser_plane");
     let p = f.object("laser_plane", &plane_at)?;
@@ -213,46 +261,10 @@ fn read_handheld(f: Fields) -> Result<HandheldMount> {
     if !offset_mm.is_finite() {
         return Err(p.error("offset_mm", "not a finite number"));
     }
-    let r_sensor_camera = match f.map.get("R_sensor_camera") {
-        None | Some(Value::Null) => None,
-        Some(_) => Some(read_rotation(&f, "R_sensor_camera")?),
-    };
+    let r_sensor_camera = optional(&f, "R_sensor_camera", read_rotation)?;
     let sensor_offset_mm = f.f64_array::<3>("sensor_offset_mm")?;
-    let magnetometer = match f.map.get("magnetometer") {
-        None | Some(Value::Null) => None,
-        Some(_) => {
-            let at = f.name("magnetometer");
-            let m = f.object("magnetometer", &at)?;
-            let hard_iron_ut = m.f64_array::<3>("hard_iron_ut")?;
-            let soft = read_rows(&m, "soft_iron")?;
-            if !((soft - soft.transpose()).norm() < 1e-6 * soft.norm() && soft.determinant() > 0.0)
-            {
-                return Err(m.error(
-                    "soft_iron",
-                    "a symmetric matrix with a positive determinant (what calibrate imu writes)",
-                ));
-            }
-            Some(crate::attitude::magnetometer::MagnetometerCalibration {
-                hard_iron_ut,
-                soft_iron_row_major: std::array::from_fn(|k| soft[(k / 3, k % 3)]),
-            })
-        }
-    };
-    let accelerometer = match f.map.get("accelerometer") {
-        None | Some(Value::Null) => None,
-        Some(_) => {
-            let at = f.name("accelerometer");
-            let a = f.object("accelerometer", &at)?;
-            let scale = a.f64_array::<3>("scale")?;
-            if !scale.iter().all(|s| *s > 0.5 && *s < 2.0) {
-                return Err(a.error("scale", "each axis's scale within 0.5..2"));
-            }
-            Some(crate::attitude::accelerometer::AccelerometerCalibration {
-                scale,
-                bias: a.f64_array::<3>("bias")?,
-            })
-        }
-    };
+    let magnetometer = optional(&f, "magnetometer", read_magnetometer)?;
+    let accelerometer = optional(&f, "accelerometer", read_accelerometer)?;
     Ok(HandheldMount {
         laser_plane: crate::handheld::LaserPlane {
             normal: normal.into(),

@@ -5,11 +5,11 @@
 //! fitted with the LM to the rests' means. The rests must face many ways: a bias along an axis
 //! is seen only from rests that turn that axis up and down.
 
-use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::ImuLog;
-use crate::solve::{levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions};
+use crate::solve::{levenberg_marquardt, LmOptions, NumericProblem};
 use crate::{Error, Result};
 
 /// An accelerometer's correction: `corrected = scale ∘ reading − bias`, in the log's unit.
@@ -95,33 +95,14 @@ fn rests(log: &ImuLog) -> Vec<Vector3<f64>> {
     out
 }
 
-struct Gravity<'a> {
-    rests: &'a [Vector3<f64>],
-    gravity: f64,
-}
-
-impl Gravity<'_> {
-    fn residuals(&self, x: &[f64], r: &mut [f64]) {
-        let (scale, bias) = (
-            Vector3::new(x[0], x[1], x[2]),
-            Vector3::new(x[3], x[4], x[5]),
-        );
-        for (ri, a) in r.iter_mut().zip(self.rests) {
-            *ri = (a.component_mul(&scale) - bias).norm() - self.gravity;
-        }
-    }
-}
-
-impl LeastSquares for Gravity<'_> {
-    fn parameter_count(&self) -> usize {
-        6
-    }
-    fn residual_count(&self) -> usize {
-        self.rests.len()
-    }
-    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
-        self.residuals(x, r);
-        numeric_jacobian(&|x, r| self.residuals(x, r), x, 1e-8, jac);
+/// Each rest's corrected magnitude less gravity, for the correction `x` (scale, then bias).
+fn gravity_residuals(rests: &[Vector3<f64>], gravity: f64, x: &[f64], r: &mut [f64]) {
+    let (scale, bias) = (
+        Vector3::new(x[0], x[1], x[2]),
+        Vector3::new(x[3], x[4], x[5]),
+    );
+    for (ri, a) in r.iter_mut().zip(rests) {
+        *ri = (a.component_mul(&scale) - bias).norm() - gravity;
     }
 }
 
@@ -135,31 +116,24 @@ pub fn fit_accelerometer(log: &ImuLog) -> Result<AccelerometerFit> {
             found.len()
         )));
     }
-    let mut moment = Matrix3::zeros();
-    for a in &found {
-        let u = a.normalize();
-        moment += u * u.transpose();
-    }
-    let coverage = SymmetricEigen::new(moment / found.len() as f64)
-        .eigenvalues
-        .min();
+    let coverage = super::coverage(found.iter().copied());
     if coverage < MIN_COVERAGE {
         return Err(Error::solve(format!(
             "the rests face too few ways (coverage {coverage:.3}, at least {MIN_COVERAGE}): turn each axis up and down"
         )));
     }
-    let problem = Gravity {
-        rests: &found,
-        gravity: log.gravity,
+    let identity = [1.0, 1.0, 1.0, 0.0, 0.0, 0.0];
+    let problem = NumericProblem {
+        parameters: 6,
+        residuals: found.len(),
+        per_observation: 1,
+        step: 1e-8,
+        f: |x: &[f64], r: &mut [f64]| gravity_residuals(&found, log.gravity, x, r),
     };
-    let rep = levenberg_marquardt(
-        &problem,
-        &[1.0, 1.0, 1.0, 0.0, 0.0, 0.0],
-        &LmOptions::new(6),
-    )?;
+    let rep = levenberg_marquardt(&problem, &identity, &LmOptions::new(6))?;
     let rms = |r: &[f64]| (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
     let mut before = vec![0.0; found.len()];
-    problem.residuals(&[1.0, 1.0, 1.0, 0.0, 0.0, 0.0], &mut before);
+    gravity_residuals(&found, log.gravity, &identity, &mut before);
     Ok(AccelerometerFit {
         calibration: AccelerometerCalibration {
             scale: [rep.x[0], rep.x[1], rep.x[2]],
@@ -177,23 +151,11 @@ mod tests {
     use super::*;
     use crate::attitude::ImuSample;
 
-    #[test]
-    fn bias_and_scale_are_found_from_rests_facing_every_way() {
-        let scale = Vector3::new(1.004, 0.997, 1.002);
-        let bias = Vector3::new(0.002, -0.0015, 0.001);
-        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    /// A log resting 1 s in each of `readings` (accelerometer), a turn of 0.2 s between.
+    fn rests_log(readings: impl Iterator<Item = Vector3<f64>>) -> ImuLog {
         let mut samples = Vec::new();
         let mut t = 0.0;
-        for k in 0..16 {
-            let z = 1.0 - 2.0 * (k as f64 + 0.5) / 16.0;
-            let r = (1.0 - z * z).sqrt();
-            let up = Vector3::new(
-                r * (golden * k as f64).cos(),
-                r * (golden * k as f64).sin(),
-                z,
-            );
-            // The reading whose correction is `up`: (up + bias) / scale.
-            let reading = (up + bias).component_div(&scale);
+        for reading in readings {
             for (still, n) in [(true, 100), (false, 20)] {
                 for _ in 0..n {
                     samples.push(ImuSample {
@@ -206,11 +168,29 @@ mod tests {
                 }
             }
         }
-        let fit = fit_accelerometer(&ImuLog {
+        ImuLog {
             samples,
             gravity: 1.0,
-        })
-        .unwrap();
+        }
+    }
+
+    #[test]
+    fn bias_and_scale_are_found_from_rests_facing_every_way() {
+        let scale = Vector3::new(1.004, 0.997, 1.002);
+        let bias = Vector3::new(0.002, -0.0015, 0.001);
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        // The readings whose corrections are 16 ups spread evenly: (up + bias) / scale.
+        let log = rests_log((0..16).map(|k| {
+            let z = 1.0 - 2.0 * (k as f64 + 0.5) / 16.0;
+            let r = (1.0 - z * z).sqrt();
+            let up = Vector3::new(
+                r * (golden * k as f64).cos(),
+                r * (golden * k as f64).sin(),
+                z,
+            );
+            (up + bias).component_div(&scale)
+        }));
+        let fit = fit_accelerometer(&log).unwrap();
         let c = fit.calibration;
         assert_eq!(fit.rests, 16);
         assert!((Vector3::from(c.scale) - scale).norm() < 1e-7, "{c:?}");
@@ -220,29 +200,11 @@ mod tests {
     #[test]
     fn rests_that_all_face_one_way_are_refused() {
         // Twelve rests a few degrees apart, all with z up: the x and y biases cannot be told.
-        let mut samples = Vec::new();
-        let mut t = 0.0;
-        for k in 0..12 {
+        let log = rests_log((0..12).map(|k| {
             let a = 0.05 * k as f64;
-            let up = Vector3::new(0.05 * a.cos(), 0.05 * a.sin(), 1.0).normalize();
-            for (still, n) in [(true, 100), (false, 20)] {
-                for _ in 0..n {
-                    samples.push(ImuSample {
-                        t_s: t,
-                        gyro_rad_s: if still { [0.0; 3] } else { [1.0, 0.0, 0.0] },
-                        acc: up.into(),
-                        mag_ut: [0.0, 20.0, -40.0],
-                    });
-                    t += 0.01;
-                }
-            }
-        }
-        let err = fit_accelerometer(&ImuLog {
-            samples,
-            gravity: 1.0,
-        })
-        .unwrap_err()
-        .to_string();
+            Vector3::new(0.05 * a.cos(), 0.05 * a.sin(), 1.0).normalize()
+        }));
+        let err = fit_accelerometer(&log).unwrap_err().to_string();
         assert!(err.contains("face too few ways"), "{err}");
     }
 }

@@ -10,7 +10,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::ImuLog;
-use crate::solve::{levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions};
+use crate::solve::{levenberg_marquardt, LmOptions, NumericProblem};
 use crate::{Error, Result};
 
 /// A magnetometer's correction: `field = soft_iron · (reading − hard_iron)`.
@@ -151,37 +151,24 @@ fn refine_geometric(
     w: Matrix3<f64>,
     radius: f64,
 ) -> Result<(Vector3<f64>, Matrix3<f64>)> {
-    struct Sphere<'a> {
-        readings: &'a [Vector3<f64>],
-        radius: f64,
-    }
     fn unpack(x: &[f64]) -> (Vector3<f64>, Matrix3<f64>) {
         (
             Vector3::new(x[0], x[1], x[2]),
             Matrix3::new(x[3], x[6], x[7], x[6], x[4], x[8], x[7], x[8], x[5]),
         )
     }
-    impl Sphere<'_> {
-        fn residuals(&self, x: &[f64], r: &mut [f64]) {
+    let problem = NumericProblem {
+        parameters: 9,
+        residuals: readings.len(),
+        per_observation: 1,
+        step: 1e-7,
+        f: |x: &[f64], r: &mut [f64]| {
             let (c, w) = unpack(x);
-            for (ri, m) in r.iter_mut().zip(self.readings) {
-                *ri = (w * (m - c)).norm() - self.radius;
+            for (ri, m) in r.iter_mut().zip(readings) {
+                *ri = (w * (m - c)).norm() - radius;
             }
-        }
-    }
-    impl LeastSquares for Sphere<'_> {
-        fn parameter_count(&self) -> usize {
-            9
-        }
-        fn residual_count(&self) -> usize {
-            self.readings.len()
-        }
-        fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
-            self.residuals(x, r);
-            numeric_jacobian(&|x, r| self.residuals(x, r), x, 1e-7, jac);
-        }
-    }
-    let problem = Sphere { readings, radius };
+        },
+    };
     let x0 = [
         centre.x,
         centre.y,
@@ -214,31 +201,26 @@ pub fn fit_magnetometer(log: &ImuLog) -> Result<MagnetometerFit> {
     if !(scale > 0.0) {
         return Err(Error::solve("the magnetometer reads zero"));
     }
-    let mut used: Vec<Vector3<f64>> = readings.iter().map(|r| r / scale).collect();
-    let mut fit = None;
-    for _round in 0..2 {
-        let (a, g) = fit_quadric(&used)
+    let scaled: Vec<Vector3<f64>> = readings.iter().map(|r| r / scale).collect();
+    let ellipsoid = |points: &[Vector3<f64>]| {
+        let (a, g) = fit_quadric(points)
             .ok_or_else(|| Error::solve("no quadric fits the magnetometer's readings"))?;
-        let (centre, w, radius) = from_quadric(&a, &g).ok_or_else(|| {
+        from_quadric(&a, &g).ok_or_else(|| {
             Error::solve("the magnetometer's readings do not lie on an ellipsoid: turn the scanner through every direction, away from metal")
-        })?;
-        let all: Vec<Vector3<f64>> = readings.iter().map(|r| r / scale).collect();
-        used = all
-            .into_iter()
-            .filter(|r| ((w * (r - centre)).norm() / radius - 1.0).abs() < 0.05)
-            .collect();
-        fit = Some((centre, w, radius));
-    }
-    let (centre, w, radius) = fit.ok_or_else(|| Error::Internal("no fit".into()))?;
+        })
+    };
+    let near = |(centre, w, radius): (Vector3<f64>, Matrix3<f64>, f64)| -> Vec<Vector3<f64>> {
+        scaled
+            .iter()
+            .filter(|r| ((w * (*r - centre)).norm() / radius - 1.0).abs() < 0.05)
+            .copied()
+            .collect()
+    };
+    let first = ellipsoid(&scaled)?;
+    let (centre, w, radius) = ellipsoid(&near(first))?;
+    let used = near((centre, w, radius));
     let (centre, w) = refine_geometric(&used, centre, w, radius)?;
-    // Coverage: the corrected directions' second moment, its smallest eigenvalue.
-    let mut moment = Matrix3::zeros();
-    for r in &used {
-        let u = (w * (r - centre)).normalize();
-        moment += u * u.transpose();
-    }
-    moment /= used.len().max(1) as f64;
-    let coverage = SymmetricEigen::new(moment).eigenvalues.min();
+    let coverage = super::coverage(used.iter().map(|r| w * (r - centre)));
     if coverage < MIN_COVERAGE {
         return Err(Error::solve(format!(
             "the magnetometer's readings cover too few directions (coverage {coverage:.3}, at least {MIN_COVERAGE}): turn the scanner through every direction"

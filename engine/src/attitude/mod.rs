@@ -16,6 +16,21 @@ pub mod xio;
 pub use filter::{AttitudeFilter, FilterParams, FilterState};
 pub use metric::{errors, OrientationErrors};
 
+/// How evenly `directions` (any lengths but zero) spread over the sphere: the smallest
+/// eigenvalue of their unit vectors' second moment (1/3 when even, 0 when all in one plane).
+/// A calibration of a sensor's three axes needs each turned several ways.
+pub(crate) fn coverage(directions: impl Iterator<Item = nalgebra::Vector3<f64>>) -> f64 {
+    let (mut moment, mut count) = (nalgebra::Matrix3::zeros(), 0usize);
+    for d in directions {
+        let u = d.normalize();
+        moment += u * u.transpose();
+        count += 1;
+    }
+    nalgebra::SymmetricEigen::new(moment / count.max(1) as f64)
+        .eigenvalues
+        .min()
+}
+
 /// One sample of a 9-axis IMU, in its own body axes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImuSample {

@@ -14,7 +14,7 @@ use nalgebra::Point2;
 
 use super::capture::open_imu_log;
 use super::laser_calib::LaserView;
-use super::profile::intensities;
+use super::profile::{check_camera_size, intensities};
 use crate::attitude::ImuLog;
 use crate::calib::detect::{find_chessboard, gray_u8};
 use crate::calib::Board;
@@ -192,16 +192,7 @@ impl HandheldCalibCapture {
     ) -> Result<Vec<Vec<Point2<f64>>>> {
         let found = arch3d_kernels::par::map(&self.images, threads, |(board_path, _)| {
             let img = crate::image::read_image(board_path)?;
-            if (img.width, img.height) != (model.width, model.height) {
-                return Err(Error::invalid(
-                    board_path,
-                    "size",
-                    format!(
-                        "{}x{} pixels, the rig's camera is {}x{}",
-                        img.width, img.height, model.width, model.height
-                    ),
-                ));
-            }
+            check_camera_size(board_path, (img.width, img.height), model)?;
             let gray = gray_u8(&img, board_path)?;
             find_chessboard(&gray, &self.board).ok_or_else(|| {
                 Error::invalid(

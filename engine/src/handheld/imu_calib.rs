@@ -7,17 +7,17 @@
 //! hand–eye finds `R_T_C` and `W_T_T`, refined over all stations. `R_T_C`'s translation (the
 //! sensor's place on the body) is not observable from rotations and stays the drawing's.
 
-use nalgebra::{DMatrix, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::calib_capture::{HandheldCalibCapture, STILL_HALF_S};
 use crate::attitude::accelerometer::{fit_accelerometer, AccelerometerFit};
 use crate::attitude::magnetometer::{fit_magnetometer, MagnetometerFit};
-use crate::attitude::ImuLog;
+use crate::attitude::{AttitudeFilter, ImuLog, ImuSample};
 use crate::calib::camera::board_pose;
 use crate::calib::handeye::closed_form_rotations;
 use crate::camera::PinholeModel;
-use crate::solve::{levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions};
+use crate::solve::{levenberg_marquardt, LmOptions, NumericProblem};
 use crate::{Error, Result};
 
 /// The calibrated sensor.
@@ -51,15 +51,15 @@ fn still_orientation(log: &ImuLog, t_s: f64) -> Option<UnitQuaternion<f64>> {
         acc += Vector3::from(s.acc);
         mag += Vector3::from(s.mag_ut);
     }
-    let up = acc.try_normalize(1e-12)?;
-    let east = mag.cross(&up).try_normalize(1e-12)?;
-    let north = up.cross(&east);
-    // Rows are Earth's axes in sensor coordinates: the matrix maps sensor into Earth.
-    let r_earth_sensor =
-        nalgebra::Matrix3::from_rows(&[east.transpose(), north.transpose(), up.transpose()]);
-    Some(UnitQuaternion::from_rotation_matrix(
-        &Rotation3::from_matrix_unchecked(r_earth_sensor),
-    ))
+    if acc.norm() < 1e-12 || mag.cross(&acc).norm() < 1e-12 {
+        return None;
+    }
+    Some(AttitudeFilter::triad(&ImuSample {
+        t_s,
+        gyro_rad_s: [0.0; 3],
+        acc: acc.into(),
+        mag_ut: mag.into(),
+    }))
 }
 
 /// The refinement: small turns of `R_W_T` and `R_C_R` from their closed-form start.
@@ -89,22 +89,6 @@ impl ChainProblem<'_> {
             let e = ((z * b).inverse() * (a * x)).scaled_axis();
             r[3 * i..3 * i + 3].copy_from_slice(e.as_slice());
         }
-    }
-}
-
-impl LeastSquares for ChainProblem<'_> {
-    fn parameter_count(&self) -> usize {
-        6
-    }
-    fn residual_count(&self) -> usize {
-        3 * self.r_camera_world.len()
-    }
-    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
-        self.residuals(x, r);
-        numeric_jacobian(&|x, r| self.residuals(x, r), x, 1e-7, jac);
-    }
-    fn residuals_per_observation(&self) -> usize {
-        3
     }
 }
 
@@ -154,7 +138,14 @@ pub fn calibrate_imu(
         x0: quaternion(x),
         z0: quaternion(z),
     };
-    let rep = levenberg_marquardt(&problem, &[0.0; 6], &LmOptions::new(6))?;
+    let numeric = NumericProblem {
+        parameters: 6,
+        residuals: 3 * r_camera_world.len(),
+        per_observation: 3,
+        step: 1e-7,
+        f: |x: &[f64], r: &mut [f64]| problem.residuals(x, r),
+    };
+    let rep = levenberg_marquardt(&numeric, &[0.0; 6], &LmOptions::new(6))?;
     let (x, z) = problem.turned(&rep.x);
     let station_residual_deg: Vec<f64> = rep
         .residuals

@@ -17,7 +17,7 @@ use super::LaserPlane;
 use crate::calib::camera::board_pose;
 use crate::calib::Board;
 use crate::camera::PinholeModel;
-use crate::solve::{levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions, Loss};
+use crate::solve::{levenberg_marquardt, LmOptions, Loss, NumericProblem};
 use crate::{Error, Result};
 
 /// One station's observations.
@@ -209,19 +209,6 @@ impl PlaneProblem<'_> {
     }
 }
 
-impl LeastSquares for PlaneProblem<'_> {
-    fn parameter_count(&self) -> usize {
-        3
-    }
-    fn residual_count(&self) -> usize {
-        self.samples.len()
-    }
-    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
-        self.residuals(x, r);
-        numeric_jacobian(&|x, r| self.residuals(x, r), x, 1e-7, jac);
-    }
-}
-
 /// Fits the laser plane to `views` of `board` seen by `model`. Refuses a view whose corners
 /// give no pose or whose line does not cross the board, and a set of views whose lines all lie
 /// along one line (the board never tilted or moved).
@@ -304,7 +291,14 @@ pub fn calibrate_laser_plane(
     };
     let mut lm = LmOptions::new(3);
     lm.loss = Loss::Huber { delta: 1.0 };
-    let rep = levenberg_marquardt(&problem, &[0.0, 0.0, start.offset_mm], &lm)?;
+    let numeric = NumericProblem {
+        parameters: 3,
+        residuals: samples.len(),
+        per_observation: 1,
+        step: 1e-7,
+        f: |x: &[f64], r: &mut [f64]| problem.residuals(x, r),
+    };
+    let rep = levenberg_marquardt(&numeric, &[0.0, 0.0, start.offset_mm], &lm)?;
     let plane = problem.plane(&rep.x);
     let rms = |range: std::ops::Range<usize>| {
         let r = &rep.residuals[range];

@@ -26,19 +26,25 @@ pub struct Profile {
     pub points: Vec<[f32; 4]>,
 }
 
+/// Refuses an image at `path` of `size` pixels unless it is the rig camera's size.
+pub(crate) fn check_camera_size(path: &Path, size: (u32, u32), model: &PinholeModel) -> Result<()> {
+    if size == (model.width, model.height) {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        path,
+        "size",
+        format!(
+            "{}x{} pixels, the rig's camera is {}x{}",
+            size.0, size.1, model.width, model.height
+        ),
+    ))
+}
+
 /// The frame's pixels as 0..1, refused unless the camera's size.
 pub(crate) fn intensities(path: &Path, model: &PinholeModel) -> Result<Vec<f32>> {
     let image = read_png(path)?;
-    if (image.width, image.height) != (model.width, model.height) {
-        return Err(Error::invalid(
-            path,
-            "size",
-            format!(
-                "{}x{} pixels, the rig's camera is {}x{}",
-                image.width, image.height, model.width, model.height
-            ),
-        ));
-    }
+    check_camera_size(path, (image.width, image.height), model)?;
     Ok(match &image.pixels {
         Pixels::U8(p) => p.iter().map(|&v| f32::from(v) / 255.0).collect(),
         Pixels::U16(p) => p.iter().map(|&v| f32::from(v) / 65535.0).collect(),

@@ -54,6 +54,37 @@ pub fn numeric_jacobian(
     }
 }
 
+/// A problem given by its residual function alone, its Jacobian by [`numeric_jacobian`] (for
+/// small fits whose derivatives are not worth writing out).
+pub struct NumericProblem<F> {
+    /// Number of parameters.
+    pub parameters: usize,
+    /// Number of residuals.
+    pub residuals: usize,
+    /// Residuals per observation (see [`LeastSquares::residuals_per_observation`]).
+    pub per_observation: usize,
+    /// Central-difference step per parameter.
+    pub step: f64,
+    /// The residuals at `x` into `r`.
+    pub f: F,
+}
+
+impl<F: Fn(&[f64], &mut [f64])> LeastSquares for NumericProblem<F> {
+    fn parameter_count(&self) -> usize {
+        self.parameters
+    }
+    fn residual_count(&self) -> usize {
+        self.residuals
+    }
+    fn evaluate(&self, x: &[f64], r: &mut [f64], jac: &mut DMatrix<f64>) {
+        (self.f)(x, r);
+        numeric_jacobian(&self.f, x, self.step, jac);
+    }
+    fn residuals_per_observation(&self) -> usize {
+        self.per_observation
+    }
+}
+
 /// The loss applied to each observation's residual norm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Loss {

@@ -5,7 +5,9 @@
 
 mod lm;
 
-pub use lm::{levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions, LmReport, Loss};
+pub use lm::{
+    levenberg_marquardt, numeric_jacobian, LeastSquares, LmOptions, LmReport, Loss, NumericProblem,
+};
 
 /// The unit vector x that minimises |A x| (the eigenvector of AᵀA with the least eigenvalue):
 /// the null vector of a homogeneous linear system such as a DLT or a hand–eye Kronecker system.

@@ -42,6 +42,8 @@ const TUMBLE_HOLD_S: f64 = 1.0;
 const MOVE_S: f64 = 1.5;
 const HOLD_S: f64 = 2.0;
 const FRAMES_AT_S: f64 = 1.5;
+// The station's still window (what `calibrate imu` averages over) lies within the hold.
+const _: () = assert!(FRAMES_AT_S + STILL_HALF_S <= HOLD_S && FRAMES_AT_S >= STILL_HALF_S);
 
 /// What to simulate.
 #[derive(Debug, Clone, PartialEq)]
@@ -422,7 +424,6 @@ pub fn simulate_handheld_calib(
         });
         progress(k + 1, motion.stations.len());
     }
-    debug_assert!(FRAMES_AT_S + STILL_HALF_S <= HOLD_S && FRAMES_AT_S >= STILL_HALF_S);
     let (r_camera_sensor, _) = imu_mount();
     let (hard, soft) = recording.magnetometer_errors;
     let rotation =
