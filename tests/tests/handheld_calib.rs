@@ -7,6 +7,7 @@ use std::path::Path;
 use arch3d_engine::handheld::calib_capture::HandheldCalibCapture;
 use arch3d_engine::handheld::laser_calib::{calibrate_laser_plane, LaserCalibOptions};
 use arch3d_engine::kernels::laser_line::LineLimits;
+use arch3d_engine::kernels::Compute;
 use arch3d_engine::rig::Rig;
 use arch3d_plugins::sim::handheld::calib::{
     simulate_handheld_calib, CalibConfig, HandheldCalibTruth,
@@ -34,7 +35,7 @@ fn the_laser_plane_from_the_chessboard_stations() {
         let (rig, capture, truth) = session(dir.path(), 1, noise);
         let model = &rig.cameras[0].model;
         let views = capture
-            .laser_views(model, &LineLimits::default(), 2)
+            .laser_views(&Compute::Cpu { threads: 2 }, model, &LineLimits::default())
             .expect("views");
         let cal =
             calibrate_laser_plane(model, &capture.board, &views, &LaserCalibOptions::default())
@@ -55,6 +56,21 @@ fn the_laser_plane_from_the_chessboard_stations() {
         assert!(
             arch3d_engine::handheld::LaserPlane::from_c_t_l(&cal.c_t_l).angle_to(&cal.plane) < 1e-7
         );
+        // The line kernel's GPU dispatch gives the same plane: its centres agree with the CPU
+        // mirror's within 1e-3 px (the kernel's own test), which moves the plane by far less
+        // than 1e-4° and 1 µm.
+        if let Some(gpu) = arch3d_tests::gpu_or_skip("laser plane on the GPU line kernel") {
+            let views = capture
+                .laser_views(&gpu, model, &LineLimits::default())
+                .expect("views (gpu)");
+            let on_gpu =
+                calibrate_laser_plane(model, &capture.board, &views, &LaserCalibOptions::default())
+                    .expect("calibrate (gpu)");
+            let angle = on_gpu.plane.angle_to(&cal.plane).to_degrees();
+            let offset = (on_gpu.plane.offset_mm - cal.plane.offset_mm).abs();
+            eprintln!("noise {noise}: GPU line kernel's plane {angle:.2e}° and {offset:.2e} mm from the CPU's");
+            assert!(angle < 1e-4 && offset < 1e-3, "{angle} {offset}");
+        }
     }
 }
 
@@ -76,7 +92,7 @@ fn a_line_that_misses_the_board_is_refused() {
     let bad = &capture.images[4].1;
     arch3d_engine::image::write_png_u8(bad, model.width, model.height, &pixels).expect("write");
     let views = capture
-        .laser_views(model, &LineLimits::default(), 2)
+        .laser_views(&Compute::Cpu { threads: 2 }, model, &LineLimits::default())
         .expect("views");
     let err = calibrate_laser_plane(model, &capture.board, &views, &LaserCalibOptions::default())
         .expect_err("refused")

@@ -320,9 +320,50 @@ impl AttitudeFilter {
         }
     }
 
-    /// Runs the filter over `log`; the state after every sample.
+    /// Starts the filter from the mean of `samples`' leading still stretch (the rest test's
+    /// rate and force bounds, at most `learn_s` long) instead of from the first sample alone:
+    /// one sample's accelerometer noise tilts the start by hundredths of a degree, which the
+    /// gravity gain then takes seconds to pull in — long enough to leak centimetres into a
+    /// dead reckoning. Does nothing when the first sample is not still.
+    pub fn start_at_rest(&mut self, samples: &[ImuSample]) {
+        let p = self.params;
+        let Some(first) = samples.first() else {
+            return;
+        };
+        let still: Vec<&ImuSample> = samples
+            .iter()
+            .take_while(|s| {
+                s.t_s - first.t_s <= p.learn_s
+                    && Vector3::from(s.gyro_rad_s).norm() < p.rest_gyro_rad_s
+                    && (Vector3::from(s.acc).norm() / self.gravity - 1.0).abs()
+                        < p.rest_acc_tolerance
+            })
+            .collect();
+        if still.is_empty() {
+            return;
+        }
+        let n = still.len() as f64;
+        let mean = |f: &dyn Fn(&ImuSample) -> [f64; 3]| {
+            still
+                .iter()
+                .map(|s| Vector3::from(f(s)))
+                .sum::<Vector3<f64>>()
+                / n
+        };
+        let average = ImuSample {
+            t_s: first.t_s,
+            gyro_rad_s: mean(&|s| s.gyro_rad_s).into(),
+            acc: mean(&|s| s.acc).into(),
+            mag_ut: mean(&|s| s.mag_ut).into(),
+        };
+        self.update(&average);
+    }
+
+    /// Runs the filter over `log` (started at rest, [`Self::start_at_rest`]); the state after
+    /// every sample.
     pub fn run(params: FilterParams, log: &ImuLog, use_compass: bool) -> Vec<FilterState> {
         let mut f = Self::new(params, log.gravity, use_compass);
+        f.start_at_rest(&log.samples);
         log.samples.iter().map(|s| f.update(s)).collect()
     }
 }

@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use arch3d_kernels::laser_line::{laser_line_cpu, LineImage, LineLimits, ScanAxis};
+use arch3d_kernels::laser_line::{
+    laser_line_cpu, LaserLineKernel, LineImage, LineLimits, ScanAxis,
+};
+use arch3d_kernels::Compute;
 use nalgebra::Point2;
 
 use super::capture::open_imu_log;
@@ -208,34 +211,49 @@ impl HandheldCalibCapture {
         found.into_iter().collect()
     }
 
-    /// Every station's board corners and laser line centres (the line kernel's CPU mirror on
-    /// its line image; the line runs along the image's x), on `threads` threads.
+    /// Every station's board corners and laser line centres (the line kernel on `compute`,
+    /// its GPU dispatch or its CPU mirror, on the line image; the line runs along the
+    /// image's x).
     pub fn laser_views(
         &self,
+        compute: &Compute,
         model: &PinholeModel,
         limits: &LineLimits,
-        threads: usize,
     ) -> Result<Vec<LaserView>> {
-        let corners = self.board_corners(model, threads)?;
-        let lines = arch3d_kernels::par::map(
-            &self.images,
-            threads,
-            |(_, line_path)| -> Result<Vec<Point2<f64>>> {
-                let pixels = intensities(line_path, model)?;
-                let image = LineImage {
-                    width: model.width,
-                    height: model.height,
-                    pixels: &pixels,
-                    axis: ScanAxis::Columns,
-                };
-                Ok(laser_line_cpu(&image, limits, 1)
+        let corners = self.board_corners(model, compute.host_threads())?;
+        let centres_of = |centres: &[[f32; 2]]| -> Vec<Point2<f64>> {
+            centres
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c[0] >= 0.0)
+                .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
+                .collect()
+        };
+        let lines: Vec<Result<Vec<Point2<f64>>>> = match compute {
+            Compute::Gpu(ctx) => {
+                let kernel = LaserLineKernel::new(ctx)?;
+                self.images
                     .iter()
-                    .enumerate()
-                    .filter(|(_, c)| c[0] >= 0.0)
-                    .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
-                    .collect::<Vec<_>>())
-            },
-        );
+                    .map(|(_, line_path)| {
+                        let pixels = intensities(line_path, model)?;
+                        let centres = kernel.run(ctx, &line_image(model, &pixels), limits)?;
+                        Ok(centres_of(&centres))
+                    })
+                    .collect()
+            }
+            Compute::Cpu { threads } => arch3d_kernels::par::map(
+                &self.images,
+                *threads,
+                |(_, line_path)| -> Result<Vec<Point2<f64>>> {
+                    let pixels = intensities(line_path, model)?;
+                    Ok(centres_of(&laser_line_cpu(
+                        &line_image(model, &pixels),
+                        limits,
+                        1,
+                    )))
+                },
+            ),
+        };
         corners
             .into_iter()
             .zip(lines)
@@ -248,5 +266,15 @@ impl HandheldCalibCapture {
                 })
             })
             .collect()
+    }
+}
+
+/// A calibration line image: the line runs along x, so each column holds one centre.
+fn line_image<'a>(model: &PinholeModel, pixels: &'a [f32]) -> LineImage<'a> {
+    LineImage {
+        width: model.width,
+        height: model.height,
+        pixels,
+        axis: ScanAxis::Columns,
     }
 }

@@ -23,7 +23,23 @@ pub struct ImuMotion {
     position: Vec<Vector3<f64>>,
     /// Samples where the compass was left out (the field disturbed).
     pub disturbed_samples: usize,
+    /// The rest the recording starts with, if it does.
+    pub rest: Option<Rest>,
 }
+
+/// The rest a recording starts with: where it ends, and what the dead reckoning makes of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rest {
+    /// Its last still sample, s.
+    pub end_s: f64,
+    /// The dead reckoning's mean acceleration over its last [`REST_WINDOW_S`] (mm/s², Earth
+    /// axes): at rest the truth is zero, so this is the leaked gravity and the accelerometer's
+    /// bias as they stand when the hand takes over.
+    pub acc_error_mm_s2: Vector3<f64>,
+}
+
+/// The end of the rest over which its dead-reckoned acceleration is averaged, s.
+pub const REST_WINDOW_S: f64 = 0.5;
 
 impl ImuMotion {
     /// Runs the attitude filter with `params` (the compass used when `use_compass`) over `log`
@@ -37,6 +53,7 @@ impl ImuMotion {
         let mut position = Vec::with_capacity(n);
         let (mut v, mut p) = (Vector3::zeros(), Vector3::zeros());
         let mut last_acc: Option<(f64, Vector3<f64>)> = None;
+        let mut accelerations = Vec::with_capacity(n);
         for (s, state) in log.samples.iter().zip(&states) {
             let force = Vector3::from(s.acc) * (G_MM_S2 / log.gravity);
             let acc = state.orientation * force - Vector3::z() * G_MM_S2;
@@ -47,17 +64,20 @@ impl ImuMotion {
                 v = v_next;
             }
             last_acc = Some((s.t_s, acc));
+            accelerations.push(acc);
             t_s.push(s.t_s);
             orientation.push(state.orientation);
             velocity.push(v);
             position.push(p);
         }
+        let rest = leading_rest(log, &params, &accelerations);
         Self {
             t_s,
             orientation,
             velocity,
             position,
             disturbed_samples: states.iter().filter(|s| s.field_disturbed).count(),
+            rest,
         }
     }
 
@@ -92,4 +112,38 @@ impl ImuMotion {
             - self.at(&self.position, t_ref)
             - self.at(&self.velocity, t_ref) * (t - t_ref)
     }
+}
+
+/// The still stretch `log` starts with (the filter's rest test: rate and force), when it lasts
+/// at least [`REST_WINDOW_S`]; `accelerations` are the dead reckoning's, sample by sample.
+fn leading_rest(
+    log: &ImuLog,
+    params: &FilterParams,
+    accelerations: &[Vector3<f64>],
+) -> Option<Rest> {
+    let still = log
+        .samples
+        .iter()
+        .take_while(|s| {
+            Vector3::from(s.gyro_rad_s).norm() < params.rest_gyro_rad_s
+                && (Vector3::from(s.acc).norm() / log.gravity - 1.0).abs()
+                    < params.rest_acc_tolerance
+        })
+        .count();
+    let first = log.samples.first()?;
+    let end_s = log.samples.get(still.checked_sub(1)?)?.t_s;
+    if end_s - first.t_s < REST_WINDOW_S {
+        return None;
+    }
+    let window: Vec<&Vector3<f64>> = log.samples[..still]
+        .iter()
+        .zip(accelerations)
+        .filter(|(s, _)| s.t_s >= end_s - REST_WINDOW_S)
+        .map(|(_, a)| a)
+        .collect();
+    let mean = window.iter().copied().sum::<Vector3<f64>>() / window.len() as f64;
+    Some(Rest {
+        end_s,
+        acc_error_mm_s2: -mean,
+    })
 }

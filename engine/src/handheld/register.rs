@@ -58,7 +58,10 @@ impl Default for StripOptions {
     /// Strips of 0.25 s (15 profiles at 60 frames/s, 1–2 mm of sweep) every 0.125 s; radii 0.6,
     /// 0.25 and 0.1 mm (a hand's drift over a strip is well under 0.6 mm); 6 steps each; the
     /// attitude trusted to 0.3° (the filter's error on a hand's motion); velocity carried to
-    /// 4 mm/s and the accelerometer's error to 40 mm/s² a strip; points to 20 µm; at least 150
+    /// 1.5 mm/s a strip (the dead reckoning's velocity change over 0.13 s of simulated hand
+    /// motion is within 0.5–3 mm/s of the truth) and the accelerometer's error to 3 mm/s² (it
+    /// starts from the rest's and then changes only with the bias, 0.75 mm/s² after `calibrate
+    /// imu`, and the attitude's tilt, which the rotation carries); points to 20 µm; at least 150
     /// matches whose translation information's weakest direction holds 5 % of its strongest;
     /// 3 rounds of refinement.
     fn default() -> Self {
@@ -68,8 +71,8 @@ impl Default for StripOptions {
             schedule_mm: vec![0.6, 0.25, 0.1],
             iterations: 6,
             rotation_prior_deg: Some(0.3),
-            velocity_sigma_mm_s: 4.0,
-            acc_error_sigma_mm_s2: 40.0,
+            velocity_sigma_mm_s: 1.5,
+            acc_error_sigma_mm_s2: 3.0,
             point_sigma_mm: 0.02,
             min_matches: 150,
             min_crossing: 0.05,
@@ -525,9 +528,12 @@ pub fn register_strips(
     (progress, cancel): (&mut dyn FnMut(RegisterProgress), &Cancel),
 ) -> Result<()> {
     let total = strips.len();
-    // The anchor: the first strip that is a surface by itself (at rest, a strip repeats one
-    // profile and is only a curve).
-    let Some(anchor) = (0..total).find(|&k| is_surface(&strips[k], options)) else {
+    // The anchor: the first strip after the rest that is a surface by itself (at rest a strip
+    // repeats one profile: a curve, whose noise can pass for a surface).
+    let moving_from = motion.rest.map_or(f64::NEG_INFINITY, |r| r.end_s);
+    let Some(anchor) = (0..total).find(|&k| {
+        strips[k].t_ref - 0.5 * options.strip_s >= moving_from && is_surface(&strips[k], options)
+    }) else {
         return Ok(());
     };
     let rotation_info = options
@@ -538,9 +544,16 @@ pub fn register_strips(
     let cell = options.schedule_mm.iter().copied().fold(0.0, f64::max);
     let mut model = Model::new(cell);
     // The scanner rests when a recording starts: the anchor's velocity is dead-reckoned from
-    // there (its error is then estimated strip by strip, with the accelerometer's).
-    let rest_t = strips[0].t_ref.min(strips[anchor].t_ref);
-    strips[anchor].state.velocity_mm_s = motion.velocity_change(strips[anchor].t_ref, rest_t);
+    // the rest's end, where it is zero, with the error the rest showed the dead reckoning to
+    // have (the error is then estimated strip by strip).
+    let t_anchor = strips[anchor].t_ref;
+    let (rest_t, acc_error) = match motion.rest {
+        Some(rest) if rest.end_s <= t_anchor => (rest.end_s, rest.acc_error_mm_s2),
+        _ => (strips[0].t_ref.min(t_anchor), Vector3::zeros()),
+    };
+    strips[anchor].state.velocity_mm_s =
+        motion.velocity_change(t_anchor, rest_t) + acc_error * (t_anchor - rest_t);
+    strips[anchor].state.acc_error_mm_s2 = acc_error;
     strips[anchor].status = StripStatus::Anchor;
     model.insert(anchor, &strips[anchor]);
     let mut carried = strips[anchor].state;

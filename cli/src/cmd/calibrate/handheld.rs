@@ -13,7 +13,7 @@ use arch3d_engine::rig::Rig;
 use arch3d_engine::{formats, fsutil, Error, Result};
 use clap::Args;
 
-use crate::cmd::threads;
+use crate::cmd::{compute_from, threads};
 
 /// `arch3d calibrate laser`.
 #[derive(Args, Debug)]
@@ -33,6 +33,9 @@ pub(crate) struct CalibrateLaserArgs {
     /// Optional report (arch3d-laser-calibration/1).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Compute path of the line kernel: auto, gpu or cpu (default: ARCH3D_COMPUTE or auto).
+    #[arg(long)]
+    compute: Option<String>,
 }
 
 /// `arch3d calibrate imu`.
@@ -73,8 +76,9 @@ pub(crate) fn calibrate_laser(a: CalibrateLaserArgs) -> Result<()> {
     fsutil::check_writable(std::iter::once(a.output.as_path()).chain(a.report.as_deref()))?;
     let rig = Rig::load(&a.rig)?;
     let model = camera(&rig, &a.rig)?;
+    let compute = compute_from(a.compute.as_deref())?;
     let session = HandheldCalibCapture::open(&a.session)?;
-    let views = session.laser_views(&model, &LineLimits::default(), threads())?;
+    let views = session.laser_views(&compute, &model, &LineLimits::default())?;
     let cal = calibrate_laser_plane(
         &model,
         &session.board,

@@ -195,13 +195,16 @@ impl HandMotion {
             + c2 * (-3.0 * u.powi(3) + 3.0 * u * u + 3.0 * u + 1.0)
             + c3 * u.powi(3))
             / 6.0;
-        let d = (c0 * (-3.0 * (1.0 - u).powi(2))
-            + c1 * (9.0 * u * u - 12.0 * u)
-            + c2 * (-9.0 * u * u + 6.0 * u + 3.0)
-            + c3 * (3.0 * u * u))
-            / 6.0;
+        // The derivative as the quadratic B-spline of the control points' differences: at the
+        // clamped ends the differences are exactly zero and it shrinks as u² without losing
+        // its direction (the cubic's own form cancels there to rounding noise, which turned
+        // the camera's heading at random in the first and last milliseconds of a pass).
+        let d = ((c1 - c0) * (1.0 - u).powi(2)
+            + (c2 - c1) * (-2.0 * u * u + 2.0 * u + 1.0)
+            + (c3 - c2) * (u * u))
+            / 2.0;
         let tangent = d
-            .try_normalize(1e-12)
+            .try_normalize(1e-300)
             .unwrap_or_else(|| (at(i + 1) - at(i - 2)).normalize());
         (Point3::from(point), tangent)
     }
@@ -296,4 +299,34 @@ pub fn derivatives_of(
     let acc =
         ((c * lever_mm).coords - 2.0 * (b * lever_mm).coords + (a * lever_mm).coords) / (h * h);
     (omega_camera, acc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::arch::{generate, ArchParams, Jaw};
+
+    /// The hand's acceleration stays a hand's through every turn between passes, where the
+    /// path's tangent is at its clamped ends: a carried point sampled every 0.1 ms over 20 ms
+    /// about each turn never accelerates past 2 m/s² (the sweep's own peak is a few hundred
+    /// mm/s²; before the tangent was taken from the differences, rounding turned the heading
+    /// at random there: 129 m/s² in one IMU sample 2.5 ms after the rest).
+    #[test]
+    fn the_motion_is_smooth_through_the_turns() {
+        let arch = generate(&ArchParams::new(Jaw::Lower, 1));
+        let seconds = 20.0;
+        let motion = HandMotion::new(&arch, seconds, 20.0, &HandNoise::default(), 1);
+        let lever = Point3::new(0.0, 30.0, -10.0);
+        let turn_s = (seconds - REST_S) / PASSES.len() as f64;
+        let mut worst: f64 = 0.0;
+        for pass in 0..PASSES.len() {
+            let turn = REST_S + turn_s * pass as f64;
+            for k in -100..=100 {
+                let t = turn + 1e-4 * k as f64;
+                let (_, acc) = motion.derivatives(t, 5e-3, 1e-4, &lever);
+                worst = worst.max(acc.norm());
+            }
+        }
+        assert!(worst < 2000.0, "{worst} mm/s² at a turn");
+    }
 }
