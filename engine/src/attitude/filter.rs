@@ -92,6 +92,13 @@ impl Default for FilterParams {
 }
 
 impl FilterParams {
+    /// Whether `sample` passes the rest test: its rate below [`Self::rest_gyro_rad_s`] and its
+    /// specific force within [`Self::rest_acc_tolerance`] of `gravity` (the log's unit).
+    pub fn is_still(&self, sample: &ImuSample, gravity: f64) -> bool {
+        Vector3::from(sample.gyro_rad_s).norm() < self.rest_gyro_rad_s
+            && (Vector3::from(sample.acc).norm() / gravity - 1.0).abs() < self.rest_acc_tolerance
+    }
+
     /// The defaults for a magnetometer calibrated for hard and soft iron (`arch3d calibrate
     /// imu`): the compass's heading also checked against the gyro's, trusted half at 3° off,
     /// the scale widening by 0.5°/s while it is not, refused beyond three scales. A disturbance
@@ -273,9 +280,7 @@ impl AttitudeFilter {
             correction += weight * p.kp_heading * q.inverse_transform_vector(&heading_error);
         }
         let gyro = Vector3::from(sample.gyro_rad_s);
-        let still = gyro.norm() < p.rest_gyro_rad_s
-            && ((acc_norm / self.gravity) - 1.0).abs() < p.rest_acc_tolerance;
-        if still {
+        if p.is_still(sample, self.gravity) {
             if self.rest_since.is_none() {
                 self.rest_since = Some(sample.t_s);
                 self.rest_sum = Vector3::zeros();
@@ -332,12 +337,7 @@ impl AttitudeFilter {
         };
         let still: Vec<&ImuSample> = samples
             .iter()
-            .take_while(|s| {
-                s.t_s - first.t_s <= p.learn_s
-                    && Vector3::from(s.gyro_rad_s).norm() < p.rest_gyro_rad_s
-                    && (Vector3::from(s.acc).norm() / self.gravity - 1.0).abs()
-                        < p.rest_acc_tolerance
-            })
+            .take_while(|s| s.t_s - first.t_s <= p.learn_s && p.is_still(s, self.gravity))
             .collect();
         if still.is_empty() {
             return;

@@ -124,11 +124,7 @@ fn leading_rest(
     let still = log
         .samples
         .iter()
-        .take_while(|s| {
-            Vector3::from(s.gyro_rad_s).norm() < params.rest_gyro_rad_s
-                && (Vector3::from(s.acc).norm() / log.gravity - 1.0).abs()
-                    < params.rest_acc_tolerance
-        })
+        .take_while(|s| params.is_still(s, log.gravity))
         .count();
     let first = log.samples.first()?;
     let end_s = log.samples.get(still.checked_sub(1)?)?.t_s;
