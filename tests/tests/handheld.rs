@@ -113,7 +113,7 @@ fn attitude_over_a_minute_of_hand_motion() {
         "60 s of hand motion, the default MEMS errors: {rms:.3}° RMS (worst {worst:.3}°) with the magnetometer calibrated; without it {rms_gyro:.3}° (worst {worst_gyro:.3}°); an error-free IMU {rms_ideal:.3}°; compass left out for {inside} samples within the {window:.1} s disturbance, {outside} outside it"
     );
     // The bar: 0.3° RMS with the magnetometer, the IMU calibrated as `calibrate imu`
-    // does it (0.203° here; the error-free IMU's 0.184° is the filter's own error on a hand's
+    // does it (0.162° here; the error-free IMU's 0.186° is the filter's own error on a hand's
     // accelerations). Without the compass the heading drifts with the gyro's 0.5 % scale error
     // over the half-turns between passes: stated, and held under 1.5°.
     assert!(rms < 0.3 && rms_gyro < 1.5, "{rms} {rms_gyro}");
@@ -136,6 +136,63 @@ fn simulate(dir: &Path, seconds: f64, imu: ImuErrors) -> (Rig, HandheldCapture, 
     let truth =
         arch3d_engine::formats::read(&dir.join("truth/handheld_truth.json")).expect("truth");
     (rig, capture, truth)
+}
+
+/// The dead reckoning the strips are registered with, from the rest the recording starts
+/// with: the rest is found where the hand takes the scanner (the simulated hand eases in from
+/// 0.5 s before the end of its rest), and from its end, where the velocity is zero, the
+/// velocity follows the true sensor's through the first second of motion, the default MEMS
+/// errors calibrated as `calibrate imu` does it.
+#[test]
+fn the_dead_reckoning_starts_from_the_rest() {
+    let config = HandheldConfig::new(Jaw::Lower, 60.0, 1);
+    let arch = generate(&ArchParams::new(config.jaw, config.seed));
+    let hand = hand_motion(&arch, &config);
+    let rec = record_imu(&config, &hand);
+    let log = calibrated(
+        &config,
+        &ImuLog {
+            samples: rec.samples,
+            gravity: 1.0,
+        },
+    );
+    let motion = ImuMotion::new(&log, FilterParams::calibrated_magnetometer(), true);
+    let rest = motion.rest.expect("the recording starts at rest");
+    let r_earth_world = arch3d_plugins::sim::handheld::r_earth_world();
+    let (_, lever) = arch3d_plugins::sim::handheld::imu_mount();
+    let true_velocity = |t: f64| {
+        let h = 1e-5;
+        r_earth_world
+            * ((hand.t_world_camera(t + h) * lever) - (hand.t_world_camera(t - h) * lever))
+            / (2.0 * h)
+    };
+    let (mut worst, mut worst_from_start, mut peak) = (0.0f64, 0.0f64, 0.0f64);
+    let mut t = rest.end_s;
+    while t <= REST_S + 1.0 {
+        let v = motion.velocity_change(t, rest.end_s);
+        let truth = true_velocity(t);
+        worst = worst.max((v - truth).norm());
+        // Beside it: from the first sample, as the anchor was before.
+        worst_from_start = worst_from_start.max((motion.velocity_change(t, 0.0) - truth).norm());
+        peak = peak.max(truth.norm());
+        t += 0.01;
+    }
+    eprintln!(
+        "rest until {:.3} s; the velocity from there to {:.1} s within {worst:.2} mm/s of the truth (the hand reaching {peak:.1} mm/s); from the first sample instead: {worst_from_start:.2} mm/s",
+        rest.end_s,
+        REST_S + 1.0
+    );
+    // The rest test (0.03 rad/s, 5 % of g) trips while the hand eases in: within 0.2 s of
+    // its start.
+    assert!(
+        (REST_S - 0.5..REST_S - 0.3).contains(&rest.end_s),
+        "{}",
+        rest.end_s
+    );
+    // What is left is the tilt's change since the rest (hundredths of a degree: a few mm/s²)
+    // over 1.4 s: held under 5 mm/s, which keeps a strip's 0.125 s half-length within its
+    // 0.6 mm first search radius.
+    assert!(worst < 5.0, "{worst} mm/s");
 }
 
 /// The line kernel and Eq. 1 on the simulated frames: every profile at its frame's true pose

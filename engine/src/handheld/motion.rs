@@ -27,19 +27,15 @@ pub struct ImuMotion {
     pub rest: Option<Rest>,
 }
 
-/// The rest a recording starts with: where it ends, and what the dead reckoning makes of it.
+/// The rest a recording starts with.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rest {
-    /// Its last still sample, s.
+    /// Its last still sample, s: the scanner's velocity is zero there.
     pub end_s: f64,
-    /// The dead reckoning's mean acceleration over its last [`REST_WINDOW_S`] (mm/s², Earth
-    /// axes): at rest the truth is zero, so this is the leaked gravity and the accelerometer's
-    /// bias as they stand when the hand takes over.
-    pub acc_error_mm_s2: Vector3<f64>,
 }
 
-/// The end of the rest over which its dead-reckoned acceleration is averaged, s.
-pub const REST_WINDOW_S: f64 = 0.5;
+/// The shortest still stretch taken for a rest, s.
+pub const REST_MIN_S: f64 = 0.5;
 
 impl ImuMotion {
     /// Runs the attitude filter with `params` (the compass used when `use_compass`) over `log`
@@ -53,7 +49,6 @@ impl ImuMotion {
         let mut position = Vec::with_capacity(n);
         let (mut v, mut p) = (Vector3::zeros(), Vector3::zeros());
         let mut last_acc: Option<(f64, Vector3<f64>)> = None;
-        let mut accelerations = Vec::with_capacity(n);
         for (s, state) in log.samples.iter().zip(&states) {
             let force = Vector3::from(s.acc) * (G_MM_S2 / log.gravity);
             let acc = state.orientation * force - Vector3::z() * G_MM_S2;
@@ -64,13 +59,12 @@ impl ImuMotion {
                 v = v_next;
             }
             last_acc = Some((s.t_s, acc));
-            accelerations.push(acc);
             t_s.push(s.t_s);
             orientation.push(state.orientation);
             velocity.push(v);
             position.push(p);
         }
-        let rest = leading_rest(log, &params, &accelerations);
+        let rest = leading_rest(log, &params);
         Self {
             t_s,
             orientation,
@@ -115,12 +109,8 @@ impl ImuMotion {
 }
 
 /// The still stretch `log` starts with (the filter's rest test: rate and force), when it lasts
-/// at least [`REST_WINDOW_S`]; `accelerations` are the dead reckoning's, sample by sample.
-fn leading_rest(
-    log: &ImuLog,
-    params: &FilterParams,
-    accelerations: &[Vector3<f64>],
-) -> Option<Rest> {
+/// at least [`REST_MIN_S`].
+fn leading_rest(log: &ImuLog, params: &FilterParams) -> Option<Rest> {
     let still = log
         .samples
         .iter()
@@ -128,18 +118,5 @@ fn leading_rest(
         .count();
     let first = log.samples.first()?;
     let end_s = log.samples.get(still.checked_sub(1)?)?.t_s;
-    if end_s - first.t_s < REST_WINDOW_S {
-        return None;
-    }
-    let window: Vec<&Vector3<f64>> = log.samples[..still]
-        .iter()
-        .zip(accelerations)
-        .filter(|(s, _)| s.t_s >= end_s - REST_WINDOW_S)
-        .map(|(_, a)| a)
-        .collect();
-    let mean = window.iter().copied().sum::<Vector3<f64>>() / window.len() as f64;
-    Some(Rest {
-        end_s,
-        acc_error_mm_s2: -mean,
-    })
+    (end_s - first.t_s >= REST_MIN_S).then_some(Rest { end_s })
 }

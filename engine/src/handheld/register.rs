@@ -544,16 +544,12 @@ pub fn register_strips(
     let cell = options.schedule_mm.iter().copied().fold(0.0, f64::max);
     let mut model = Model::new(cell);
     // The scanner rests when a recording starts: the anchor's velocity is dead-reckoned from
-    // the rest's end, where it is zero, with the error the rest showed the dead reckoning to
-    // have (the error is then estimated strip by strip).
+    // the rest's end, where it is zero (its error is then estimated strip by strip).
     let t_anchor = strips[anchor].t_ref;
-    let (rest_t, acc_error) = match motion.rest {
-        Some(rest) if rest.end_s <= t_anchor => (rest.end_s, rest.acc_error_mm_s2),
-        _ => (strips[0].t_ref.min(t_anchor), Vector3::zeros()),
-    };
-    strips[anchor].state.velocity_mm_s =
-        motion.velocity_change(t_anchor, rest_t) + acc_error * (t_anchor - rest_t);
-    strips[anchor].state.acc_error_mm_s2 = acc_error;
+    let rest_t = motion.rest.map_or(strips[0].t_ref.min(t_anchor), |rest| {
+        rest.end_s.min(t_anchor)
+    });
+    strips[anchor].state.velocity_mm_s = motion.velocity_change(t_anchor, rest_t);
     strips[anchor].status = StripStatus::Anchor;
     model.insert(anchor, &strips[anchor]);
     let mut carried = strips[anchor].state;
