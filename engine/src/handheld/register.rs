@@ -59,9 +59,9 @@ impl Default for StripOptions {
     /// 0.25 and 0.1 mm (a hand's drift over a strip is well under 0.6 mm); 6 steps each; the
     /// attitude trusted to 0.3° (the filter's error on a hand's motion); velocity carried to
     /// 1.5 mm/s a strip (the dead reckoning's velocity change over 0.13 s of simulated hand
-    /// motion is within 0.5–3 mm/s of the truth) and the accelerometer's error to 3 mm/s² (it
-    /// starts from the rest's and then changes only with the bias, 0.75 mm/s² after `calibrate
-    /// imu`, and the attitude's tilt, which the rotation carries); points to 20 µm; at least 150
+    /// motion is within 0.5–3 mm/s of the truth) and the accelerometer's error to 3 mm/s² (its
+    /// bias is 0.75 mm/s² after `calibrate imu` and changes slowly; the attitude's tilt leaks
+    /// through the rotation, which the state carries); points to 20 µm; at least 150
     /// matches whose translation information's weakest direction holds 5 % of its strongest;
     /// 3 rounds of refinement.
     fn default() -> Self {
