@@ -9,15 +9,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use arch3d_kernels::laser_line::{
-    laser_line_cpu, LaserLineKernel, LineImage, LineLimits, ScanAxis,
-};
+use arch3d_kernels::laser_line::{LineLimits, ScanAxis};
 use arch3d_kernels::Compute;
 use nalgebra::Point2;
 
 use super::capture::open_imu_log;
 use super::laser_calib::LaserView;
-use super::profile::{check_camera_size, intensities};
+use super::profile::{check_camera_size, each_line};
 use crate::attitude::ImuLog;
 use crate::calib::detect::{find_chessboard, gray_u8};
 use crate::calib::Board;
@@ -221,60 +219,31 @@ impl HandheldCalibCapture {
         limits: &LineLimits,
     ) -> Result<Vec<LaserView>> {
         let corners = self.board_corners(model, compute.host_threads())?;
-        let centres_of = |centres: &[[f32; 2]]| -> Vec<Point2<f64>> {
-            centres
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| c[0] >= 0.0)
-                .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
-                .collect()
-        };
-        let lines: Vec<Result<Vec<Point2<f64>>>> = match compute {
-            Compute::Gpu(ctx) => {
-                let kernel = LaserLineKernel::new(ctx)?;
-                self.images
+        let paths: Vec<&Path> = self.images.iter().map(|(_, line)| line.as_path()).collect();
+        let lines = each_line(
+            compute,
+            &paths,
+            model,
+            ScanAxis::Columns,
+            limits,
+            &|_, centres| {
+                Ok(centres
                     .iter()
-                    .map(|(_, line_path)| {
-                        let pixels = intensities(line_path, model)?;
-                        let centres = kernel.run(ctx, &line_image(model, &pixels), limits)?;
-                        Ok(centres_of(&centres))
-                    })
-                    .collect()
-            }
-            Compute::Cpu { threads } => arch3d_kernels::par::map(
-                &self.images,
-                *threads,
-                |(_, line_path)| -> Result<Vec<Point2<f64>>> {
-                    let pixels = intensities(line_path, model)?;
-                    Ok(centres_of(&laser_line_cpu(
-                        &line_image(model, &pixels),
-                        limits,
-                        1,
-                    )))
-                },
-            ),
-        };
-        corners
+                    .enumerate()
+                    .filter(|(_, c)| c[0] >= 0.0)
+                    .map(|(col, c)| Point2::new(col as f64, f64::from(c[0])))
+                    .collect::<Vec<_>>())
+            },
+        )?;
+        Ok(corners
             .into_iter()
             .zip(lines)
             .zip(&self.images)
-            .map(|((corners, line), (_, line_path))| {
-                Ok(LaserView {
-                    name: line_path.display().to_string(),
-                    corners,
-                    line: line?,
-                })
+            .map(|((corners, line), (_, line_path))| LaserView {
+                name: line_path.display().to_string(),
+                corners,
+                line,
             })
-            .collect()
-    }
-}
-
-/// A calibration line image: the line runs along x, so each column holds one centre.
-fn line_image<'a>(model: &PinholeModel, pixels: &'a [f32]) -> LineImage<'a> {
-    LineImage {
-        width: model.width,
-        height: model.height,
-        pixels,
-        axis: ScanAxis::Columns,
+            .collect())
     }
 }

@@ -5,7 +5,9 @@
 
 use std::path::Path;
 
-use arch3d_kernels::laser_line::{laser_line_cpu, LaserLineKernel, LineImage, LineLimits};
+use arch3d_kernels::laser_line::{
+    laser_line_cpu, LaserLineKernel, LineImage, LineLimits, ScanAxis,
+};
 use arch3d_kernels::Compute;
 use nalgebra::{Point2, Vector3};
 
@@ -75,6 +77,51 @@ fn triangulate(
         .collect()
 }
 
+/// The line kernel on `compute` over the images at `paths` (each refused unless the camera's
+/// size), the line running across `axis`; `each(k, centres)` makes image `k`'s result from its
+/// centres. On a GPU the images go one after another; on the CPU in parallel, one thread each
+/// (an image is small, and most of it dark).
+pub(crate) fn each_line<T: Send>(
+    compute: &Compute,
+    paths: &[&Path],
+    model: &PinholeModel,
+    axis: ScanAxis,
+    limits: &LineLimits,
+    each: &(dyn Fn(usize, &[[f32; 2]]) -> Result<T> + Sync),
+) -> Result<Vec<T>> {
+    fn image<'a>(model: &PinholeModel, axis: ScanAxis, pixels: &'a [f32]) -> LineImage<'a> {
+        LineImage {
+            width: model.width,
+            height: model.height,
+            pixels,
+            axis,
+        }
+    }
+    match compute {
+        Compute::Gpu(ctx) => {
+            let kernel = LaserLineKernel::new(ctx)?;
+            let mut out = Vec::with_capacity(paths.len());
+            for (k, path) in paths.iter().enumerate() {
+                let pixels = intensities(path, model)?;
+                out.push(each(
+                    k,
+                    &kernel.run(ctx, &image(model, axis, &pixels), limits)?,
+                )?);
+            }
+            Ok(out)
+        }
+        Compute::Cpu { threads } => {
+            let indices: Vec<usize> = (0..paths.len()).collect();
+            arch3d_kernels::par::map(&indices, *threads, |&k| -> Result<T> {
+                let pixels = intensities(paths[k], model)?;
+                each(k, &laser_line_cpu(&image(model, axis, &pixels), limits, 1))
+            })
+            .into_iter()
+            .collect()
+        }
+    }
+}
+
 /// Every frame's profile, on `compute`, calling `progress(done, total)`. Fails on a frame that
 /// cannot be read or has the wrong size, and when more than half the frames show no line.
 pub fn extract_profiles(
@@ -85,57 +132,28 @@ pub fn extract_profiles(
     limits: &LineLimits,
     (progress, cancel): (&(dyn Fn(usize, usize) + Sync), &Cancel),
 ) -> Result<Vec<Profile>> {
-    let frames: Vec<usize> = (0..capture.frame_paths.len()).collect();
-    let total = frames.len();
+    let total = capture.frame_paths.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
-    fn image_of<'a>(
-        model: &PinholeModel,
-        axis: arch3d_kernels::laser_line::ScanAxis,
-        pixels: &'a [f32],
-    ) -> LineImage<'a> {
-        LineImage {
-            width: model.width,
-            height: model.height,
-            pixels,
-            axis,
-        }
-    }
-    let profile = |k: usize, centres: &[[f32; 2]]| Profile {
-        frame: k,
-        t_s: capture.manifest.frames[k].t_s,
-        points: triangulate(centres, capture, model, plane),
-    };
-    let tick = || {
-        let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        if n % 100 == 0 || n == total {
-            progress(n, total);
-        }
-    };
-    let profiles: Vec<Profile> = match compute {
-        Compute::Gpu(ctx) => {
-            let kernel = LaserLineKernel::new(ctx)?;
-            let mut out = Vec::with_capacity(total);
-            for &k in &frames {
-                cancel.check()?;
-                let pixels = intensities(&capture.frame_paths[k], model)?;
-                let centres = kernel.run(ctx, &image_of(model, capture.axis, &pixels), limits)?;
-                out.push(profile(k, &centres));
-                tick();
+    let paths: Vec<&Path> = capture.frame_paths.iter().map(|p| p.as_path()).collect();
+    let profiles = each_line(
+        compute,
+        &paths,
+        model,
+        capture.axis,
+        limits,
+        &|k, centres| {
+            cancel.check()?;
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if n.is_multiple_of(100) || n == total {
+                progress(n, total);
             }
-            out
-        }
-        Compute::Cpu { threads } => {
-            // Frames in parallel, each on one thread: a frame is small, and most of it dark.
-            let results = arch3d_kernels::par::map(&frames, *threads, |&k| -> Result<Profile> {
-                cancel.check()?;
-                let pixels = intensities(&capture.frame_paths[k], model)?;
-                let centres = laser_line_cpu(&image_of(model, capture.axis, &pixels), limits, 1);
-                tick();
-                Ok(profile(k, &centres))
-            });
-            results.into_iter().collect::<Result<Vec<_>>>()?
-        }
-    };
+            Ok(Profile {
+                frame: k,
+                t_s: capture.manifest.frames[k].t_s,
+                points: triangulate(centres, capture, model, plane),
+            })
+        },
+    )?;
     let empty: Vec<&Profile> = profiles.iter().filter(|p| p.points.is_empty()).collect();
     if empty.len() * 2 > total {
         return Err(Error::invalid(

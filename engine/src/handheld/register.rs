@@ -546,9 +546,10 @@ pub fn register_strips(
     // The scanner rests when a recording starts: the anchor's velocity is dead-reckoned from
     // the rest's end, where it is zero (its error is then estimated strip by strip).
     let t_anchor = strips[anchor].t_ref;
-    let rest_t = motion.rest.map_or(strips[0].t_ref.min(t_anchor), |rest| {
-        rest.end_s.min(t_anchor)
-    });
+    // (The anchor starts after the rest ends.)
+    let rest_t = motion
+        .rest
+        .map_or(strips[0].t_ref.min(t_anchor), |rest| rest.end_s);
     strips[anchor].state.velocity_mm_s = motion.velocity_change(t_anchor, rest_t);
     strips[anchor].status = StripStatus::Anchor;
     model.insert(anchor, &strips[anchor]);
