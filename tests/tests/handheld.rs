@@ -11,7 +11,10 @@ use arch3d_engine::attitude::magnetometer::fit_magnetometer;
 use arch3d_engine::attitude::{AttitudeFilter, FilterParams, ImuLog};
 use arch3d_engine::handheld::motion::ImuMotion;
 use arch3d_engine::handheld::profile::extract_profiles;
-use arch3d_engine::handheld::register::{build_strips, StripOptions};
+use arch3d_engine::handheld::register::{build_strips, samples_of, ScannerGeometry, StripOptions};
+use arch3d_engine::handheld::trajectory::{
+    match_pairs, pair_rms_mm, update_normals, Trajectory, TrajectoryOptions,
+};
 use arch3d_engine::handheld::HandheldCapture;
 use arch3d_engine::kernels::Compute;
 use arch3d_engine::register::rigid_fit;
@@ -138,6 +141,126 @@ fn simulate(dir: &Path, seconds: f64, imu: ImuErrors) -> (Rig, HandheldCapture, 
     (rig, capture, truth)
 }
 
+/// The scanner's geometry from its rig.
+fn geometry_of(mount: &arch3d_engine::rig::HandheldMount) -> ScannerGeometry {
+    ScannerGeometry {
+        r_sensor_camera: mount.r_sensor_camera.expect("R_T_C"),
+        sensor_offset_mm: Vector3::from(mount.sensor_offset_mm),
+        laser_normal_camera: mount.laser_plane.n(),
+    }
+}
+
+/// The trajectory solve's model at the truth (a 20 s capture, the default MEMS errors, the
+/// rig's calibrations applied as the pipeline does): the true corrections to the IMU's
+/// motion at the knots satisfy its accelerometer residual (`c'' = θ × g`) within the noise,
+/// and the pairs it matches there — normals from the points about each as placed, only
+/// profiles that cross — lie on one another's planes to the profiles' noise; the dead
+/// reckoning matches a fraction of them, far worse. (The strips' own normals, from points
+/// whose sweep the dead reckoning had taken out, put these pairs 170 µm apart.)
+#[test]
+fn the_trajectory_model_holds_at_the_truth() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let config = HandheldConfig::new(Jaw::Lower, 20.0, 1);
+    let (rig, capture, _) = simulate(dir.path(), config.seconds, config.imu);
+    let mount = rig.handheld.expect("handheld rig");
+    let profiles = extract_profiles(
+        &Compute::Cpu { threads: 2 },
+        &capture,
+        &rig.cameras[0].model,
+        &mount.laser_plane,
+        &Default::default(),
+        (&|_, _| {}, &Cancel::new()),
+    )
+    .expect("profiles");
+    let log = mount
+        .magnetometer
+        .as_ref()
+        .expect("magnetometer calibration")
+        .apply_log(&capture.imu);
+    let log = mount
+        .accelerometer
+        .as_ref()
+        .expect("accelerometer calibration")
+        .apply_log(&log);
+    let motion = ImuMotion::new(&log, FilterParams::calibrated_magnetometer(), true);
+    let geometry = geometry_of(&mount);
+    let options = StripOptions::default();
+    let strips = build_strips(&profiles, &motion, &geometry, &options);
+    let (start, _, mut samples) = samples_of(&strips, &motion, &options).expect("samples");
+    // The true corrections at the knots, from the simulated hand.
+    let arch = generate(&ArchParams::new(config.jaw, config.seed));
+    let hand = hand_motion(&arch, &config);
+    let r_earth_world = arch3d_plugins::sim::handheld::r_earth_world();
+    let sensor = |t: f64| {
+        r_earth_world * (hand.t_world_camera(t) * Point3::from(geometry.sensor_offset_mm)).coords
+    };
+    let solve = TrajectoryOptions::default();
+    // Knots up to the IMU's last sample (the dead reckoning stops there).
+    let last = capture.imu.samples.last().expect("samples").t_s;
+    let knots = ((last - start.t_s) / solve.knot_s).floor() as usize + 1;
+    let mut truth = Trajectory {
+        t0_s: start.t_s,
+        knot_s: solve.knot_s,
+        position_mm: Vec::with_capacity(knots),
+        rotation: Vec::with_capacity(knots),
+    };
+    for k in 0..knots {
+        let t = start.t_s + k as f64 * solve.knot_s;
+        truth
+            .position_mm
+            .push(sensor(t) - sensor(start.t_s) - motion.position_change(t, start.t_s));
+        let camera = r_earth_world * hand.t_world_camera(t).rotation;
+        let by_imu = motion.orientation(t) * geometry.r_sensor_camera;
+        truth
+            .rotation
+            .push((camera * by_imu.inverse()).scaled_axis());
+    }
+    let g = Vector3::new(0.0, 0.0, 9806.65);
+    let worst_acc = (1..knots - 1)
+        .map(|k| {
+            let c = &truth.position_mm;
+            ((c[k + 1] - 2.0 * c[k] + c[k - 1]) / solve.knot_s.powi(2)
+                - truth.rotation[k].cross(&g))
+            .amax()
+        })
+        .fold(0.0, f64::max);
+    samples.retain(|s| s.t_s < last);
+    let n = samples.len();
+    let mut by_dead_reckoning = samples.clone();
+    let zero = Trajectory {
+        position_mm: vec![Vector3::zeros(); knots],
+        rotation: vec![Vector3::zeros(); knots],
+        ..truth.clone()
+    };
+    let normals = (solve.normal_radius_mm, solve.normal_window_s);
+    update_normals(&mut samples, &truth, 0..n, normals, 2);
+    update_normals(&mut by_dead_reckoning, &zero, 0..n, normals, 2);
+    let at_truth = match_pairs(&samples, &truth, 0.12, &solve);
+    let at_dr = match_pairs(&by_dead_reckoning, &zero, 0.12, &solve);
+    let rms_truth = pair_rms_mm(&samples, &truth, &at_truth);
+    let rms_dr = pair_rms_mm(&by_dead_reckoning, &zero, &at_dr);
+    eprintln!(
+        "{n} samples; at the truth: accelerometer residual within {worst_acc:.2} mm/s² a knot, {} pairs within 0.12 mm, {:.2} µm RMS; by dead reckoning: {} pairs, {:.2} µm RMS",
+        at_truth.len(),
+        1000.0 * rms_truth,
+        at_dr.len(),
+        1000.0 * rms_dr
+    );
+    // 3σ of the solve's 6 mm/s² a knot.
+    assert!(worst_acc < 18.0, "{worst_acc} mm/s²");
+    // The profiles' few µm, their normals over 0.6 mm and the 0.12 mm radius: under 15 µm.
+    assert!(
+        rms_truth < 0.015 && at_truth.len() > n / 4,
+        "{rms_truth} mm, {} pairs",
+        at_truth.len()
+    );
+    assert!(
+        at_dr.len() * 10 < at_truth.len(),
+        "{} pairs by dead reckoning",
+        at_dr.len()
+    );
+}
+
 /// The dead reckoning the strips are registered with, from the rest the recording starts
 /// with: the rest is found where the hand takes the scanner (the simulated hand eases in from
 /// 0.5 s before the end of its rest), and from its end, where the velocity is zero, the
@@ -242,12 +365,9 @@ fn profiles_lie_on_the_arch_and_strips_keep_their_shape() {
     let strips = build_strips(
         &profiles,
         &motion,
-        &mount.r_sensor_camera.expect("R_T_C"),
-        &Vector3::from(mount.sensor_offset_mm),
+        &geometry_of(&mount),
         &StripOptions::default(),
-        2,
-    )
-    .expect("strips");
+    );
     let mut shape_rms = Vec::new();
     for strip in strips.iter().filter(|s| s.t_ref > REST_S) {
         let local: Vec<Point3<f64>> = strip

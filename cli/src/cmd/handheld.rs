@@ -63,7 +63,7 @@ fn reconstruct(a: HandheldReconstructArgs) -> Result<()> {
     options.use_compass = !a.no_compass;
     options.fuse.voxel_um = a.voxel_um;
     if a.no_attitude_prior {
-        options.strips.rotation_prior_deg = None;
+        options.strips.solve.rotation_prior_deg = None;
     }
     let bar = indicatif::ProgressBar::new(0);
     let progress = |p: HandheldProgress| match p {

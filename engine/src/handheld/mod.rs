@@ -11,6 +11,7 @@ pub mod motion;
 pub mod pipeline;
 pub mod profile;
 pub mod register;
+pub mod trajectory;
 
 pub use capture::{HandheldCapture, HandheldFrame, HandheldManifest};
 pub use laser::LaserPlane;

@@ -94,6 +94,16 @@ impl ImuMotion {
         series[k] + (series[k + 1] - series[k]) * f
     }
 
+    /// Dead-reckoned velocity at `t` (from rest at the first sample), mm/s.
+    pub fn velocity(&self, t: f64) -> Vector3<f64> {
+        self.at(&self.velocity, t)
+    }
+
+    /// Dead-reckoned position change from `t_ref` to `t`, mm (Earth axes).
+    pub fn position_change(&self, t: f64, t_ref: f64) -> Vector3<f64> {
+        self.at(&self.position, t) - self.at(&self.position, t_ref)
+    }
+
     /// Dead-reckoned velocity change from `t_ref` to `t`, mm/s.
     pub fn velocity_change(&self, t: f64, t_ref: f64) -> Vector3<f64> {
         self.at(&self.velocity, t) - self.at(&self.velocity, t_ref)

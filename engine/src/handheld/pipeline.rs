@@ -13,8 +13,10 @@ use serde::{Deserialize, Serialize};
 use super::motion::ImuMotion;
 use super::profile::{extract_profiles, Profile};
 use super::register::{
-    build_strips, register_strips, RegisterProgress, Strip, StripOptions, StripStatus,
+    build_strips, register_strips, RegisterProgress, ScannerGeometry, Strip, StripOptions,
+    StripStatus,
 };
+use super::trajectory::TrajectoryOptions;
 use super::HandheldCapture;
 use crate::attitude::FilterParams;
 use crate::camera::PinholeModel;
@@ -34,7 +36,7 @@ pub struct HandheldOptions {
     pub filter: Option<FilterParams>,
     /// Whether the filter uses the magnetometer.
     pub use_compass: bool,
-    /// Strips and their registration (`rotation_prior_deg: None` registers without the
+    /// Strips and their registration (`solve.rotation_prior_deg: None` registers without the
     /// attitude: the strips' rotations then come from the gyro alone).
     pub strips: StripOptions,
     /// Fusion.
@@ -227,7 +229,7 @@ pub fn reconstruct_handheld(
         Some(_) => FilterParams::calibrated_magnetometer(),
         None => FilterParams::default(),
     });
-    let filter = if options.strips.rotation_prior_deg.is_some() {
+    let filter = if options.strips.solve.rotation_prior_deg.is_some() {
         chosen
     } else {
         FilterParams {
@@ -248,22 +250,26 @@ pub fn reconstruct_handheld(
         None => imu,
     };
     let motion = ImuMotion::new(&imu, filter, options.use_compass);
-    let threads = compute.host_threads();
-    let mut strips = build_strips(
-        &profiles,
-        &motion,
-        &r_sensor_camera,
-        &nalgebra::Vector3::from(mount.sensor_offset_mm),
-        &options.strips,
-        threads,
-    )?;
+    let geometry = ScannerGeometry {
+        r_sensor_camera,
+        sensor_offset_mm: nalgebra::Vector3::from(mount.sensor_offset_mm),
+        laser_normal_camera: mount.laser_plane.n(),
+    };
+    let mut strips = build_strips(&profiles, &motion, &geometry, &options.strips);
     let strips_s = started.elapsed().as_secs_f64();
 
     let started = Instant::now();
+    let strip_options = StripOptions {
+        solve: TrajectoryOptions {
+            threads: compute.host_threads(),
+            ..options.strips.solve.clone()
+        },
+        ..options.strips.clone()
+    };
     register_strips(
         &mut strips,
         &motion,
-        &options.strips,
+        &strip_options,
         (&mut |p| progress(HandheldProgress::Register(p)), cancel),
     )?;
     let register_s = started.elapsed().as_secs_f64();
@@ -329,7 +335,7 @@ pub fn reconstruct_handheld(
         strips_registered: registered.len(),
         strips_not_crossing: count(StripStatus::NotCrossing),
         strips_no_overlap: count(StripStatus::NoOverlap),
-        attitude_prior: options.strips.rotation_prior_deg.is_some(),
+        attitude_prior: options.strips.solve.rotation_prior_deg.is_some(),
         compass_disturbed_samples: motion.disturbed_samples,
         seconds,
         ms_per_frame: 1000.0 * seconds.iter().sum::<f64>() / profiles.len().max(1) as f64,

@@ -29,17 +29,26 @@ pub struct HandNoise {
     pub wander_mm: f64,
     /// Slow wobble of the attitude, degrees.
     pub wobble_deg: f64,
+    /// The scanner rocked about its optical axis while it sweeps, degrees either way, so that
+    /// each profile crosses those a fraction of a second before it (the paper's condition:
+    /// profiles must overlap and cross; parallel profiles never do).
+    pub rock_deg: f64,
+    /// How often it rocks, Hz.
+    pub rock_hz: f64,
 }
 
 impl Default for HandNoise {
     /// A steadied hand (wrist on the patient's chin): 20 µm and 0.01° of tremor, 0.8 mm and
-    /// 3° of wander.
+    /// 3° of wander; rocked ±20° at 0.6 Hz (profiles 0.3 s apart cross at up to 22°, the
+    /// gyro turning at most 75°/s).
     fn default() -> Self {
         Self {
             tremor_mm: 0.02,
             tremor_deg: 0.01,
             wander_mm: 0.8,
             wobble_deg: 3.0,
+            rock_deg: 20.0,
+            rock_hz: 0.6,
         }
     }
 }
@@ -118,6 +127,7 @@ pub struct HandMotion {
     tremor_rot: Wave,
     wander: Wave,
     wobble: Wave,
+    rock: (f64, f64),
 }
 
 impl HandMotion {
@@ -164,6 +174,7 @@ impl HandMotion {
             tremor_rot: Wave::new(&mut rng, noise.tremor_deg.to_radians(), (8.0, 12.0)),
             wander: Wave::new(&mut rng, noise.wander_mm, (0.2, 0.6)),
             wobble: Wave::new(&mut rng, noise.wobble_deg.to_radians(), (0.15, 0.4)),
+            rock: (noise.rock_deg.to_radians(), noise.rock_hz),
         }
     }
 
@@ -245,9 +256,10 @@ impl HandMotion {
         let x0 = buccal.cross(&look).cross(&look).normalize() * -1.0;
         let y0 = look.cross(&x0);
         let base = Rotation3::from_basis_unchecked(&[x0, y0, look]);
-        let rolled = base * Rotation3::from_axis_angle(&Vector3::z_axis(), roll);
         // Still on its rest at first, then in the hand (eased in, so the motion stays smooth).
         let calm = smoothstep(REST_S - 0.5, REST_S + 0.5, t);
+        let rock = self.rock.0 * (std::f64::consts::TAU * self.rock.1 * (t - REST_S)).sin();
+        let rolled = base * Rotation3::from_axis_angle(&Vector3::z_axis(), roll + rock * calm);
         let wobble = (self.wobble.at(t) + self.tremor_rot.at(t)) * calm;
         let attitude = UnitQuaternion::from_rotation_matrix(&rolled)
             * UnitQuaternion::from_scaled_axis(wobble);
