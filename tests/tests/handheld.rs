@@ -141,6 +141,23 @@ fn simulate(dir: &Path, seconds: f64, imu: ImuErrors) -> (Rig, HandheldCapture, 
     (rig, capture, truth)
 }
 
+/// The capture's profiles, on the CPU.
+fn profiles_of(
+    rig: &Rig,
+    capture: &HandheldCapture,
+) -> Vec<arch3d_engine::handheld::profile::Profile> {
+    let mount = rig.handheld.as_ref().expect("handheld rig");
+    extract_profiles(
+        &Compute::Cpu { threads: 2 },
+        capture,
+        &rig.cameras[0].model,
+        &mount.laser_plane,
+        &Default::default(),
+        (&|_, _| {}, &Cancel::new()),
+    )
+    .expect("profiles")
+}
+
 /// The scanner's geometry from its rig.
 fn geometry_of(mount: &arch3d_engine::rig::HandheldMount) -> ScannerGeometry {
     ScannerGeometry {
@@ -162,16 +179,8 @@ fn the_trajectory_model_holds_at_the_truth() {
     let dir = tempfile::tempdir().expect("temp dir");
     let config = HandheldConfig::new(Jaw::Lower, 20.0, 1);
     let (rig, capture, _) = simulate(dir.path(), config.seconds, config.imu);
+    let profiles = profiles_of(&rig, &capture);
     let mount = rig.handheld.expect("handheld rig");
-    let profiles = extract_profiles(
-        &Compute::Cpu { threads: 2 },
-        &capture,
-        &rig.cameras[0].model,
-        &mount.laser_plane,
-        &Default::default(),
-        (&|_, _| {}, &Cancel::new()),
-    )
-    .expect("profiles");
     let log = mount
         .magnetometer
         .as_ref()
@@ -326,17 +335,8 @@ fn the_dead_reckoning_starts_from_the_rest() {
 fn profiles_lie_on_the_arch_and_strips_keep_their_shape() {
     let dir = tempfile::tempdir().expect("temp dir");
     let (rig, capture, truth) = simulate(dir.path(), 20.0, ideal());
+    let profiles = profiles_of(&rig, &capture);
     let mount = rig.handheld.expect("handheld rig");
-    let compute = Compute::Cpu { threads: 2 };
-    let profiles = extract_profiles(
-        &compute,
-        &capture,
-        &rig.cameras[0].model,
-        &mount.laser_plane,
-        &Default::default(),
-        (&|_, _| {}, &Cancel::new()),
-    )
-    .expect("profiles");
     let arch = generate(&ArchParams::new(Jaw::Lower, 1));
     let pose = |frame: usize| truth.t_world_camera[frame].to_isometry().expect("pose");
     let world: Vec<Point3<f64>> = profiles

@@ -332,6 +332,20 @@ impl Grid {
         ]
     }
 
+    /// Calls `each` with every sample in the 27 cells about `p`.
+    fn for_each_near(&self, p: &Vector3<f64>, mut each: impl FnMut(usize)) {
+        let c = Self::key(self.cell_mm, p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
+                        list.iter().for_each(|&j| each(j as usize));
+                    }
+                }
+            }
+        }
+    }
+
     fn build(samples: &[Sample], trajectory: &Trajectory, cell_mm: f64) -> Self {
         let places: Vec<_> = samples.iter().map(|s| trajectory.place(s)).collect();
         let mut cells: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
@@ -360,37 +374,27 @@ impl Grid {
     ) -> Option<u32> {
         let (p, n) = &self.places[i];
         let laser = samples[i].laser_normal;
-        let c = Self::key(self.cell_mm, p);
         let mut best: Option<(f64, u32)> = None;
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                        continue;
-                    };
-                    for &j in list {
-                        let (q, m) = &self.places[j as usize];
-                        let other = &samples[j as usize];
-                        if (other.t_s - samples[i].t_s).abs() < gap_s
-                            || other.laser_normal.dot(&laser).abs() > max_cos
-                            || reach.is_some_and(|r| !r.allows(samples[i].t_s, other.t_s))
-                        {
-                            continue;
-                        }
-                        let d = p - q;
-                        let d2 = d.norm_squared();
-                        let along = m.dot(&d);
-                        if d2 <= radius * radius
-                            && best.is_none_or(|(b, _)| d2 < b)
-                            && m.dot(n) > 0.7
-                            && d2 - along * along <= tangent * tangent
-                        {
-                            best = Some((d2, j));
-                        }
-                    }
-                }
+        self.for_each_near(p, |j| {
+            let (q, m) = &self.places[j];
+            let other = &samples[j];
+            if (other.t_s - samples[i].t_s).abs() < gap_s
+                || other.laser_normal.dot(&laser).abs() > max_cos
+                || reach.is_some_and(|r| !r.allows(samples[i].t_s, other.t_s))
+            {
+                return;
             }
-        }
+            let d = p - q;
+            let d2 = d.norm_squared();
+            let along = m.dot(&d);
+            if d2 <= radius * radius
+                && best.is_none_or(|(b, _)| d2 < b)
+                && m.dot(n) > 0.7
+                && d2 - along * along <= tangent * tangent
+            {
+                best = Some((d2, j as u32));
+            }
+        });
         best.map(|(_, j)| j)
     }
 
@@ -469,26 +473,14 @@ pub fn update_normals(
         let centre = grid.places[i - lo].0;
         let t = samples[i].t_s;
         let (mut count, mut sum, mut outer) = (0usize, Vector3::zeros(), Matrix3::zeros());
-        let c = Grid::key(radius_mm, &centre);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = grid.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                        continue;
-                    };
-                    for &j in list {
-                        let d = grid.places[j as usize].0 - centre;
-                        if d.norm_squared() <= radius_mm * radius_mm
-                            && (near[j as usize].t_s - t).abs() <= window_s
-                        {
-                            count += 1;
-                            sum += d;
-                            outer += d * d.transpose();
-                        }
-                    }
-                }
+        grid.for_each_near(&centre, |j| {
+            let d = grid.places[j].0 - centre;
+            if d.norm_squared() <= radius_mm * radius_mm && (near[j].t_s - t).abs() <= window_s {
+                count += 1;
+                sum += d;
+                outer += d * d.transpose();
             }
-        }
+        });
         if count < 6 {
             return Vector3::zeros();
         }
