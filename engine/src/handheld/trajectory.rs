@@ -10,15 +10,17 @@
 //! nothing; the information is where a later pass crosses an earlier one, and it places both.
 //!
 //! Each point is `X = S(t) + c(t) + exp(θ(t)) · A`: `S` the dead-reckoned sensor position, `A`
-//! the point from the sensor by the attitude, and `c`, `θ` the corrections, linear between
-//! knots. Residuals: point-to-plane distances of matched pairs at least `gap_s` apart in time
-//! (Tukey weights); the accelerometer, `c'' = θ × g` at each knot (a rotation error leaks
-//! gravity into the dead reckoning); the rotation's smoothness and, with the attitude prior,
-//! its closeness to the attitude; the start (`c = 0`, and zero velocity where a rest ends).
-//! The solve grows with time, so that each new stretch is predicted from a trajectory already
-//! held by what came before (the pairs a turn makes first, then further along the passes), and
-//! each new stretch's translation starts from its matches' centroids (Eq. 7) before
-//! Gauss–Newton refines everything together.
+//! the point from the sensor by the attitude, and `c`, `θ` the corrections at the knots (θ
+//! linear between them, c linear plus the leaked gravity's bend). Residuals: point-to-plane
+//! distances of matched pairs (Tukey weights) — only between samples at least `gap_s` apart
+//! whose laser planes cross and that the trajectory already ties closely (`Reach`), each
+//! normal from the points about it as the trajectory places them; the accelerometer,
+//! `c'' = θ × g` at each knot (a rotation error leaks gravity into the dead reckoning); the
+//! rotation's smoothness and, with the attitude prior, its closeness to the attitude; the start
+//! (`c = 0`, and zero velocity where a rest ends). The solve grows with time, so that each new
+//! stretch is predicted from a trajectory already held by what came before; each new
+//! stretch's translation starts from its matches' centroids (Eq. 7); Levenberg–Marquardt
+//! refines the last second, and at the end everything together.
 
 use std::collections::HashMap;
 
@@ -775,6 +777,7 @@ impl Solver<'_> {
             b += n * n.dot(&(q - x));
         }
         let eig = SymmetricEigen::new(h).eigenvalues;
+        // A plane's matches leave it free to slide (the strips' own crossing test's ratio).
         if pairs.len() < self.options.min_pairs || eig.min() < 0.05 * eig.max() {
             return;
         }
