@@ -840,6 +840,9 @@ pub fn solve(
         // The stretch before shares the new samples' neighbourhoods.
         let renew_from = samples.partition_point(|s| s.t_s <= end - 2.0 * options.grow_s);
         let matching = limits(options.grow_radius_mm, options);
+        let free_from = solver.knots_for(end - options.window_s).saturating_sub(2);
+        let window_t = start.t_s + free_from as f64 * options.knot_s;
+        let window_from = samples.partition_point(|s| s.t_s < window_t);
         for iteration in 0..options.grow_iterations {
             update_normals(
                 &mut samples[..active],
@@ -866,15 +869,17 @@ pub fn solve(
                 let first_new_knot = solver.knots_for(end - options.grow_s).saturating_sub(1);
                 solver.shift_new(samples, &fresh, first_new_knot.max(1), active_knots);
             }
+            // Matched afresh from the free stretch only; the held samples keep the matches
+            // they had when they were last free (their knots no longer move).
             let grid = Grid::build(&samples[..active], &solver.trajectory, matching.0);
-            pairs = grid.pairs(
+            pairs.retain(|p| (p.from as usize) < window_from);
+            pairs.extend(grid.pairs(
                 &samples[..active],
-                0..active,
+                window_from..active,
                 matching,
                 Some(&reach),
                 threads,
-            );
-            let free_from = solver.knots_for(end - options.window_s).saturating_sub(2);
+            ));
             solver.step(samples, &pairs, (free_from, active_knots), matching.0);
         }
         solved_knots = active_knots;
