@@ -1,6 +1,7 @@
 //! The hand's motion: the scanner held still, then swept along the arch in passes (occlusal,
 //! then back tilted buccally and rolled so that its profiles cross the first pass's, then
-//! lingually, then occlusally rolled the other way), with a hand's slow wander and its
+//! lingually, then occlusally rolled the other way), rocked about the optical axis all along
+//! (so that each profile crosses those just before it), with a hand's slow wander and its
 //! physiological tremor (8–12 Hz). Poses are analytic in time, so the IMU reads their exact
 //! derivatives.
 
