@@ -12,6 +12,9 @@ use crate::attitude::{AttitudeFilter, FilterParams, ImuLog};
 /// Standard gravity, mm/s².
 const G_MM_S2: f64 = 9806.65;
 
+/// Standard gravity in Earth's axes (up), mm/s².
+pub(crate) const GRAVITY_UP: Vector3<f64> = Vector3::new(0.0, 0.0, G_MM_S2);
+
 /// The IMU's motion over a log.
 #[derive(Debug, Clone)]
 pub struct ImuMotion {
@@ -51,7 +54,7 @@ impl ImuMotion {
         let mut last_acc: Option<(f64, Vector3<f64>)> = None;
         for (s, state) in log.samples.iter().zip(&states) {
             let force = Vector3::from(s.acc) * (G_MM_S2 / log.gravity);
-            let acc = state.orientation * force - Vector3::z() * G_MM_S2;
+            let acc = state.orientation * force - GRAVITY_UP;
             if let Some((t0, a0)) = last_acc {
                 let dt = s.t_s - t0;
                 let v_next = v + (a0 + acc) * (dt / 2.0);

@@ -10,7 +10,7 @@
 
 use nalgebra::{Matrix3, SymmetricEigen, UnitQuaternion, Vector3};
 
-use super::motion::ImuMotion;
+use super::motion::{ImuMotion, GRAVITY_UP};
 use super::profile::Profile;
 use super::trajectory::{solve, Sample, SolveProgress, Start, Trajectory, TrajectoryOptions};
 use crate::scan::Cancel;
@@ -108,9 +108,6 @@ pub struct Strip {
     /// (what a rotation's change within the strip leaves), mm.
     pub rms_mm: f64,
 }
-
-/// Standard gravity, mm/s², up.
-const GRAVITY_UP: Vector3<f64> = Vector3::new(0.0, 0.0, 9806.65);
 
 impl StripState {
     /// The dead reckoning's acceleration error: the accelerometer's own, and the gravity an
@@ -273,7 +270,6 @@ pub fn register_strips(
     let Some((start, anchor, mut samples)) = samples_of(strips, motion, options) else {
         return Ok(());
     };
-    let in_motion = |s: &Strip| s.t_ref - 0.5 * options.strip_s >= start.t_s;
     let (trajectory, pairs) = solve(&mut samples, start, &options.solve, (progress, cancel))?;
 
     // Each strip's status from the pairs its samples are in.
@@ -287,7 +283,7 @@ pub fn register_strips(
         }
     }
     for (k, s) in strips.iter_mut().enumerate() {
-        if !in_motion(s) {
+        if !in_motion(s, options, &start) {
             s.status = StripStatus::NoOverlap;
             continue;
         }
@@ -326,10 +322,10 @@ pub fn samples_of(
             .map_or(first.t_ref - 0.5 * options.strip_s, |r| r.end_s),
         rest_velocity_mm_s: motion.rest.map(|r| motion.velocity(r.end_s)),
     };
-    let in_motion = |s: &Strip| s.t_ref - 0.5 * options.strip_s >= start.t_s;
-    let anchor = (0..strips.len()).find(|&k| in_motion(&strips[k]))?;
+    let moving = |s: &Strip| in_motion(s, options, &start);
+    let anchor = (0..strips.len()).find(|&k| moving(&strips[k]))?;
     let mut samples = Vec::new();
-    for (k, s) in strips.iter().enumerate().filter(|(_, s)| in_motion(s)) {
+    for (k, s) in strips.iter().enumerate().filter(|(_, s)| moving(s)) {
         let middle =
             (0..s.local.len()).filter(|&i| f64::from(s.tau[i]).abs() <= 0.5 * options.stride_s);
         for i in middle.step_by(options.sample_every.max(1)) {
@@ -338,6 +334,11 @@ pub fn samples_of(
     }
     samples.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     Some((start, anchor, samples))
+}
+
+/// Whether strip `s` begins after the trajectory's `start` (the rest's end).
+fn in_motion(s: &Strip, options: &StripOptions, start: &Start) -> bool {
+    s.t_ref - 0.5 * options.strip_s >= start.t_s
 }
 
 /// Point `i` of strip `s` (index `k`) as the trajectory solve sees it, the dead reckoning from
