@@ -112,6 +112,16 @@ impl FilterParams {
     }
 }
 
+/// How long the backward estimate takes to be weighed in fully after the leading rest
+/// (`AttitudeFilter::smooth`), s.
+const RAMP_IN_S: f64 = 2.0;
+
+/// 0 below 0, 1 above 1, smooth between.
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
 /// What the filter holds after a sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FilterState {
@@ -362,8 +372,70 @@ impl AttitudeFilter {
     /// Runs the filter over `log` (started at rest, [`Self::start_at_rest`]); the state after
     /// every sample.
     pub fn run(params: FilterParams, log: &ImuLog, use_compass: bool) -> Vec<FilterState> {
+        Self::run_keeping(params, log, use_compass).0
+    }
+
+    /// [`Self::run`], and the filter as it ended.
+    fn run_keeping(
+        params: FilterParams,
+        log: &ImuLog,
+        use_compass: bool,
+    ) -> (Vec<FilterState>, Self) {
         let mut f = Self::new(params, log.gravity, use_compass);
         f.start_at_rest(&log.samples);
-        log.samples.iter().map(|s| f.update(s)).collect()
+        let states = log.samples.iter().map(|s| f.update(s)).collect();
+        (states, f)
+    }
+
+    /// Runs the filter over `log` forward, then backward from where it ended (its orientation,
+    /// gyro bias and learned field carried over), and takes the mean of the two orientations at
+    /// every sample: a smoother for a recording processed after the fact. The gravity
+    /// correction lags the specific force: a hand's acceleration tilts it (a scanner rocked
+    /// ±20° at 1 Hz swings an IMU 30 mm off the axis by 0.04 g, 2.4°), and the forward filter
+    /// follows a quarter-period late (±0.1° at 1 Hz with its 0.3 rad/s gain); run backward it
+    /// lags the other way, and the mean cancels the lag to second order (a first-order loop's
+    /// (k/ω)²: ±0.005°). The other fields (bias, compass use, disturbance) are the forward
+    /// run's.
+    pub fn smooth(params: FilterParams, log: &ImuLog, use_compass: bool) -> Vec<FilterState> {
+        let (mut states, forward) = Self::run_keeping(params, log, use_compass);
+        let samples = &log.samples;
+        let Some(last) = samples.last() else {
+            return states;
+        };
+        // The forward filter starts from the mean of the rest the recording starts with, and
+        // lags only once the sensor moves; the backward one arrives there still pulling in its
+        // tilt (a tenth of a degree after a minute): it is weighed in only after the rest,
+        // ramped in over a few seconds so that the blend turns the estimate slowly.
+        let still = samples
+            .iter()
+            .take_while(|s| params.is_still(s, log.gravity))
+            .count();
+        let rest_end_s = samples[still.saturating_sub(1)].t_s;
+        // Backward in time: the clock negated and the gyro too; a sample's rate is its mean
+        // over the interval before it, which backward is the interval after the sample before.
+        let mut backward = forward;
+        // Backward, the gyro reads −ω − b: its bias is negated too.
+        if let Some(state) = &mut backward.state {
+            state.gyro_bias_rad_s = -state.gyro_bias_rad_s;
+        }
+        backward.last_t = -last.t_s;
+        backward.started_t = f64::NEG_INFINITY;
+        backward.heading_trusted_t = -last.t_s;
+        backward.rest_since = None;
+        for i in (0..samples.len().saturating_sub(1)).rev() {
+            let (here, after) = (&samples[i], &samples[i + 1]);
+            let reversed = ImuSample {
+                t_s: -here.t_s,
+                gyro_rad_s: (-Vector3::from(after.gyro_rad_s)).into(),
+                acc: here.acc,
+                mag_ut: here.mag_ut,
+            };
+            let back = backward.update(&reversed).orientation;
+            let ahead = states[i].orientation;
+            let share = 0.5 * smoothstep((here.t_s - rest_end_s) / RAMP_IN_S);
+            states[i].orientation = ahead
+                * UnitQuaternion::from_scaled_axis((ahead.inverse() * back).scaled_axis() * share);
+        }
+        states
     }
 }

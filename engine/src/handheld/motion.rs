@@ -1,9 +1,9 @@
 //! The scanner's motion as the IMU tells it: the attitude filter's orientation at any time
-//! (slerped between samples), and the accelerometer's specific force turned into Earth's
-//! axes, gravity removed, integrated twice (dead reckoning). Dead reckoning drifts by metres
-//! a minute; only its shape over a fraction of a second is used — the short displacement
-//! `displacement(t, t_ref)` from a reference time with the velocity there taken out, whose
-//! velocity and bias errors the registration then estimates per strip.
+//! (smoothed forward and backward, `AttitudeFilter::smooth`, since a scan is reconstructed
+//! after it is recorded; slerped between samples), and the accelerometer's specific force
+//! turned into Earth's axes, gravity removed, integrated twice (dead reckoning). Dead
+//! reckoning drifts by metres a minute; the trajectory solve (`handheld::trajectory`) corrects
+//! it from the surface.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -42,9 +42,9 @@ pub const REST_MIN_S: f64 = 0.5;
 
 impl ImuMotion {
     /// Runs the attitude filter with `params` (the compass used when `use_compass`) over `log`
-    /// and integrates its accelerometer.
+    /// forward and backward and integrates its accelerometer.
     pub fn new(log: &ImuLog, params: FilterParams, use_compass: bool) -> Self {
-        let states = AttitudeFilter::run(params, log, use_compass);
+        let states = AttitudeFilter::smooth(params, log, use_compass);
         let n = log.samples.len();
         let mut t_s = Vec::with_capacity(n);
         let mut orientation = Vec::with_capacity(n);

@@ -40,8 +40,9 @@ pub struct HandNoise {
 
 impl Default for HandNoise {
     /// A steadied hand (wrist on the patient's chin): 20 µm and 0.01° of tremor, 0.8 mm and
-    /// 3° of wander; rocked ±20° at 0.6 Hz (profiles 0.3 s apart cross at up to 22°, the
-    /// gyro turning at most 75°/s).
+    /// 3° of wander; rocked ±20° at 1 Hz: profiles a quarter of a second apart then cross at
+    /// 20° or more even where the rocking turns, within 0.7 s·v of the line's middle (5.6 mm
+    /// at an 8 mm/s sweep, inside the 16 mm line); the gyro turns at up to 126°/s.
     fn default() -> Self {
         Self {
             tremor_mm: 0.02,
@@ -49,7 +50,7 @@ impl Default for HandNoise {
             wander_mm: 0.8,
             wobble_deg: 3.0,
             rock_deg: 20.0,
-            rock_hz: 0.6,
+            rock_hz: 1.0,
         }
     }
 }
@@ -157,15 +158,16 @@ impl HandMotion {
             .map(|t| Point3::new(t.centre_mm[0], t.centre_mm[1], t.centre_mm[2]))
             .collect();
         // Smoothed (a [1 2 1] filter, ends kept) so that the heading turns gently.
-        let mut path = raw.clone();
+        let mut smoothed = raw.clone();
         for _ in 0..3 {
-            let prev = path.clone();
-            for k in 1..path.len().saturating_sub(1) {
-                path[k] = Point3::from(
+            let prev = smoothed.clone();
+            for k in 1..smoothed.len().saturating_sub(1) {
+                smoothed[k] = Point3::from(
                     (prev[k - 1].coords + 2.0 * prev[k].coords + prev[k + 1].coords) / 4.0,
                 );
             }
         }
+        let path = evenly_spaced(&smoothed, CONTROL_SPACING_MM);
         let mut rng = Rng::stream(seed, &[0x4A4D]);
         Self {
             path,
@@ -221,14 +223,13 @@ impl HandMotion {
         (Point3::from(point), tangent)
     }
 
-    /// The pass at time `t` and where along it (0..1), eased at both ends so that the hand
-    /// slows to turn.
+    /// The pass at time `t` and where along it (0..1): a steady pace, eased in and out over
+    /// each pass's first and last tenth so that the hand slows to turn.
     fn pass_at(&self, t: f64) -> (usize, f64) {
         let moving = (self.seconds - REST_S).max(1e-9);
         let u = ((t - REST_S) / moving).clamp(0.0, 1.0) * PASSES.len() as f64;
         let k = (u.floor() as usize).min(PASSES.len() - 1);
-        let f = u - k as f64;
-        (k, f * f * (3.0 - 2.0 * f))
+        (k, eased_progress(u - k as f64, EASE_SHARE))
     }
 
     /// `T_world_camera` at time `t` (s): the camera's axes and centre in the arch frame, its
@@ -291,6 +292,59 @@ impl HandMotion {
     }
 }
 
+/// The path's control points every this many mm: a uniform B-spline over evenly spaced points
+/// moves at a nearly even pace (over the crowns' centres it ran twice as fast past the molars,
+/// 10 mm apart, as past the incisors, 5.5 mm apart).
+const CONTROL_SPACING_MM: f64 = 3.0;
+
+/// The share of a pass at each end over which the hand speeds up and slows down.
+const EASE_SHARE: f64 = 0.1;
+
+/// `points` resampled along their polyline every `spacing_mm` or a little less (ends kept).
+fn evenly_spaced(points: &[Point3<f64>], spacing_mm: f64) -> Vec<Point3<f64>> {
+    let mut at_mm = vec![0.0];
+    for w in points.windows(2) {
+        at_mm.push(at_mm[at_mm.len() - 1] + (w[1] - w[0]).norm());
+    }
+    let total_mm = at_mm[at_mm.len() - 1];
+    if points.len() < 2 || total_mm <= 0.0 {
+        return points.to_vec();
+    }
+    let n = (total_mm / spacing_mm).ceil().max(1.0) as usize;
+    let mut segment = 0;
+    (0..=n)
+        .map(|k| {
+            let s = total_mm * k as f64 / n as f64;
+            while segment + 2 < at_mm.len() && at_mm[segment + 1] < s {
+                segment += 1;
+            }
+            let span = (at_mm[segment + 1] - at_mm[segment]).max(1e-12);
+            let f = ((s - at_mm[segment]) / span).clamp(0.0, 1.0);
+            points[segment] + (points[segment + 1] - points[segment]) * f
+        })
+        .collect()
+}
+
+/// How far along a pass (0..1) the hand is at the share `f` of its time: the speed rises as a
+/// smoothstep over the first `ease` of the time, stays level, and falls likewise at the end
+/// (the position twice differentiable; the level pace `1 / (1 − ease)` of the mean, where a
+/// smoothstep over the whole pass peaks at 1.5 times it).
+fn eased_progress(f: f64, ease: f64) -> f64 {
+    let ramp = |x: f64| {
+        let u = (x / ease).clamp(0.0, 1.0);
+        ease * (u.powi(3) - u.powi(4) / 2.0)
+    };
+    let f = f.clamp(0.0, 1.0);
+    let covered = if f <= ease {
+        ramp(f)
+    } else if f >= 1.0 - ease {
+        (1.0 - ease) - ramp(1.0 - f)
+    } else {
+        ease / 2.0 + (f - ease)
+    };
+    covered / (1.0 - ease)
+}
+
 /// The camera's mean angular rate in its own axes over the `dt` s before `t` (rad/s: a MEMS
 /// gyro's output is its rate filtered over the sample), and the acceleration in the world frame
 /// (mm/s²) of the point `lever_mm` (camera frame) rigidly carried with it at `t`, by central
@@ -341,5 +395,64 @@ mod tests {
             }
         }
         assert!(worst < 2000.0, "{worst} mm/s² at a turn");
+    }
+
+    /// Without the hand's noise, the laser line's middle sweeps the crowns at a steady pace
+    /// through the middle of each pass: within 10 % of the level pace `L / (T_pass (1 − ease))`,
+    /// `L` the path's length (the camera itself, leaning 25° buccally or lingually, swings
+    /// wider or tighter round the incisors).
+    #[test]
+    fn the_hand_keeps_a_steady_pace() {
+        let arch = generate(&ArchParams::new(Jaw::Lower, 1));
+        let seconds = 60.0;
+        let still = HandNoise {
+            tremor_mm: 0.0,
+            tremor_deg: 0.0,
+            wander_mm: 0.0,
+            wobble_deg: 0.0,
+            rock_deg: 0.0,
+            rock_hz: 1.0,
+        };
+        let motion = HandMotion::new(&arch, seconds, 20.0, &still, 1);
+        let pass_s = (seconds - REST_S) / PASSES.len() as f64;
+        let level_mm_s = motion.path_length_mm() / (pass_s * (1.0 - EASE_SHARE));
+        // Where the optical axis meets the crowns: the laser line's middle.
+        let footprint = Point3::new(0.0, 0.0, 20.0);
+        let (mut slowest, mut fastest) = (f64::INFINITY, 0.0f64);
+        for pass in 0..PASSES.len() {
+            for k in 0..=100 {
+                let t = REST_S + pass_s * (pass as f64 + 0.15 + 0.7 * k as f64 / 100.0);
+                let a = motion.t_world_camera(t - 1e-3) * footprint;
+                let b = motion.t_world_camera(t + 1e-3) * footprint;
+                let speed = (b - a).norm() / 2e-3;
+                slowest = slowest.min(speed);
+                fastest = fastest.max(speed);
+            }
+        }
+        eprintln!("level {level_mm_s:.2} mm/s, {slowest:.2}..{fastest:.2} mm/s");
+        assert!(
+            slowest > 0.9 * level_mm_s && fastest < 1.1 * level_mm_s,
+            "{slowest:.2}..{fastest:.2} mm/s against a level {level_mm_s:.2}"
+        );
+    }
+
+    /// The eased progress runs from 0 to 1 and its rate is continuous where the ramps meet
+    /// the level stretch.
+    #[test]
+    fn the_progress_eases_in_and_out() {
+        let ease = EASE_SHARE;
+        assert_eq!(eased_progress(0.0, ease), 0.0);
+        assert!((eased_progress(1.0, ease) - 1.0).abs() < 1e-12);
+        assert!((eased_progress(0.5, ease) - 0.5).abs() < 1e-12);
+        let rate =
+            |f: f64| (eased_progress(f + 1e-7, ease) - eased_progress(f - 1e-7, ease)) / 2e-7;
+        for f in [ease, 1.0 - ease] {
+            assert!(
+                (rate(f) - 1.0 / (1.0 - ease)).abs() < 1e-5,
+                "rate {} at {f}",
+                rate(f)
+            );
+        }
+        assert!(rate(1e-6) < 1e-6);
     }
 }
