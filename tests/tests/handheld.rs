@@ -184,17 +184,19 @@ fn geometry_of(mount: &arch3d_engine::rig::HandheldMount) -> ScannerGeometry {
     }
 }
 
-/// The trajectory solve's model at the truth (a 20 s capture, the default MEMS errors, the
-/// rig's calibrations applied as the pipeline does): the true corrections to the IMU's
-/// motion at the knots satisfy its accelerometer residual (`c'' = θ × g`) within the noise,
-/// and the pairs it matches there — normals from the points about each as placed, only
-/// profiles that cross — lie on one another's planes to the profiles' noise; the dead
-/// reckoning matches a fraction of them, far worse. (The strips' own normals, from points
-/// whose sweep the dead reckoning had taken out, put these pairs 170 µm apart.)
+/// The trajectory solve's model at the truth (a minute's capture, 7.5 mm/s along the arch,
+/// the default MEMS errors, the rig's calibrations applied as the pipeline does): the true
+/// corrections to the IMU's motion at the knots satisfy its accelerometer residual
+/// (`c'' = θ × g`) within the noise, and the pairs it matches there — normals from the points
+/// about each as placed, only profiles that cross — lie on one another's planes to the
+/// profiles' noise; the dead reckoning matches a fraction of them, far worse. (The strips'
+/// own normals, from points whose sweep the dead reckoning had taken out, put these pairs
+/// 170 µm apart.) The scan can be registered locally: every quarter second of the motion
+/// has profiles crossing those within a second of it.
 #[test]
 fn the_trajectory_model_holds_at_the_truth() {
     let dir = tempfile::tempdir().expect("temp dir");
-    let config = HandheldConfig::new(Jaw::Lower, 20.0, 1);
+    let config = HandheldConfig::new(Jaw::Lower, 60.0, 1);
     let (rig, capture, _) = simulate(dir.path(), config.seconds, config.imu);
     let profiles = profiles_of(&rig, &capture);
     let mount = rig.handheld.expect("handheld rig");
@@ -272,8 +274,39 @@ fn the_trajectory_model_holds_at_the_truth() {
         at_dr.len(),
         1000.0 * rms_dr
     );
+    // Local crossings: pairs within a second of each other, a quarter second at a time from
+    // the start to the last second; and how well each second's pairs fix a translation (the
+    // least eigenvalue of Σ n nᵀ over the largest: along the arch, few surfaces face the
+    // sweep, so a pass's own crossings hold it least there).
+    let quarters = ((last - 1.0 - start.t_s) / 0.25).floor() as usize;
+    let mut local = vec![0usize; quarters];
+    let mut info = vec![nalgebra::Matrix3::<f64>::zeros(); quarters / 4 + 1];
+    for p in &at_truth {
+        let (a, b) = (&samples[p.from as usize], &samples[p.to as usize]);
+        let q = ((a.t_s - start.t_s) / 0.25) as usize;
+        if (a.t_s - b.t_s).abs() < 1.0 && q < quarters {
+            local[q] += 1;
+            let (_, normal) = truth.place(b);
+            info[q / 4] += normal * normal.transpose();
+        }
+    }
+    let fewest = local.iter().copied().min().unwrap_or(0);
+    let weakest = info
+        .iter()
+        .map(|m| {
+            let e = nalgebra::SymmetricEigen::new(*m).eigenvalues;
+            e.min() / e.max().max(1e-12)
+        })
+        .fold(f64::INFINITY, f64::min);
+    eprintln!(
+        "local crossings: at least {fewest} pairs in every quarter second; a second's pairs fix a translation at worst {weakest:.4} as well in their weakest direction as in their best"
+    );
     // 3σ of the solve's 6 mm/s² a knot.
     assert!(worst_acc < 18.0, "{worst_acc} mm/s²");
+    // Every quarter second's profiles cross others (15 pairs at the fewest here, a few
+    // hundred at the median): the hand's pace and rocking leave no gap (rocked at 0.6 Hz on a
+    // sweep reaching 20 mm/s, one quarter second in twelve had none).
+    assert!(fewest >= 10, "{fewest} local pairs in a quarter second");
     // The profiles' few µm, their normals over 0.6 mm and the 0.12 mm radius: under 15 µm.
     assert!(
         rms_truth < 0.015 && at_truth.len() > n / 4,
