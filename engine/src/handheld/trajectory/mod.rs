@@ -115,12 +115,16 @@ pub struct TrajectoryOptions {
 }
 
 impl Default for TrajectoryOptions {
-    /// Knots every 0.125 s; pairs at least 0.25 s apart (a strip's length), a sample within
+    /// Knots every 0.125 s; pairs at least 0.15 s apart (more than a knot; a hand rocking
+    /// ±20° at 1 Hz turns the line by up to 18° in that time), a sample within
     /// 0.08 mm of its match along the surface (where two profiles cross, the nearest sample
     /// lies within half the 56 µm sample spacing; a 2 mm radius of curvature bends 1.6 µm
     /// over it), their laser planes at least 10° apart (a steadied hand wobbles by 3°);
-    /// matched only within 0.3 s of IMU-only time (a 20 mm/s² error, a 0.12° tilt's, moves
-    /// 0.9 mm over it), 30 matches tying two knot spans together for 0.05 s; grown 0.25 s at
+    /// matched only within 0.5 s of IMU-only time (from a trajectory solved up to then, a
+    /// 6 mm/s² residual moves 0.75 mm over it; 0.15–0.5 s back is where a rocked profile's
+    /// crossings are: on the simulated minute this held the solve within 0.05 mm of a
+    /// constant offset for 8 s, where 0.25–0.3 s lost it within 2 s), 30 matches tying two
+    /// knot spans together for 0.05 s; grown 0.25 s at
     /// a time with 0.5 mm radius, 5 steps, the last second free; then radii 0.6, 0.3 and
     /// 0.12 mm, up to 4 steps each; the attitude trusted to 0.3° (the filter's error on a
     /// hand's motion) and its error changing by 0.01° a knot (the simulator's filter error
@@ -133,10 +137,10 @@ impl Default for TrajectoryOptions {
     fn default() -> Self {
         Self {
             knot_s: 0.125,
-            gap_s: 0.25,
+            gap_s: 0.15,
             tangent_mm: 0.08,
             min_crossing_deg: 10.0,
-            reach_s: 0.3,
+            reach_s: 0.5,
             min_link_pairs: 30,
             link_s: 0.05,
             grow_s: 0.25,
