@@ -102,7 +102,8 @@ pub struct TrajectoryOptions {
     pub acc_sigma_mm_s2: f64,
     /// σ of the velocity at the rest's end (zero there), mm/s.
     pub rest_velocity_sigma_mm_s: f64,
-    /// σ of a point's distance along the normal, mm.
+    /// σ of a point's distance along the normal, mm: the least; where the pairs of a knot
+    /// span spread wider (the trajectory not yet fitting there), their spread.
     pub point_sigma_mm: f64,
     /// Fewest pairs for a new stretch's translation to start from its centroids (Eq. 7).
     pub min_pairs: usize,

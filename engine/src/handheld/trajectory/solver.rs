@@ -56,6 +56,10 @@ impl Normal {
     }
 }
 
+/// Fewest pairs in a knot span for their own spread to set their σ (fewer: the larger of
+/// theirs and all pairs').
+const MIN_SPAN_PAIRS: usize = 20;
+
 /// The solve's state.
 pub(super) struct Solver<'a> {
     pub(super) options: &'a TrajectoryOptions,
@@ -79,10 +83,9 @@ impl Solver<'_> {
         (free_from, knots): (usize, usize),
         radius: f64,
     ) -> f64 {
-        let o = self.options;
         let tr = &self.trajectory;
         let mut ne = Normal::new(free_from, knots);
-        let info_point = 1.0 / o.point_sigma_mm.powi(2);
+        let info = self.pair_information(samples, pairs);
         let blocks_of = |s: &Sample, sign: f64, arm: Vector3<f64>, n: &Vector3<f64>| {
             let (k, f) = tr.locate(s.t_s);
             // n · (δθ × arm) and the bend's n · (s δθ × g).
@@ -93,7 +96,7 @@ impl Solver<'_> {
             };
             [(6 * k, row(1.0 - f)), (6 * (k + 1), row(f))]
         };
-        for pair in pairs {
+        for (pair, &info_point) in pairs.iter().zip(&info) {
             let (a, b) = (&samples[pair.from as usize], &samples[pair.to as usize]);
             let (xa, _) = tr.place(a);
             let (xb, nb) = tr.place(b);
@@ -120,7 +123,7 @@ impl Solver<'_> {
         self.priors(&mut ne, knots);
         // Levenberg–Marquardt: a step is taken only where it lowers the cost (the matches
         // fixed), the damping raised until it does.
-        let before = self.cost(samples, pairs, knots, radius);
+        let before = self.cost(samples, (pairs, &info), knots, radius);
         let mut damping = 1e-6;
         // The knots before `free_from` are held where they are.
         let n = ne.g.len();
@@ -143,7 +146,7 @@ impl Solver<'_> {
                 self.trajectory.position_mm[k] += dc;
                 self.trajectory.rotation[k] += Vector3::new(step[o + 3], step[o + 4], step[o + 5]);
             }
-            if self.cost(samples, pairs, knots, radius) <= before {
+            if self.cost(samples, (pairs, &info), knots, radius) <= before {
                 return largest;
             }
             self.trajectory = kept;
@@ -154,12 +157,18 @@ impl Solver<'_> {
 
     /// The cost at the trajectory: the pairs' Tukey losses (`ρ(r) = c²/6 (1 − (1 − u²)³)`,
     /// constant beyond the radius `c`), and the priors.
-    fn cost(&self, samples: &[Sample], pairs: &[Pair], knots: usize, radius: f64) -> f64 {
+    fn cost(
+        &self,
+        samples: &[Sample],
+        (pairs, info): (&[Pair], &[f64]),
+        knots: usize,
+        radius: f64,
+    ) -> f64 {
         let tr = &self.trajectory;
-        let info_point = 1.0 / self.options.point_sigma_mm.powi(2);
         let loss: f64 = pairs
             .iter()
-            .map(|pair| {
+            .zip(info)
+            .map(|(pair, &info_point)| {
                 let (xa, _) = tr.place(&samples[pair.from as usize]);
                 let (xb, nb) = tr.place(&samples[pair.to as usize]);
                 let u2 = (nb.dot(&(xa - xb)) / radius).powi(2).min(1.0);
@@ -169,6 +178,59 @@ impl Solver<'_> {
         let mut priors = Normal::cost_only();
         self.priors(&mut priors, knots);
         loss + priors.cost
+    }
+
+    /// Each pair's information, 1/σ²: σ the point's (`point_sigma_mm`) or, where larger,
+    /// the spread of the residuals of the pairs whose later sample lies in the same knot span
+    /// (1.4826 × their median absolute residual): where the trajectory does not yet fit, its
+    /// matches are as uncertain as they are spread, and a few of them must not outweigh the
+    /// accelerometer (at 20 µm each, six pairs 0.4 mm off bent the trajectory by 2 mm).
+    fn pair_information(&self, samples: &[Sample], pairs: &[Pair]) -> Vec<f64> {
+        let tr = &self.trajectory;
+        let span = |p: &Pair| {
+            let t = samples[p.from as usize].t_s.max(samples[p.to as usize].t_s);
+            tr.locate(t).0
+        };
+        let residual = |p: &Pair| {
+            let (xa, _) = tr.place(&samples[p.from as usize]);
+            let (xb, nb) = tr.place(&samples[p.to as usize]);
+            nb.dot(&(xa - xb)).abs()
+        };
+        let mut by_span: std::collections::HashMap<usize, Vec<f64>> = Default::default();
+        let mut all = Vec::with_capacity(pairs.len());
+        for p in pairs {
+            let r = residual(p);
+            by_span.entry(span(p)).or_default().push(r);
+            all.push(r);
+        }
+        let median = |v: &mut Vec<f64>| {
+            let m = v.len() / 2;
+            v.select_nth_unstable_by(m, f64::total_cmp);
+            v[m]
+        };
+        let overall = if all.is_empty() {
+            0.0
+        } else {
+            median(&mut all)
+        };
+        let scales: std::collections::HashMap<usize, f64> = by_span
+            .into_iter()
+            .map(|(k, mut v)| {
+                let m = if v.len() >= MIN_SPAN_PAIRS {
+                    median(&mut v)
+                } else {
+                    overall.max(median(&mut v))
+                };
+                (k, m)
+            })
+            .collect();
+        pairs
+            .iter()
+            .map(|p| {
+                let sigma = (1.4826 * scales[&span(p)]).max(self.options.point_sigma_mm);
+                1.0 / (sigma * sigma)
+            })
+            .collect()
     }
 
     /// The accelerometer, the rotation's priors and the start.
@@ -292,5 +354,61 @@ impl Solver<'_> {
             th[k] = th[k - 1];
             c[k] = 2.0 * c[k - 1] - c[k - 2] + th[k - 1].cross(&GRAVITY_UP) * dt2;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sample 20 mm below a still sensor, `dz_mm` off the plane z = −20, at `t_s`.
+    fn sample(t_s: f64, dz_mm: f64) -> Sample {
+        Sample {
+            t_s,
+            sensor_mm: Vector3::zeros(),
+            arm_mm: Vector3::new(0.0, 0.0, -20.0 + dz_mm),
+            normal: Vector3::z(),
+            view: Vector3::z(),
+            laser_normal: Vector3::y(),
+            strip: 0,
+        }
+    }
+
+    /// Pairs in a span where the trajectory fits are weighed as points (σ 20 µm); in a span
+    /// where they lie 0.3 mm off, as their spread (1.4826 × 0.3 mm), so that they cannot
+    /// outweigh the accelerometer; a span with too few pairs of its own takes the larger of
+    /// its spread and everyone's.
+    #[test]
+    fn spread_pairs_weigh_as_their_spread() {
+        let options = TrajectoryOptions::default();
+        let solver = Solver {
+            options: &options,
+            start: Start {
+                t_s: 0.0,
+                rest_velocity_mm_s: None,
+            },
+            trajectory: Trajectory::flat(8),
+        };
+        // Span 1 (0.125..0.25 s) fits to 1 µm (20 pairs), span 3 (0.375..0.5 s) is 0.3 mm
+        // off (40 pairs), span 5 has three pairs 1 µm off.
+        let mut samples = Vec::new();
+        let mut pairs = Vec::new();
+        for (t, dz, count) in [(0.2, 0.001, 20), (0.45, 0.3, 40), (0.7, 0.001, 3)] {
+            for _ in 0..count {
+                samples.push(sample(0.0, 0.0));
+                samples.push(sample(t, dz));
+                let n = samples.len() as u32;
+                pairs.push(Pair {
+                    from: n - 1,
+                    to: n - 2,
+                });
+            }
+        }
+        let info = solver.pair_information(&samples, &pairs);
+        let sigma = |i: usize| 1.0 / info[i].sqrt();
+        assert!((sigma(0) - 0.02).abs() < 1e-12, "{}", sigma(0));
+        assert!((sigma(20) - 1.4826 * 0.3).abs() < 1e-9, "{}", sigma(20));
+        // Everyone's median is 0.3 mm (40 of the 63 pairs): the few take it.
+        assert!((sigma(60) - 1.4826 * 0.3).abs() < 1e-9, "{}", sigma(60));
     }
 }
