@@ -341,7 +341,8 @@ impl AttitudeFilter {
     /// rate and force bounds, at most `learn_s` long) instead of from the first sample alone:
     /// one sample's accelerometer noise tilts the start by hundredths of a degree, which the
     /// gravity gain then takes seconds to pull in — long enough to leak centimetres into a
-    /// dead reckoning. Does nothing when the first sample is not still.
+    /// dead reckoning. Where the stretch lasts the rest test's `rest_s`, the gyro's bias starts
+    /// as its mean rate. Does nothing when the first sample is not still.
     pub fn start_at_rest(&mut self, samples: &[ImuSample]) {
         let p = self.params;
         let Some(first) = samples.first() else {
@@ -369,6 +370,17 @@ impl AttitudeFilter {
             mag_ut: mean(&|s| s.mag_ut).into(),
         };
         self.update(&average);
+        // A rest as long as the filter's own rest test asks for: the gyro read its bias alone
+        // all along, so the filter starts with it instead of learning it a second later — a
+        // 0.3°/s bias left in for that second tilts the estimate by 0.3° at a 1.5 s rest's
+        // end, which leaks 50 mm/s² of gravity into a dead reckoning from there (on a
+        // simulated capture, 58 mm/s of velocity error by the rest's end).
+        let span_s = still.last().map_or(0.0, |s| s.t_s - first.t_s);
+        if span_s >= 0.9 * p.rest_s.min(p.learn_s) {
+            if let Some(state) = &mut self.state {
+                state.gyro_bias_rad_s = Vector3::from(average.gyro_rad_s);
+            }
+        }
     }
 
     /// Runs the filter over `log` (started at rest, [`Self::start_at_rest`]); the state after
@@ -441,5 +453,54 @@ impl AttitudeFilter {
                 * UnitQuaternion::from_scaled_axis((ahead.inverse() * back).scaled_axis() * share);
         }
         states
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A log that rests for 1.5 s (level, a 0.3°/s gyro bias about x and y, the field
+    /// northward and down), then turns at 10°/s about z for a second.
+    fn biased_rest_then_turn() -> ImuLog {
+        let bias = 0.3f64.to_radians();
+        let samples = (0..=500)
+            .map(|k| {
+                let t_s = k as f64 * 0.005;
+                let rate = if t_s > 1.5 { 10f64.to_radians() } else { 0.0 };
+                let heading = 10f64.to_radians() * (t_s - 1.5).max(0.0);
+                // The field seen by a sensor turned by `heading` about up.
+                let (s, c) = heading.sin_cos();
+                let north = Vector3::new(s * 20.0, c * 20.0, -40.0);
+                ImuSample {
+                    t_s,
+                    gyro_rad_s: [bias, bias, rate],
+                    acc: [0.0, 0.0, 1.0],
+                    mag_ut: north.into(),
+                }
+            })
+            .collect();
+        ImuLog {
+            samples,
+            gravity: 1.0,
+        }
+    }
+
+    /// Started at a rest as long as its rest test, the filter takes the gyro's bias from it
+    /// at once: at the rest's end it is still level within 0.005° (left to learn it after a
+    /// second, the bias had tilted it by 0.31° there, which a dead reckoning leaks as
+    /// 53 mm/s² of gravity).
+    #[test]
+    fn a_leading_rest_gives_the_bias_at_once() {
+        let log = biased_rest_then_turn();
+        let states = AttitudeFilter::run(FilterParams::default(), &log, true);
+        let at_rest_end = log.samples.partition_point(|s| s.t_s <= 1.5) - 1;
+        let state = &states[at_rest_end];
+        let tilt_deg = (state.orientation * Vector3::z())
+            .angle(&Vector3::z())
+            .to_degrees();
+        assert!(tilt_deg < 0.005, "tilted {tilt_deg:.4}° at the rest's end");
+        let bias = state.gyro_bias_rad_s;
+        assert!((bias.x - 0.3f64.to_radians()).abs() < 1e-9, "{bias:?}");
     }
 }
