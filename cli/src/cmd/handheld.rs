@@ -88,7 +88,7 @@ fn reconstruct(a: HandheldReconstructArgs) -> Result<()> {
     bar.finish_and_clear();
     let r = &result.report;
     println!(
-        "{} frames ({} without a line), {} points; {} strips: {} registered, {} not crossing, {} without overlap ({} the attitude prior); compass left out for {} IMU samples",
+        "{} frames ({} without a line), {} points; {} strips: {} registered, {} not crossing, {} without overlap, {} detached ({} the attitude prior); compass left out for {} IMU samples",
         r.frames,
         r.frames_without_line,
         r.points,
@@ -96,6 +96,7 @@ fn reconstruct(a: HandheldReconstructArgs) -> Result<()> {
         r.strips_registered,
         r.strips_not_crossing,
         r.strips_no_overlap,
+        r.strips_detached,
         if r.attitude_prior { "with" } else { "without" },
         r.compass_disturbed_samples
     );

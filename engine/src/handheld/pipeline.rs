@@ -95,6 +95,10 @@ pub struct HandheldReport {
     pub strips_not_crossing: usize,
     /// Strips with too few matches (the scanner at rest or turning, or off the arch).
     pub strips_no_overlap: usize,
+    /// Strips whose own pairs fit but whose stretch of the scan nothing but the IMU ties to
+    /// the one holding most registered strips (the solve lost track between them).
+    #[serde(default)]
+    pub strips_detached: usize,
     /// Whether the strips' rotations were held towards the attitude.
     pub attitude_prior: bool,
     /// IMU samples where the compass was left out (the field disturbed).
@@ -335,6 +339,7 @@ pub fn reconstruct_handheld(
         strips_registered: registered.len(),
         strips_not_crossing: count(StripStatus::NotCrossing),
         strips_no_overlap: count(StripStatus::NoOverlap),
+        strips_detached: count(StripStatus::Detached),
         attitude_prior: options.strips.solve.rotation_prior_deg.is_some(),
         compass_disturbed_samples: motion.disturbed_samples,
         seconds,

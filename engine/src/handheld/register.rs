@@ -5,14 +5,17 @@
 //! sensor's, the translation left to the registration (each new stretch's from its matches'
 //! centroids, Eq. 7, then refined with everything else), the accelerometer tying the moments
 //! in between. A strip counts as registered where its points' matches pin a translation in
-//! all three directions (the paper's condition that profiles overlap and cross); others are
-//! counted and left out of fusion.
+//! all three directions (the paper's condition that profiles overlap and cross) and its
+//! stretch of the scan is tied to the one that holds most such strips
+//! ([`super::trajectory::segments`]); others are counted and left out of fusion.
 
 use nalgebra::{Matrix3, SymmetricEigen, UnitQuaternion, Vector3};
 
 use super::motion::{ImuMotion, GRAVITY_UP};
 use super::profile::Profile;
-use super::trajectory::{solve, Sample, SolveProgress, Start, Trajectory, TrajectoryOptions};
+use super::trajectory::{
+    segments, solve, Sample, SolveProgress, Start, Trajectory, TrajectoryOptions,
+};
 use crate::scan::Cancel;
 use crate::Result;
 
@@ -63,6 +66,10 @@ pub enum StripStatus {
     NoOverlap,
     /// Its matches leave a direction free: its profiles do not cross the surface's.
     NotCrossing,
+    /// Its own pairs fit, but nothing ties its stretch of the scan to the stretch that holds
+    /// most registered strips but the IMU over longer than the solve's reach (the solve lost
+    /// track between them and no later pass tied them together): it is not in their frame.
+    Detached,
 }
 
 /// A strip's state: its rotation correction, position, velocity and accelerometer error.
@@ -300,6 +307,36 @@ pub fn register_strips(
             StripStatus::Registered
         };
         s.rms_mm = fit_state(s, k, motion, &trajectory, start.t_s);
+    }
+    // Only what the scan ties together is in one frame: the segment with the most registered
+    // strips is the scan's (the anchor's own may be cut off from it: the first crossings come
+    // a fraction of a second after the rest, later than the reach).
+    let spans = trajectory.position_mm.len().saturating_sub(1).max(1);
+    let segment = segments(
+        &samples,
+        &pairs,
+        (trajectory.t0_s, trajectory.knot_s, spans),
+        &options.solve,
+    );
+    let segment_of = |t: f64| {
+        let k = ((t - trajectory.t0_s) / trajectory.knot_s).max(0.0) as usize;
+        segment[k.min(spans - 1)]
+    };
+    let mut sizes = std::collections::HashMap::<usize, usize>::new();
+    for s in strips
+        .iter()
+        .filter(|s| s.status == StripStatus::Registered)
+    {
+        *sizes.entry(segment_of(s.t_ref)).or_default() += 1;
+    }
+    let main = sizes
+        .into_iter()
+        .max_by_key(|&(segment, n)| (n, std::cmp::Reverse(segment)))
+        .map(|(segment, _)| segment);
+    for s in strips.iter_mut() {
+        if s.status == StripStatus::Registered && Some(segment_of(s.t_ref)) != main {
+            s.status = StripStatus::Detached;
+        }
     }
     Ok(())
 }

@@ -23,12 +23,14 @@
 //! refines the last second, and at the end everything together.
 
 mod matching;
+mod segments;
 mod solver;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
 use matching::{limits, Grid, Reach};
 pub use matching::{match_pairs, pair_rms_mm, update_normals};
+pub use segments::segments;
 use solver::Solver;
 
 use super::motion::GRAVITY_UP;
