@@ -126,11 +126,12 @@ fn attitude_over_a_minute_of_hand_motion() {
     // The bar: 0.3° RMS with the magnetometer, the IMU calibrated as `calibrate imu`
     // does it, for the attitude the reconstruction uses: the smoother's (0.160° here). The
     // forward filter alone (what a live display would use) lags the rocking's accelerations
-    // (0.298° here): stated, and held under 0.35°. Without the compass the heading drifts with
-    // the gyro's 0.5 % scale error over the half-turns between passes: stated, and held under
-    // 1.5°.
+    // (0.292° here): stated, and held under 0.35°. Without the compass the heading drifts with
+    // the gyro's 0.5 % scale error over the half-turns between passes (0.515° here, the gyro's
+    // bias read from the rest at once; 0.805° when the filter learnt it a second into the
+    // rest): stated, and held under 1°.
     assert!(rms_smooth < 0.3, "{rms_smooth}");
-    assert!(rms < 0.35 && rms_gyro < 1.5, "{rms} {rms_gyro}");
+    assert!(rms < 0.35 && rms_gyro < 1.0, "{rms} {rms_gyro}");
     // The error-free IMU measures the filter's own error on a hand's accelerations (0.234°:
     // the gravity correction lagging the rocking's, ±20° at 1 Hz); the smoother cancels much
     // of it (0.132°).
@@ -373,7 +374,7 @@ fn the_dead_reckoning_starts_from_the_rest() {
     );
     // What is left is the tilt's error since the rest (hundredths of a degree, what the
     // smoothed attitude leaves of the lag on the rocking's accelerations: ~5 mm/s²) over
-    // 1.4 s: held under 10 mm/s (4.94 with the hand rocked at 0.6 Hz, 7.46 at 1 Hz), and
+    // 1.4 s: held under 10 mm/s (4.94 with the hand rocked at 0.6 Hz, 6.51 at 1 Hz), and
     // better than from the first sample.
     assert!(worst < 10.0 && worst < worst_from_start, "{worst} mm/s");
 }

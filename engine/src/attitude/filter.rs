@@ -409,7 +409,7 @@ impl AttitudeFilter {
     /// IMU 30 mm off the axis by 0.04 g, 2.4°), and the forward filter follows a quarter-period
     /// late (±0.1° at 1 Hz with its 0.3 rad/s gain); run backward it lags the other way, and
     /// the mean cancels the lag to second order for a first-order loop ((k/ω)²). On the
-    /// simulated minute of hand motion the error falls from 0.298° to 0.160° RMS, and the
+    /// simulated minute of hand motion the error falls from 0.292° to 0.161° RMS, and the
     /// truth's rotation correction changes by 0.024° a knot (0.125 s) at the median instead of
     /// 0.058°. The other fields (bias, compass use, disturbance) are the forward run's.
     pub fn smooth(params: FilterParams, log: &ImuLog, use_compass: bool) -> Vec<FilterState> {
