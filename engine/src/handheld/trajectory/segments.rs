@@ -107,21 +107,10 @@ mod tests {
                 });
             }
         };
-        for k in 0..3 {
-            link(
-                0.06 + 0.125 * k as f64,
-                0.19 + 0.125 * k as f64,
-                &mut samples,
-                &mut pairs,
-            );
-        }
-        for k in 12..15 {
-            link(
-                0.06 + 0.125 * k as f64,
-                0.19 + 0.125 * k as f64,
-                &mut samples,
-                &mut pairs,
-            );
+        // Each span k linked to span k + 1.
+        for k in (0..3).chain(12..15) {
+            let t = 0.06 + 0.125 * k as f64;
+            link(t, t + 0.13, &mut samples, &mut pairs);
         }
         let apart = segments(&samples, &pairs, (0.0, 0.125, 16), &options);
         assert!(apart[..4].iter().all(|&s| s == apart[0]));
