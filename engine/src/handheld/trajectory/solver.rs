@@ -184,7 +184,7 @@ impl Solver<'_> {
     /// the spread of the residuals of the pairs whose later sample lies in the same knot span
     /// (1.4826 × their median absolute residual): where the trajectory does not yet fit, its
     /// matches are as uncertain as they are spread, and a few of them must not outweigh the
-    /// accelerometer (at 20 µm each, six pairs 0.4 mm off bent the trajectory by 2 mm).
+    /// accelerometer (at 20 µm each, six pairs 0.4 mm off moved knots by 1.8 mm).
     fn pair_information(&self, samples: &[Sample], pairs: &[Pair]) -> Vec<f64> {
         let tr = &self.trajectory;
         let span = |p: &Pair| {
