@@ -109,9 +109,10 @@ fn reconstruct(a: HandheldReconstructArgs) -> Result<()> {
         if let Some(r_sensor_camera) = mount {
             let e = arch3d_plugins::sim::handheld::evaluate(&a.dir, &result, &r_sensor_camera)?;
             println!(
-                "against the simulator's truth: trueness {:.1} µm RMS after a best fit (95 % within {:.1} µm); {} of {} registered strips within 0.1 mm and 0.3° of their true pose; attitude {:.3}° RMS",
+                "against the simulator's truth: trueness {:.1} µm RMS after a best fit (95 % within {:.1} µm), the mesh within 0.1 mm of {:.1} % of the arch's whole surface; {} of {} registered strips within 0.1 mm and 0.3° of their true pose; attitude {:.3}° RMS",
                 1000.0 * e.trueness_rms_mm,
                 1000.0 * e.trueness_p95_mm,
+                100.0 * e.arch_covered,
                 e.strips_true,
                 e.strips_registered,
                 e.attitude_rms_deg

@@ -388,6 +388,10 @@ pub struct HandheldEvaluation {
     pub trueness_rms_mm: f64,
     /// Its 95th percentile, mm.
     pub trueness_p95_mm: f64,
+    /// The share of the simulated arch's whole surface (the unseen sides included) with a
+    /// vertex of the mesh within 0.1 mm after the best fit: what the trueness is of (a stretch
+    /// placed far off falls outside the fusion volume and is in neither).
+    pub arch_covered: f64,
     /// Strips registered whose middle camera lies within 0.1 mm and 0.3° of the truth (after
     /// the best fit), of all strips registered.
     pub strips_true: usize,
@@ -473,6 +477,7 @@ pub fn evaluate(
     Ok(HandheldEvaluation {
         trueness_rms_mm: fit.rms_mm,
         trueness_p95_mm: fit.abs_percentiles_mm[2],
+        arch_covered: fit.coverage,
         strips_true,
         strips_registered: registered.len(),
         attitude_rms_deg: (sq / result.profiles.len().max(1) as f64)
