@@ -12,6 +12,7 @@ pub mod capture;
 pub(crate) mod cellhash;
 pub mod cloud;
 pub mod device;
+pub(crate) mod disjoint;
 pub mod error;
 pub mod formats;
 pub mod fsutil;

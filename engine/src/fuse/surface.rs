@@ -11,6 +11,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::volume::Volume;
 use crate::cellhash::CellMap;
+use crate::disjoint::DisjointSets;
 use crate::mesh::TriangleMesh;
 
 /// A mesh with a normal and a quality (0..1: the cell's mean weight over the largest) per vertex.
@@ -157,29 +158,18 @@ pub fn extract_surface(volume: &Volume, min_weight: f32) -> SurfaceMesh {
 /// were removed.
 pub fn remove_islands(surface: &mut SurfaceMesh, share: f64) -> usize {
     let n = surface.mesh.vertices.len();
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn root(parent: &mut [u32], mut i: u32) -> u32 {
-        while parent[i as usize] != i {
-            parent[i as usize] = parent[parent[i as usize] as usize];
-            i = parent[i as usize];
-        }
-        i
-    }
+    let mut sets = DisjointSets::new(n);
     for t in &surface.mesh.triangles {
-        let r0 = root(&mut parent, t[0]);
         for &v in &t[1..] {
-            let r = root(&mut parent, v);
-            if r != r0 {
-                parent[r as usize] = r0;
-            }
+            sets.join(t[0] as usize, v as usize);
         }
     }
-    let mut size: HashMap<u32, usize> = HashMap::new();
-    let roots: Vec<u32> = surface
+    let mut size: HashMap<usize, usize> = HashMap::new();
+    let roots: Vec<usize> = surface
         .mesh
         .triangles
         .iter()
-        .map(|t| root(&mut parent, t[0]))
+        .map(|t| sets.root(t[0] as usize))
         .collect();
     for r in &roots {
         *size.entry(*r).or_default() += 1;

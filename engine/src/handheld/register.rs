@@ -311,30 +311,20 @@ pub fn register_strips(
     // Only what the scan ties together is in one frame: the segment with the most registered
     // strips is the scan's (the anchor's own may be cut off from it: the first crossings come
     // a fraction of a second after the rest, later than the reach).
-    let spans = trajectory.position_mm.len().saturating_sub(1).max(1);
-    let segment = segments(
-        &samples,
-        &pairs,
-        (trajectory.t0_s, trajectory.knot_s, spans),
-        &options.solve,
-    );
-    let segment_of = |t: f64| {
-        let k = ((t - trajectory.t0_s) / trajectory.knot_s).max(0.0) as usize;
-        segment[k.min(spans - 1)]
-    };
+    let segment = segments(&samples, &pairs, &trajectory, &options.solve);
     let mut sizes = std::collections::HashMap::<usize, usize>::new();
     for s in strips
         .iter()
         .filter(|s| s.status == StripStatus::Registered)
     {
-        *sizes.entry(segment_of(s.t_ref)).or_default() += 1;
+        *sizes.entry(segment.of(s.t_ref)).or_default() += 1;
     }
     let main = sizes
         .into_iter()
         .max_by_key(|&(segment, n)| (n, std::cmp::Reverse(segment)))
         .map(|(segment, _)| segment);
     for s in strips.iter_mut() {
-        if s.status == StripStatus::Registered && Some(segment_of(s.t_ref)) != main {
+        if s.status == StripStatus::Registered && Some(segment.of(s.t_ref)) != main {
             s.status = StripStatus::Detached;
         }
     }

@@ -32,20 +32,10 @@ impl Reach {
         options: &TrajectoryOptions,
     ) -> Self {
         let span = |t: f64| (((t - t0_s) / knot_s).max(0.0) as usize).min(spans - 1);
-        let mut links: HashMap<(usize, usize), usize> = HashMap::new();
-        for p in pairs {
-            let (a, b) = (
-                span(samples[p.from as usize].t_s),
-                span(samples[p.to as usize].t_s),
-            );
-            *links.entry((a.min(b), a.max(b))).or_default() += 1;
-        }
         let mut edges = vec![Vec::new(); spans];
-        for (&(a, b), &count) in &links {
-            if count >= options.min_link_pairs {
-                edges[a].push(b);
-                edges[b].push(a);
-            }
+        for (a, b) in linked_spans(samples, pairs, span, options.min_link_pairs) {
+            edges[a].push(b);
+            edges[b].push(a);
         }
         // Shortest IMU-only time from each span (Dijkstra on spans in a row, links free).
         let mut allowed = vec![false; spans * spans];
@@ -90,6 +80,31 @@ impl Reach {
         let span = |t: f64| (((t - self.t0_s) / self.knot_s).max(0.0) as usize).min(self.spans - 1);
         (ta - tb).abs() <= self.reach_s || self.allowed[span(ta) * self.spans + span(tb)]
     }
+}
+
+/// The pairs of distinct knot spans (`span` of a time) that at least `min_pairs` of `pairs`
+/// link, each once, the earlier span first.
+pub(super) fn linked_spans(
+    samples: &[Sample],
+    pairs: &[Pair],
+    span: impl Fn(f64) -> usize,
+    min_pairs: usize,
+) -> Vec<(usize, usize)> {
+    let mut links: HashMap<(usize, usize), usize> = HashMap::new();
+    for p in pairs {
+        let (a, b) = (
+            span(samples[p.from as usize].t_s),
+            span(samples[p.to as usize].t_s),
+        );
+        if a != b {
+            *links.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+    }
+    links
+        .into_iter()
+        .filter(|&(_, count)| count >= min_pairs)
+        .map(|(link, _)| link)
+        .collect()
 }
 
 /// The samples' places in a hash grid.

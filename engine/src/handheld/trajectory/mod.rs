@@ -30,7 +30,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use matching::{limits, Grid, Reach};
 pub use matching::{match_pairs, pair_rms_mm, update_normals};
-pub use segments::segments;
+pub use segments::{segments, Segments};
 use solver::Solver;
 
 use super::motion::GRAVITY_UP;

@@ -5,38 +5,42 @@
 //! registered, however well its own pairs fit, unless later pairs tie it back (a loop closed
 //! over an earlier pass).
 
-use super::{Pair, Sample, TrajectoryOptions};
+use super::matching::linked_spans;
+use super::{Pair, Sample, Trajectory, TrajectoryOptions};
+use crate::disjoint::DisjointSets;
 
-/// The segment of each knot span: spans that share one are in one frame.
-pub fn segments(
+/// The segment of each knot span of a trajectory: spans that share one are in one frame.
+pub struct Segments<'a> {
+    trajectory: &'a Trajectory,
+    of_span: Vec<usize>,
+}
+
+impl Segments<'_> {
+    /// The segment of the moment `t`, s.
+    pub fn of(&self, t: f64) -> usize {
+        self.of_span[self.trajectory.locate(t).0]
+    }
+}
+
+/// The segments of `trajectory`'s knot spans by `pairs` among `samples`.
+pub fn segments<'a>(
     samples: &[Sample],
     pairs: &[Pair],
-    (t0_s, knot_s, spans): (f64, f64, usize),
+    trajectory: &'a Trajectory,
     options: &TrajectoryOptions,
-) -> Vec<usize> {
-    let span = |t: f64| (((t - t0_s) / knot_s).max(0.0) as usize).min(spans.max(1) - 1);
-    let mut counts = std::collections::HashMap::<(usize, usize), usize>::new();
-    for p in pairs {
-        let (a, b) = (
-            span(samples[p.from as usize].t_s),
-            span(samples[p.to as usize].t_s),
-        );
-        if a != b {
-            *counts.entry((a.min(b), a.max(b))).or_default() += 1;
-        }
-    }
-    let mut sets = Sets::new(spans);
+) -> Segments<'a> {
+    let spans = trajectory.position_mm.len().saturating_sub(1).max(1);
+    let span = |t: f64| trajectory.locate(t).0;
+    let mut sets = DisjointSets::new(spans);
     let mut linked = vec![false; spans];
-    for (&(a, b), &n) in &counts {
-        if n >= options.min_link_pairs {
-            sets.join(a, b);
-            linked[a] = true;
-            linked[b] = true;
-        }
+    for (a, b) in linked_spans(samples, pairs, span, options.min_link_pairs) {
+        sets.join(a, b);
+        linked[a] = true;
+        linked[b] = true;
     }
     // Linked spans with at most the reach between them (in IMU-only time) are tied by the
     // IMU, and so are the spans between them.
-    let longest_gap = (options.reach_s / knot_s).floor() as usize;
+    let longest_gap = (options.reach_s / trajectory.knot_s).floor() as usize;
     let mut last_linked: Option<usize> = None;
     for k in (0..spans).filter(|&k| linked[k]) {
         if let Some(j) = last_linked {
@@ -46,28 +50,9 @@ pub fn segments(
         }
         last_linked = Some(k);
     }
-    (0..spans).map(|k| sets.root(k)).collect()
-}
-
-/// Disjoint sets (union–find with path halving).
-struct Sets(Vec<usize>);
-
-impl Sets {
-    fn new(n: usize) -> Self {
-        Self((0..n).collect())
-    }
-
-    fn root(&mut self, mut k: usize) -> usize {
-        while self.0[k] != k {
-            self.0[k] = self.0[self.0[k]];
-            k = self.0[k];
-        }
-        k
-    }
-
-    fn join(&mut self, a: usize, b: usize) {
-        let (ra, rb) = (self.root(a), self.root(b));
-        self.0[ra.max(rb)] = ra.min(rb);
+    Segments {
+        trajectory,
+        of_span: (0..spans).map(|k| sets.root(k)).collect(),
     }
 }
 
@@ -112,12 +97,15 @@ mod tests {
             let t = 0.06 + 0.125 * k as f64;
             link(t, t + 0.13, &mut samples, &mut pairs);
         }
-        let apart = segments(&samples, &pairs, (0.0, 0.125, 16), &options);
-        assert!(apart[..4].iter().all(|&s| s == apart[0]));
-        assert!(apart[12..].iter().all(|&s| s == apart[12]));
-        assert_ne!(apart[0], apart[12]);
+        // 17 knots 0.125 s apart: 16 spans.
+        let trajectory = Trajectory::flat(17);
+        let at_span = |k: usize| 0.125 * k as f64 + 0.01;
+        let apart = segments(&samples, &pairs, &trajectory, &options);
+        assert!((0..4).all(|k| apart.of(at_span(k)) == apart.of(at_span(0))));
+        assert!((12..16).all(|k| apart.of(at_span(k)) == apart.of(at_span(12))));
+        assert_ne!(apart.of(at_span(0)), apart.of(at_span(12)));
         link(0.06 + 0.125 * 14.0, 0.19, &mut samples, &mut pairs);
-        let closed = segments(&samples, &pairs, (0.0, 0.125, 16), &options);
-        assert_eq!(closed[0], closed[12]);
+        let closed = segments(&samples, &pairs, &trajectory, &options);
+        assert_eq!(closed.of(at_span(0)), closed.of(at_span(12)));
     }
 }

@@ -187,47 +187,43 @@ impl Solver<'_> {
     /// accelerometer (at 20 µm each, six pairs 0.4 mm off moved knots by 1.8 mm).
     fn pair_information(&self, samples: &[Sample], pairs: &[Pair]) -> Vec<f64> {
         let tr = &self.trajectory;
-        let span = |p: &Pair| {
-            let t = samples[p.from as usize].t_s.max(samples[p.to as usize].t_s);
-            tr.locate(t).0
-        };
-        let residual = |p: &Pair| {
-            let (xa, _) = tr.place(&samples[p.from as usize]);
-            let (xb, nb) = tr.place(&samples[p.to as usize]);
-            nb.dot(&(xa - xb)).abs()
-        };
-        let mut by_span: std::collections::HashMap<usize, Vec<f64>> = Default::default();
-        let mut all = Vec::with_capacity(pairs.len());
-        for p in pairs {
-            let r = residual(p);
-            by_span.entry(span(p)).or_default().push(r);
-            all.push(r);
-        }
-        let median = |v: &mut Vec<f64>| {
+        // Each pair's span and |residual|, found once.
+        let measured: Vec<(usize, f64)> = pairs
+            .iter()
+            .map(|p| {
+                let (a, b) = (&samples[p.from as usize], &samples[p.to as usize]);
+                let (xa, _) = tr.place(a);
+                let (xb, nb) = tr.place(b);
+                (tr.locate(a.t_s.max(b.t_s)).0, nb.dot(&(xa - xb)).abs())
+            })
+            .collect();
+        let median = |v: &mut [f64]| {
             let m = v.len() / 2;
             v.select_nth_unstable_by(m, f64::total_cmp);
             v[m]
         };
+        let mut all: Vec<f64> = measured.iter().map(|&(_, r)| r).collect();
         let overall = if all.is_empty() {
             0.0
         } else {
             median(&mut all)
         };
-        let scales: std::collections::HashMap<usize, f64> = by_span
-            .into_iter()
-            .map(|(k, mut v)| {
-                let m = if v.len() >= MIN_SPAN_PAIRS {
-                    median(&mut v)
-                } else {
-                    overall.max(median(&mut v))
-                };
-                (k, m)
+        let mut by_span = vec![Vec::new(); tr.position_mm.len()];
+        for &(k, r) in &measured {
+            by_span[k].push(r);
+        }
+        let scales: Vec<f64> = by_span
+            .iter_mut()
+            .map(|v| match v.len() {
+                0 => 0.0,
+                n if n >= MIN_SPAN_PAIRS => median(v),
+                _ => overall.max(median(v)),
             })
             .collect();
-        pairs
+        measured
             .iter()
-            .map(|p| {
-                let sigma = (1.4826 * scales[&span(p)]).max(self.options.point_sigma_mm);
+            .map(|&(k, _)| {
+                let sigma = (1.4826 * scales[k]).max(self.options.point_sigma_mm);
                 1.0 / (sigma * sigma)
             })
             .collect()
