@@ -2,11 +2,10 @@
 //! crossing sample in a hash grid of their places (`Grid`), and each sample's normal from the
 //! points about it as the trajectory places them.
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use super::{Pair, Sample, Trajectory, TrajectoryOptions};
+use crate::cellhash::{CellMap, FastMap};
 
 /// Which moments of the scan the trajectory already ties together closely enough to match
 /// their samples: those within `reach_s` of IMU-only time of each other, counting a pair of
@@ -74,6 +73,55 @@ impl Reach {
         }
     }
 
+    /// The samples (index ranges into `samples`, sorted by time; ascending, disjoint) that
+    /// those seen from `from_s` on may be matched with: the reach's time before `from_s` and
+    /// after, and every span a later span's links reach. The growth matches only its window,
+    /// so its grids need hold only these (the whole scan's took most of the solve's time).
+    pub(super) fn candidates(
+        &self,
+        samples: &[Sample],
+        from_s: f64,
+    ) -> Vec<std::ops::Range<usize>> {
+        let span_start = |k: usize| self.t0_s + k as f64 * self.knot_s;
+        let first = ((from_s - self.t0_s) / self.knot_s).max(0.0) as usize;
+        let mut kept = vec![false; self.spans];
+        for a in first.min(self.spans)..self.spans {
+            let row = &self.allowed[a * self.spans..(a + 1) * self.spans];
+            kept.iter_mut()
+                .zip(row)
+                .for_each(|(k, &allowed)| *k |= allowed);
+        }
+        let index_at = |t: f64| samples.partition_point(|s| s.t_s < t);
+        let recent = index_at(from_s - self.reach_s);
+        let mut ranges: Vec<std::ops::Range<usize>> = Vec::new();
+        let mut k = 0;
+        while k < self.spans {
+            if !kept[k] {
+                k += 1;
+                continue;
+            }
+            let run = k;
+            while k < self.spans && kept[k] {
+                k += 1;
+            }
+            // The last span holds everything after it too (spans are clamped).
+            let lo = if run == 0 {
+                0
+            } else {
+                index_at(span_start(run))
+            };
+            let hi = if k == self.spans {
+                samples.len()
+            } else {
+                index_at(span_start(k))
+            };
+            ranges.push(lo.min(recent)..hi.min(recent));
+        }
+        ranges.retain(|r| !r.is_empty());
+        ranges.push(recent..samples.len());
+        ranges
+    }
+
     /// Whether samples seen at `ta` and `tb` may be matched: within the reach of each other
     /// by the IMU alone, or through spans that matches link.
     fn allows(&self, ta: f64, tb: f64) -> bool {
@@ -90,7 +138,7 @@ pub(super) fn linked_spans(
     span: impl Fn(f64) -> usize,
     min_pairs: usize,
 ) -> Vec<(usize, usize)> {
-    let mut links: HashMap<(usize, usize), usize> = HashMap::new();
+    let mut links: FastMap<(usize, usize), usize> = FastMap::default();
     for p in pairs {
         let (a, b) = (
             span(samples[p.from as usize].t_s),
@@ -107,10 +155,14 @@ pub(super) fn linked_spans(
         .collect()
 }
 
-/// The samples' places in a hash grid.
+/// Some samples' places in a hash grid.
 pub(super) struct Grid {
     cell_mm: f64,
-    cells: HashMap<[i32; 3], Vec<u32>>,
+    /// Each cell's samples, by their position in `ids`.
+    cells: CellMap<Vec<u32>>,
+    /// The samples held, ascending.
+    ids: Vec<u32>,
+    /// Their places and normals as the trajectory puts them.
     places: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
@@ -123,7 +175,7 @@ impl Grid {
         ]
     }
 
-    /// Calls `each` with every sample in the 27 cells about `p`.
+    /// Calls `each` with the position (in `ids`) of every sample in the 27 cells about `p`.
     fn for_each_near(&self, p: &Vector3<f64>, mut each: impl FnMut(usize)) {
         let c = Self::key(self.cell_mm, p);
         for dx in -1..=1 {
@@ -137,18 +189,34 @@ impl Grid {
         }
     }
 
+    /// The grid of all `samples`.
     pub(super) fn build(samples: &[Sample], trajectory: &Trajectory, cell_mm: f64) -> Self {
-        let places: Vec<_> = samples.iter().map(|s| trajectory.place(s)).collect();
-        let mut cells: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
-        for (i, (p, _)) in places.iter().enumerate() {
+        Self::build_over(samples, trajectory, cell_mm, &[0..samples.len()])
+    }
+
+    /// The grid of the `samples` in `ranges` (ascending, disjoint).
+    pub(super) fn build_over(
+        samples: &[Sample],
+        trajectory: &Trajectory,
+        cell_mm: f64,
+        ranges: &[std::ops::Range<usize>],
+    ) -> Self {
+        let ids: Vec<u32> = ranges.iter().cloned().flatten().map(|i| i as u32).collect();
+        let places: Vec<_> = ids
+            .iter()
+            .map(|&i| trajectory.place(&samples[i as usize]))
+            .collect();
+        let mut cells: CellMap<Vec<u32>> = CellMap::default();
+        for (c, (p, _)) in places.iter().enumerate() {
             cells
                 .entry(Self::key(cell_mm, p))
                 .or_default()
-                .push(i as u32);
+                .push(c as u32);
         }
         Self {
             cell_mm,
             cells,
+            ids,
             places,
         }
     }
@@ -163,11 +231,12 @@ impl Grid {
         (radius, gap_s, tangent, max_cos): (f64, f64, f64, f64),
         reach: Option<&Reach>,
     ) -> Option<u32> {
-        let (p, n) = &self.places[i];
+        let (p, n) = &self.places[self.ids.binary_search(&(i as u32)).ok()?];
         let laser = samples[i].laser_normal;
         let mut best: Option<(f64, u32)> = None;
-        self.for_each_near(p, |j| {
-            let (q, m) = &self.places[j];
+        self.for_each_near(p, |c| {
+            let (q, m) = &self.places[c];
+            let j = self.ids[c] as usize;
             let other = &samples[j];
             if (other.t_s - samples[i].t_s).abs() < gap_s
                 || other.laser_normal.dot(&laser).abs() > max_cos
@@ -189,7 +258,7 @@ impl Grid {
         best.map(|(_, j)| j)
     }
 
-    /// Pairs of the samples `from` (a range) among the first `active` samples.
+    /// Pairs of the samples `from` (a range, held by the grid) with those the grid holds.
     pub(super) fn pairs(
         &self,
         samples: &[Sample],
@@ -348,5 +417,39 @@ mod tests {
         assert_eq!(pairs(sample(0.1, 0.0), sample(0.38, 20.0)).len(), 2);
         assert!(pairs(sample(0.1, 0.0), sample(0.38, 3.0)).is_empty());
         assert!(pairs(sample(0.1, 0.0), sample(0.8, 20.0)).is_empty());
+    }
+
+    /// A grid of the window's candidates finds the pairs the whole scan's grid finds: one
+    /// place seen every 0.05 s for 3 s with the laser turning 7° a sample, a link tying the
+    /// first span to the last; the window from 2.2 s matches within the reach and across the
+    /// link, and its candidates leave out the 0.5–1.6 s between (the span 0.5 s before the
+    /// window's first, from 1.625 s, is within the reach).
+    #[test]
+    fn the_windows_candidates_hold_all_its_matches() {
+        let options = TrajectoryOptions::default();
+        let tr = Trajectory::flat(26);
+        let mut samples: Vec<Sample> = (0..60)
+            .map(|k| sample(0.05 * k as f64, 7.0 * k as f64))
+            .collect();
+        samples.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        // 30 matches between the first span (0..0.125 s) and the last (2.875.. s).
+        let link: Vec<Pair> = (0..30).map(|_| Pair { from: 59, to: 0 }).collect();
+        let reach = Reach::new(&samples, &link, (0.0, tr.knot_s, 25), &options);
+        let window = samples.partition_point(|s| s.t_s < 2.2);
+        let candidates = reach.candidates(&samples, 2.2);
+        let held: Vec<usize> = candidates.iter().cloned().flatten().collect();
+        assert!(held.contains(&0) && !held.iter().any(|&i| (0.5..1.6).contains(&samples[i].t_s)));
+        let limits = limits(0.5, &options);
+        let all =
+            Grid::build(&samples, &tr, 0.5).pairs(&samples, window..60, limits, Some(&reach), 1);
+        let some = Grid::build_over(&samples, &tr, 0.5, &candidates).pairs(
+            &samples,
+            window..60,
+            limits,
+            Some(&reach),
+            1,
+        );
+        assert!(all.iter().any(|p| p.to < 3), "{all:?}");
+        assert_eq!(all, some);
     }
 }

@@ -298,7 +298,11 @@ pub fn solve(
                 (start.t_s, options.knot_s, active_knots),
                 options,
             );
-            let grid = Grid::build(&samples[..active], &solver.trajectory, matching.0);
+            let candidates = reach.candidates(&samples[..active], window_t);
+            let grid_of = |trajectory: &Trajectory| {
+                Grid::build_over(&samples[..active], trajectory, matching.0, &candidates)
+            };
+            let grid = grid_of(&solver.trajectory);
             if iteration == 0 {
                 let fresh = grid.pairs(
                     &samples[..active],
@@ -312,7 +316,7 @@ pub fn solve(
             }
             // Matched afresh from the free stretch only; the held samples keep the matches
             // they had when they were last free (their knots no longer move).
-            let grid = Grid::build(&samples[..active], &solver.trajectory, matching.0);
+            let grid = grid_of(&solver.trajectory);
             pairs.retain(|p| (p.from as usize) < window_from);
             pairs.extend(grid.pairs(
                 &samples[..active],

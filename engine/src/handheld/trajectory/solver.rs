@@ -83,44 +83,8 @@ impl Solver<'_> {
         (free_from, knots): (usize, usize),
         radius: f64,
     ) -> f64 {
-        let tr = &self.trajectory;
-        let mut ne = Normal::new(free_from, knots);
         let info = self.pair_information(samples, pairs);
-        let blocks_of = |s: &Sample, sign: f64, arm: Vector3<f64>, n: &Vector3<f64>| {
-            let (k, f) = tr.locate(s.t_s);
-            // n · (δθ × arm) and the bend's n · (s δθ × g).
-            let jr = arm.cross(n) + GRAVITY_UP.cross(n) * tr.bend(f);
-            let row = |w: f64| {
-                let w = w * sign;
-                [n.x * w, n.y * w, n.z * w, jr.x * w, jr.y * w, jr.z * w]
-            };
-            [(6 * k, row(1.0 - f)), (6 * (k + 1), row(f))]
-        };
-        for (pair, &info_point) in pairs.iter().zip(&info) {
-            let (a, b) = (&samples[pair.from as usize], &samples[pair.to as usize]);
-            let (xa, _) = tr.place(a);
-            let (xb, nb) = tr.place(b);
-            let r = nb.dot(&(xa - xb));
-            let u = r / radius;
-            if u.abs() >= 1.0 {
-                continue;
-            }
-            let (ra, rb) = (tr.at(a.t_s).1, tr.at(b.t_s).1);
-            let ba = blocks_of(a, 1.0, ra * a.arm_mm, &nb);
-            let bb = blocks_of(b, -1.0, rb * b.arm_mm, &nb);
-            if [ba[0].0, ba[1].0, bb[0].0, bb[1].0]
-                .iter()
-                .any(|&p| p >= 6 * knots)
-            {
-                continue;
-            }
-            ne.add(
-                &[ba[0], ba[1], bb[0], bb[1]],
-                r,
-                (1.0 - u * u).powi(2) * info_point,
-            );
-        }
-        self.priors(&mut ne, knots);
+        let ne = self.normal_equations(samples, (pairs, &info), (free_from, knots), radius);
         // Levenberg–Marquardt: a step is taken only where it lowers the cost (the matches
         // fixed), the damping raised until it does.
         let before = self.cost(samples, (pairs, &info), knots, radius);
@@ -153,6 +117,55 @@ impl Solver<'_> {
             damping *= 10.0;
         }
         0.0
+    }
+
+    /// The normal equations of the free knots `free_from..knots` at the trajectory: `pairs`
+    /// (with their information `info`) within `radius`, and the priors.
+    fn normal_equations(
+        &self,
+        samples: &[Sample],
+        (pairs, info): (&[Pair], &[f64]),
+        (free_from, knots): (usize, usize),
+        radius: f64,
+    ) -> Normal {
+        let tr = &self.trajectory;
+        let mut ne = Normal::new(free_from, knots);
+        let blocks_of = |s: &Sample, sign: f64, arm: Vector3<f64>, n: &Vector3<f64>| {
+            let (k, f) = tr.locate(s.t_s);
+            // n · (δθ × arm) and the bend's n · (s δθ × g).
+            let jr = arm.cross(n) + GRAVITY_UP.cross(n) * tr.bend(f);
+            let row = |w: f64| {
+                let w = w * sign;
+                [n.x * w, n.y * w, n.z * w, jr.x * w, jr.y * w, jr.z * w]
+            };
+            [(6 * k, row(1.0 - f)), (6 * (k + 1), row(f))]
+        };
+        for (pair, &info_point) in pairs.iter().zip(info) {
+            let (a, b) = (&samples[pair.from as usize], &samples[pair.to as usize]);
+            let (xa, _) = tr.place(a);
+            let (xb, nb) = tr.place(b);
+            let r = nb.dot(&(xa - xb));
+            let u = r / radius;
+            if u.abs() >= 1.0 {
+                continue;
+            }
+            let (ra, rb) = (tr.at(a.t_s).1, tr.at(b.t_s).1);
+            let ba = blocks_of(a, 1.0, ra * a.arm_mm, &nb);
+            let bb = blocks_of(b, -1.0, rb * b.arm_mm, &nb);
+            if [ba[0].0, ba[1].0, bb[0].0, bb[1].0]
+                .iter()
+                .any(|&p| p >= 6 * knots)
+            {
+                continue;
+            }
+            ne.add(
+                &[ba[0], ba[1], bb[0], bb[1]],
+                r,
+                (1.0 - u * u).powi(2) * info_point,
+            );
+        }
+        self.priors(&mut ne, knots);
+        ne
     }
 
     /// The cost at the trajectory: the pairs' Tukey losses (`ρ(r) = c²/6 (1 − (1 − u²)³)`,
