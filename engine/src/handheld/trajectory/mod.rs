@@ -208,7 +208,7 @@ impl Trajectory {
         let c = self.position_mm[k] * (1.0 - f)
             + self.position_mm[k + 1] * f
             + theta.cross(&GRAVITY_UP) * self.bend(f);
-        (c, UnitQuaternion::from_scaled_axis(theta))
+        (c, exp_rotation(theta))
     }
 
     /// `s(τ)` at the share `f` of the way between knots.
@@ -222,6 +222,20 @@ impl Trajectory {
         let (c, r) = self.at(sample.t_s);
         (sample.sensor_mm + c + r * sample.arm_mm, r * sample.normal)
     }
+}
+
+/// `exp(θ)` as a unit quaternion. The corrections are fractions of a degree: below 0.1 rad
+/// by the series of cos h and sin h / h (h = |θ|/2, to h⁸: the next term is under 1e-19),
+/// sparing the sine and cosine every sample's placing computed (a twentieth of the solve).
+fn exp_rotation(theta: Vector3<f64>) -> UnitQuaternion<f64> {
+    let h2 = 0.25 * theta.norm_squared();
+    if h2 > 0.0025 {
+        return UnitQuaternion::from_scaled_axis(theta);
+    }
+    let cos = 1.0 - h2 / 2.0 * (1.0 - h2 / 12.0 * (1.0 - h2 / 30.0 * (1.0 - h2 / 56.0)));
+    let sinc = 1.0 - h2 / 6.0 * (1.0 - h2 / 20.0 * (1.0 - h2 / 42.0 * (1.0 - h2 / 72.0)));
+    let v = theta * (0.5 * sinc);
+    UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(cos, v.x, v.y, v.z))
 }
 
 /// Two samples on the same surface.
@@ -423,6 +437,22 @@ impl Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The series agrees with the sine and cosine to rounding up to where it hands over.
+    #[test]
+    fn the_rotation_series_is_the_exponential() {
+        for (k, axis) in [Vector3::x(), Vector3::new(1.0, -2.0, 0.5).normalize()]
+            .into_iter()
+            .enumerate()
+        {
+            for angle in [0.0, 1e-9, 3e-3, 0.05, 0.0999, 0.1001, 0.5] {
+                let theta = axis * angle * if k == 0 { 1.0 } else { -1.0 };
+                let series = exp_rotation(theta);
+                let exact = UnitQuaternion::from_scaled_axis(theta);
+                assert!((series.coords - exact.coords).norm() < 1e-15, "{angle}");
+            }
+        }
+    }
 
     /// Between knots the position follows the leaked gravity's parabola exactly: knots on
     /// `½ (θ × g) t²` with θ constant give it at every time in between.
