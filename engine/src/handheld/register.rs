@@ -1,6 +1,6 @@
 //! Hybrid registration (Tele-3D §IV.B): consecutive profiles gathered into overlapping strips
 //! (the pieces fusion takes), and the strips placed by the trajectory solve
-//! ([`super::trajectory`]): point-to-plane ICP between every two moments of the scan
+//! ([`super::trajectory`]): symmetric point-to-plane ICP between every two moments of the scan
 //! that saw the same surface, the rotation started from — and held towards — the attitude
 //! sensor's, the translation left to the registration (each new stretch's from its matches'
 //! centroids, Eq. 7, then refined with everything else), the accelerometer tying the moments

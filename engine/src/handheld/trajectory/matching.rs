@@ -366,13 +366,13 @@ pub fn update_normals(
     }
 }
 
-/// The RMS point-to-plane distance of `pairs`, mm.
+/// The RMS distance of `pairs` along their mean normals (`Trajectory::place_pair`), mm.
 pub fn pair_rms_mm(samples: &[Sample], trajectory: &Trajectory, pairs: &[Pair]) -> f64 {
     let sq: f64 = pairs
         .iter()
         .map(|p| {
-            let (xa, _) = trajectory.place(&samples[p.from as usize]);
-            let (xb, nb) = trajectory.place(&samples[p.to as usize]);
+            let [xa, xb, nb] =
+                trajectory.place_pair(&samples[p.from as usize], &samples[p.to as usize]);
             nb.dot(&(xa - xb)).powi(2)
         })
         .sum();

@@ -11,10 +11,11 @@
 //!
 //! Each point is `X = S(t) + c(t) + exp(θ(t)) · A`: `S` the dead-reckoned sensor position, `A`
 //! the point from the sensor by the attitude, and `c`, `θ` the corrections at the knots (θ
-//! linear between them, c linear plus the leaked gravity's bend). Residuals: point-to-plane
-//! distances of matched pairs (Tukey weights) — only between samples at least `gap_s` apart
-//! whose laser planes cross and that the trajectory already ties closely (`Reach`), each
-//! normal from the points about it as the trajectory places them; the accelerometer,
+//! linear between them, c linear plus the leaked gravity's bend). Residuals: the distances of
+//! matched pairs along the mean of their normals (Tukey weights; `Trajectory::place_pair`) —
+//! only between samples at least `gap_s` apart whose laser planes cross and that the
+//! trajectory already ties closely (`Reach`), each normal from the points about it as the
+//! trajectory places them; the accelerometer,
 //! `c'' = θ × g` at each knot (a rotation error leaks gravity into the dead reckoning); the
 //! rotation's smoothness and, with the attitude prior, its closeness to the attitude; the start
 //! (`c = 0`, and zero velocity where a rest ends). The solve grows with time, so that each new
@@ -221,6 +222,18 @@ impl Trajectory {
     pub fn place(&self, sample: &Sample) -> (Vector3<f64>, Vector3<f64>) {
         let (c, r) = self.at(sample.t_s);
         (sample.sensor_mm + c + r * sample.arm_mm, r * sample.normal)
+    }
+
+    /// Where the trajectory puts the samples of a pair, and the direction their distance is
+    /// taken along: the mean of their normals (the symmetric objective, Rusinkiewicz 2019).
+    /// Along one sample's normal the distance counts the surface's bend between them (κs²/2
+    /// at a tangential offset s), which the solve takes for a displacement and slides to fit;
+    /// along the mean the two cancel on any circular arc through both.
+    pub fn place_pair(&self, a: &Sample, b: &Sample) -> [Vector3<f64>; 3] {
+        let (xa, na) = self.place(a);
+        let (xb, nb) = self.place(b);
+        let n = (na + nb).try_normalize(1e-12).unwrap_or(nb);
+        [xa, xb, n]
     }
 }
 

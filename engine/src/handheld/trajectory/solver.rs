@@ -1,6 +1,6 @@
-//! The trajectory solve's normal equations: the pairs' point-to-plane residuals and the
-//! priors (accelerometer, rotation, start), Levenberg–Marquardt steps over the free knots, and
-//! the growth's prediction of new knots and their Eq. 7 start.
+//! The trajectory solve's normal equations: the pairs' residuals (symmetric point-to-plane) and
+//! the priors (accelerometer, rotation, start), Levenberg–Marquardt steps over the free knots,
+//! and the growth's prediction of new knots and their Eq. 7 start.
 
 use nalgebra::{DMatrix, DVector, Matrix3, SymmetricEigen, Vector3};
 
@@ -142,8 +142,7 @@ impl Solver<'_> {
         };
         for (pair, &info_point) in pairs.iter().zip(info) {
             let (a, b) = (&samples[pair.from as usize], &samples[pair.to as usize]);
-            let (xa, _) = tr.place(a);
-            let (xb, nb) = tr.place(b);
+            let [xa, xb, nb] = tr.place_pair(a, b);
             let r = nb.dot(&(xa - xb));
             let u = r / radius;
             if u.abs() >= 1.0 {
@@ -182,8 +181,8 @@ impl Solver<'_> {
             .iter()
             .zip(info)
             .map(|(pair, &info_point)| {
-                let (xa, _) = tr.place(&samples[pair.from as usize]);
-                let (xb, nb) = tr.place(&samples[pair.to as usize]);
+                let [xa, xb, nb] =
+                    tr.place_pair(&samples[pair.from as usize], &samples[pair.to as usize]);
                 let u2 = (nb.dot(&(xa - xb)) / radius).powi(2).min(1.0);
                 info_point * radius * radius / 6.0 * (1.0 - (1.0 - u2).powi(3))
             })
@@ -205,8 +204,7 @@ impl Solver<'_> {
             .iter()
             .map(|p| {
                 let (a, b) = (&samples[p.from as usize], &samples[p.to as usize]);
-                let (xa, _) = tr.place(a);
-                let (xb, nb) = tr.place(b);
+                let [xa, xb, nb] = tr.place_pair(a, b);
                 (tr.locate(a.t_s.max(b.t_s)).0, nb.dot(&(xa - xb)).abs())
             })
             .collect();
@@ -334,8 +332,7 @@ impl Solver<'_> {
         let tr = &self.trajectory;
         let (mut h, mut b) = (Matrix3::zeros(), Vector3::zeros());
         for pair in pairs {
-            let (x, _) = tr.place(&samples[pair.from as usize]);
-            let (q, n) = tr.place(&samples[pair.to as usize]);
+            let [x, q, n] = tr.place_pair(&samples[pair.from as usize], &samples[pair.to as usize]);
             h += n * n.transpose();
             b += n * n.dot(&(q - x));
         }
