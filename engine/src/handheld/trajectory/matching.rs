@@ -371,9 +371,9 @@ pub fn pair_rms_mm(samples: &[Sample], trajectory: &Trajectory, pairs: &[Pair]) 
     let sq: f64 = pairs
         .iter()
         .map(|p| {
-            let [xa, xb, nb] =
+            let [xa, xb, n] =
                 trajectory.place_pair(&samples[p.from as usize], &samples[p.to as usize]);
-            nb.dot(&(xa - xb)).powi(2)
+            n.dot(&(xa - xb)).powi(2)
         })
         .sum();
     (sq / pairs.len().max(1) as f64).sqrt()

@@ -142,15 +142,15 @@ impl Solver<'_> {
         };
         for (pair, &info_point) in pairs.iter().zip(info) {
             let (a, b) = (&samples[pair.from as usize], &samples[pair.to as usize]);
-            let [xa, xb, nb] = tr.place_pair(a, b);
-            let r = nb.dot(&(xa - xb));
+            let [xa, xb, n] = tr.place_pair(a, b);
+            let r = n.dot(&(xa - xb));
             let u = r / radius;
             if u.abs() >= 1.0 {
                 continue;
             }
             let (ra, rb) = (tr.at(a.t_s).1, tr.at(b.t_s).1);
-            let ba = blocks_of(a, 1.0, ra * a.arm_mm, &nb);
-            let bb = blocks_of(b, -1.0, rb * b.arm_mm, &nb);
+            let ba = blocks_of(a, 1.0, ra * a.arm_mm, &n);
+            let bb = blocks_of(b, -1.0, rb * b.arm_mm, &n);
             if [ba[0].0, ba[1].0, bb[0].0, bb[1].0]
                 .iter()
                 .any(|&p| p >= 6 * knots)
@@ -181,9 +181,9 @@ impl Solver<'_> {
             .iter()
             .zip(info)
             .map(|(pair, &info_point)| {
-                let [xa, xb, nb] =
+                let [xa, xb, n] =
                     tr.place_pair(&samples[pair.from as usize], &samples[pair.to as usize]);
-                let u2 = (nb.dot(&(xa - xb)) / radius).powi(2).min(1.0);
+                let u2 = (n.dot(&(xa - xb)) / radius).powi(2).min(1.0);
                 info_point * radius * radius / 6.0 * (1.0 - (1.0 - u2).powi(3))
             })
             .sum();
@@ -204,8 +204,8 @@ impl Solver<'_> {
             .iter()
             .map(|p| {
                 let (a, b) = (&samples[p.from as usize], &samples[p.to as usize]);
-                let [xa, xb, nb] = tr.place_pair(a, b);
-                (tr.locate(a.t_s.max(b.t_s)).0, nb.dot(&(xa - xb)).abs())
+                let [xa, xb, n] = tr.place_pair(a, b);
+                (tr.locate(a.t_s.max(b.t_s)).0, n.dot(&(xa - xb)).abs())
             })
             .collect();
         let median = |v: &mut [f64]| {
