@@ -191,7 +191,12 @@ impl Grid {
 
     /// The grid of all `samples`.
     pub(super) fn build(samples: &[Sample], trajectory: &Trajectory, cell_mm: f64) -> Self {
-        Self::build_over(samples, trajectory, cell_mm, &[0..samples.len()])
+        Self::build_over(
+            samples,
+            trajectory,
+            cell_mm,
+            std::slice::from_ref(&(0..samples.len())),
+        )
     }
 
     /// The grid of the `samples` in `ranges` (ascending, disjoint).
