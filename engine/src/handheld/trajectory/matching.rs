@@ -30,7 +30,7 @@ impl Reach {
         (t0_s, knot_s, spans): (f64, f64, usize),
         options: &TrajectoryOptions,
     ) -> Self {
-        let span = |t: f64| (((t - t0_s) / knot_s).max(0.0) as usize).min(spans - 1);
+        let span = |t: f64| span_at(t, (t0_s, knot_s, spans));
         let mut edges = vec![Vec::new(); spans];
         for (a, b) in linked_spans(samples, pairs, span, options.min_link_pairs) {
             edges[a].push(b);
@@ -83,9 +83,8 @@ impl Reach {
         from_s: f64,
     ) -> Vec<std::ops::Range<usize>> {
         let span_start = |k: usize| self.t0_s + k as f64 * self.knot_s;
-        let first = ((from_s - self.t0_s) / self.knot_s).max(0.0) as usize;
         let mut kept = vec![false; self.spans];
-        for a in first.min(self.spans)..self.spans {
+        for a in self.span(from_s)..self.spans {
             let row = &self.allowed[a * self.spans..(a + 1) * self.spans];
             kept.iter_mut()
                 .zip(row)
@@ -125,9 +124,19 @@ impl Reach {
     /// Whether samples seen at `ta` and `tb` may be matched: within the reach of each other
     /// by the IMU alone, or through spans that matches link.
     fn allows(&self, ta: f64, tb: f64) -> bool {
-        let span = |t: f64| (((t - self.t0_s) / self.knot_s).max(0.0) as usize).min(self.spans - 1);
-        (ta - tb).abs() <= self.reach_s || self.allowed[span(ta) * self.spans + span(tb)]
+        (ta - tb).abs() <= self.reach_s || self.allowed[self.span(ta) * self.spans + self.span(tb)]
     }
+
+    /// The knot span of the moment `t`.
+    fn span(&self, t: f64) -> usize {
+        span_at(t, (self.t0_s, self.knot_s, self.spans))
+    }
+}
+
+/// The knot span of the moment `t` among `spans` spans of `knot_s` from `t0_s` (those before
+/// and after in the first and the last).
+fn span_at(t: f64, (t0_s, knot_s, spans): (f64, f64, usize)) -> usize {
+    (((t - t0_s) / knot_s).max(0.0) as usize).min(spans - 1)
 }
 
 /// The pairs of distinct knot spans (`span` of a time) that at least `min_pairs` of `pairs`

@@ -329,9 +329,8 @@ pub fn solve(
             let grid_of = |trajectory: &Trajectory| {
                 Grid::build_over(&samples[..active], trajectory, matching.0, &candidates)
             };
-            let grid = grid_of(&solver.trajectory);
             if iteration == 0 {
-                let fresh = grid.pairs(
+                let fresh = grid_of(&solver.trajectory).pairs(
                     &samples[..active],
                     new_from..active,
                     matching,
